@@ -62,7 +62,9 @@ use rayon::prelude::*;
 use super::{ClippedEstimates, Dataset, HyperParameter, Kernel, Points, validate_log_bounds};
 use crate::error::{Error, Result, ensure_finite, ensure_len, ensure_positive};
 use crate::policy::Policy;
-use crate::policy::columns::{StepColumns, binary_block_sum};
+use crate::policy::columns::{
+    StepColumns, append_signed_logits, binary_block_kl, binary_block_sum,
+};
 
 /// Moved to [`crate::linalg`]; re-exported here (and as `kernel::repair_psd`) for existing callers.
 pub use crate::linalg::repair_psd;
@@ -106,7 +108,8 @@ pub struct EvaluatedPolicy<'a> {
 /// Memory: θ's, S stored steps (row-major features and actions, plus signed feature columns for the
 /// logistic families, c·k·S values for c binary choices), the per-trajectory log-probability sums of every
 /// evaluated policy over every stored trajectory (n × total trajectories), S × A all-action
-/// log-probabilities for [`Estimator::ExactKl`], and the n(n + 1)/2 divergences. With a fixed number of
+/// log-probabilities for [`Estimator::ExactKl`] with the softmax policy (S × c signed logits of the
+/// producing policy with a logistic family), and the n(n + 1)/2 divergences. With a fixed number of
 /// trajectories per policy the sums and divergences grow like n², the steps like n.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BehaviorData {
@@ -127,9 +130,12 @@ pub struct BehaviorData {
     columns: StepColumns,
     /// `sums[j][τ]` = Σ over trajectory τ of log π_θj, by `trajectory_sums`.
     sums: Vec<Vec<f64>>,
-    /// [`Estimator::ExactKl`] only: `own[t·A + a] = log π_owner(a | s_t)` under the policy that produced
-    /// step t (S × A); empty for the other estimators.
+    /// [`Estimator::ExactKl`] with the softmax policy only: `own[t·A + a] = log π_owner(a | s_t)` under
+    /// the policy that produced step t (S × A); empty otherwise.
     own: Vec<f64>,
+    /// [`Estimator::ExactKl`] with a logistic family only: `owner_logits[f][t]` = the signed logit of
+    /// choice f at step t under the policy that produced step t (one column per choice); empty otherwise.
+    owner_logits: Vec<Vec<f64>>,
     /// Clipped divergence estimates, packed lower triangle: row i holds `D(i, 0..=i)`.
     divergence: Vec<f64>,
     /// Number of clipped estimates in each row.
@@ -152,6 +158,10 @@ impl BehaviorData {
             columns: StepColumns::new(policy),
             sums: Vec::new(),
             own: Vec::new(),
+            owner_logits: match (estimator, policy.binary_factors()) {
+                (Estimator::ExactKl, Some(choices)) => vec![Vec::new(); choices],
+                _ => Vec::new(),
+            },
             divergence: Vec::new(),
             clipped: Vec::new(),
         }
@@ -234,6 +244,12 @@ impl BehaviorData {
     /// If `j >= len()`.
     pub fn trajectory_log_probs(&self, j: usize) -> &[f64] {
         &self.sums[j]
+    }
+
+    /// Whether the exact KL is computed from the column store and the owners' logits (a logistic family)
+    /// rather than from all-action log-probabilities (the softmax policy).
+    fn exact_from_columns(&self) -> bool {
+        !self.owner_logits.is_empty()
     }
 
     /// The stored steps, for the per-block sums.
@@ -354,6 +370,31 @@ impl BehaviorData {
         Ok(())
     }
 
+    /// Per-trajectory sums of the exact step divergences between θ and the producing policies over the
+    /// stored trajectories `trajectories` (starting at stored step `first_step`) into `out`; logistic
+    /// families with [`Estimator::ExactKl`] only. Sequential; computed block by block exactly as the
+    /// candidates' tiles are, so both give the same bits.
+    fn trajectory_divergences(
+        &self,
+        theta: &[f64],
+        first_step: usize,
+        trajectories: Range<usize>,
+        out: &mut Vec<f64>,
+    ) {
+        debug_assert!(self.exact_from_columns());
+        out.clear();
+        pulp::Arch::new().dispatch(TrajectorySums {
+            policy: self.policy,
+            thetas: theta,
+            steps: self.steps(),
+            quantity: Quantity::ExactKl(&self.owner_logits),
+            first_step,
+            lengths: &self.lengths[trajectories],
+            buf: &mut [0.0; SUM_BLOCK],
+            out: Sink::Append(out),
+        });
+    }
+
     /// Monte Carlo estimate between evaluated i and j (from the per-trajectory sums).
     fn monte_carlo_pair(&self, i: usize, j: usize, per_step: bool) -> f64 {
         let half = |a: usize, b: usize| {
@@ -375,6 +416,23 @@ impl BehaviorData {
 
     /// Exact-KL estimate between evaluated i and j.
     fn exact_pair(&self, i: usize, j: usize) -> f64 {
+        if self.exact_from_columns() {
+            // Mean over the trajectories of `owner` of the per-trajectory sums of the step divergences
+            // between `partner` and `owner`.
+            let mut sums = Vec::new();
+            let mut half = |owner: usize, partner: usize| {
+                let range = self.trajectories_of(owner);
+                let count = range.len() as f64;
+                self.trajectory_divergences(
+                    self.theta(partner),
+                    self.step_offsets[owner],
+                    range,
+                    &mut sums,
+                );
+                sums.iter().sum::<f64>() / count
+            };
+            return 0.5 * (half(i, j) + half(j, i));
+        }
         let a = self.policy.num_actions();
         let k = self.policy.feature_dim();
         let mut other = Vec::new();
@@ -505,6 +563,35 @@ impl StepsView<'_> {
     }
 }
 
+impl StepsView<'_> {
+    /// Σ of the exact step divergences between θ and the producing policies (signed logits `owner`) over
+    /// the steps `start..end`; logistic families only. Inlined like [`StepsView::block_sum`].
+    #[inline(always)]
+    fn block_exact_kl(
+        &self,
+        policy: Policy,
+        theta: &[f64],
+        owner: &[Vec<f64>],
+        start: usize,
+        end: usize,
+        buf: &mut [f64],
+    ) -> f64 {
+        let k = policy.feature_dim();
+        binary_block_kl(
+            policy,
+            theta,
+            self.columns,
+            owner,
+            (
+                &self.features[start * k..end * k],
+                &self.actions[start..end],
+            ),
+            (start, end),
+            buf,
+        )
+    }
+}
+
 /// Per-trajectory sums of log π_θ over validated steps: each trajectory in blocks of [`SUM_BLOCK`] steps
 /// from its start, each block by [`StepsView::block_sum`], the block sums added in order. Every
 /// per-trajectory sum of the kernel (the cache and the candidates) is computed this way, so a candidate
@@ -521,11 +608,22 @@ fn trajectory_sums(
         policy,
         thetas: theta,
         steps,
+        quantity: Quantity::LogProb,
         first_step: 0,
         lengths,
         buf: &mut [0.0; SUM_BLOCK],
         out: Sink::Append(out),
     });
+}
+
+/// What [`TrajectorySums`] sums over each trajectory.
+#[derive(Clone, Copy)]
+enum Quantity<'a> {
+    /// log π_θ(a_t | s_t).
+    LogProb,
+    /// The exact symmetric KL divergence between the action distributions of θ and of the producing
+    /// policy at s_t, from the producing policies' signed logits (logistic families only).
+    ExactKl(&'a [Vec<f64>]),
 }
 
 /// Where [`TrajectorySums`] writes: appended to a vector (one θ), or `out[c·trajectories + τ]` for
@@ -543,6 +641,7 @@ struct TrajectorySums<'a> {
     policy: Policy,
     thetas: &'a [f64],
     steps: StepsView<'a>,
+    quantity: Quantity<'a>,
     /// The stored step where the first trajectory of `lengths` starts.
     first_step: usize,
     lengths: &'a [usize],
@@ -559,6 +658,7 @@ impl pulp::WithSimd for TrajectorySums<'_> {
             policy,
             thetas,
             steps,
+            quantity,
             first_step,
             lengths,
             buf,
@@ -574,7 +674,12 @@ impl pulp::WithSimd for TrajectorySums<'_> {
             for block in (start..start + len).step_by(SUM_BLOCK) {
                 let end = (block + SUM_BLOCK).min(start + len);
                 for (theta, total) in thetas.chunks_exact(p).zip(&mut totals) {
-                    *total += steps.block_sum(policy, theta, block, end, buf);
+                    *total += match quantity {
+                        Quantity::LogProb => steps.block_sum(policy, theta, block, end, buf),
+                        Quantity::ExactKl(owner) => {
+                            steps.block_exact_kl(policy, theta, owner, block, end, buf)
+                        }
+                    };
                 }
             }
             match &mut out {
@@ -647,7 +752,7 @@ impl Dataset for BehaviorData {
             });
         }
         let mut own_all = Vec::new();
-        if self.estimator == Estimator::ExactKl {
+        if self.estimator == Estimator::ExactKl && !self.exact_from_columns() {
             self.all_action_log_probs(item.theta, item.features, &mut own_all)?;
         }
 
@@ -670,6 +775,18 @@ impl Dataset for BehaviorData {
         self.features.extend_from_slice(item.features);
         self.actions.extend_from_slice(item.actions);
         self.columns.extend(item.features, item.actions);
+        if self.exact_from_columns() {
+            let old_steps = self.actions.len() - new_steps;
+            append_signed_logits(
+                self.policy,
+                item.theta,
+                &self.columns,
+                (item.features, item.actions),
+                (old_steps, self.actions.len()),
+                &mut [0.0; SUM_BLOCK],
+                &mut self.owner_logits,
+            );
+        }
         self.lengths.extend_from_slice(item.lengths);
         self.traj_offsets.push(self.lengths.len());
         self.step_offsets.push(self.actions.len());
@@ -687,7 +804,7 @@ impl Dataset for BehaviorData {
         self.sums.push(new_sums);
         debug_assert_eq!(
             own_all.len(),
-            if self.estimator == Estimator::ExactKl {
+            if self.estimator == Estimator::ExactKl && !self.exact_from_columns() {
                 new_steps * a
             } else {
                 0
@@ -730,6 +847,9 @@ impl Dataset for BehaviorData {
         }
         if self.estimator == Estimator::ExactKl {
             self.own.truncate(steps * self.policy.num_actions());
+        }
+        for column in &mut self.owner_logits {
+            column.truncate(steps);
         }
         self.divergence.truncate(len * (len + 1) / 2);
         self.clipped.truncate(len);
@@ -883,7 +1003,10 @@ impl BehaviorKernel {
         let thetas = query.as_flat();
         match self.estimator {
             Estimator::Paper | Estimator::PerStep => {
-                self.importance_matrix(thetas, data, &mut rows, &map);
+                self.tiled_matrix(thetas, data, &mut rows, &map);
+            }
+            Estimator::ExactKl if data.exact_from_columns() => {
+                self.tiled_matrix(thetas, data, &mut rows, &map);
             }
             Estimator::ExactKl => {
                 rows.par_chunks_mut(CANDIDATE_CHUNK * n)
@@ -899,16 +1022,18 @@ impl BehaviorKernel {
         rows
     }
 
-    /// The importance-sampling estimators ([`Estimator::Paper`], [`Estimator::PerStep`]) for m candidates
-    /// (`thetas` row-major m × p) into `out` (m × n).
+    /// The importance-sampling estimators ([`Estimator::Paper`], [`Estimator::PerStep`]), and
+    /// [`Estimator::ExactKl`] for the logistic families, for m candidates (`thetas` row-major m × p) into
+    /// `out` (m × n).
     ///
-    /// First every candidate's log-probability sum over every stored trajectory, in tiles of
+    /// First every candidate's per-trajectory sum over every stored trajectory (of log π_θ, or of the exact
+    /// step divergences to the producing policy), in tiles of
     /// [`CANDIDATE_CHUNK`] candidates × a segment of consecutive trajectories (about [`SEGMENT_STEPS`]
     /// steps): each block of [`SUM_BLOCK`] stored steps is evaluated for every candidate of the tile while
     /// it is in L1, exactly as [`trajectory_sums`] does. Tiling over trajectories as well as candidates
     /// keeps both cores busy when DIRECT asks for only a handful of points at a time (DIRECT-L often asks
     /// for fewer than eight). Then each (candidate, evaluated policy) pair's estimate from those sums.
-    fn importance_matrix(
+    fn tiled_matrix(
         &self,
         thetas: &[f64],
         data: &BehaviorData,
@@ -920,6 +1045,10 @@ impl BehaviorKernel {
         let m = thetas.len() / p;
         let trajectories = data.lengths.len();
         let per_step = self.estimator == Estimator::PerStep;
+        let quantity = match self.estimator {
+            Estimator::ExactKl => Quantity::ExactKl(&data.owner_logits),
+            Estimator::Paper | Estimator::PerStep => Quantity::LogProb,
+        };
 
         // Segments of consecutive trajectories: (first trajectory, end trajectory, first step).
         let mut segments = Vec::new();
@@ -956,6 +1085,7 @@ impl BehaviorKernel {
                     policy,
                     thetas,
                     steps,
+                    quantity,
                     first_step,
                     lengths: &data.lengths[range],
                     buf,
@@ -972,15 +1102,24 @@ impl BehaviorKernel {
             let (lo, hi) = segment_of[tau];
             sums[lo * m + c * (hi - lo) + (tau - lo)]
         };
+        let exact = self.estimator == Estimator::ExactKl;
         out.par_chunks_mut(n).enumerate().for_each(|(c, row)| {
             for (j, o) in row.iter_mut().enumerate() {
-                *o = map(importance_estimate(data, j, per_step, |tau| sum(c, tau)));
+                *o = map(if exact {
+                    // The mean over j's trajectories of the candidate's divergence sums along them.
+                    let range = data.trajectories_of(j);
+                    let count = range.len() as f64;
+                    range.map(|tau| sum(c, tau)).sum::<f64>() / count
+                } else {
+                    importance_estimate(data, j, per_step, |tau| sum(c, tau))
+                });
             }
         });
     }
 
     /// Divergences between one candidate and every evaluated policy, handed to `sink(j, D)` (the
-    /// sequential reference for the importance-sampling estimators, used for [`Estimator::ExactKl`]).
+    /// sequential reference for the tiled estimators, used for [`Estimator::ExactKl`] with the softmax
+    /// policy).
     fn candidate_row(
         &self,
         theta: &[f64],
@@ -1004,6 +1143,14 @@ impl BehaviorKernel {
                         j,
                         importance_estimate(data, j, per_step, |tau| scratch.sums[tau]),
                     );
+                }
+            }
+            Estimator::ExactKl if data.exact_from_columns() => {
+                data.trajectory_divergences(theta, 0, 0..data.lengths.len(), &mut scratch.sums);
+                for j in 0..n {
+                    let range = data.trajectories_of(j);
+                    let count = range.len() as f64;
+                    sink(j, range.map(|tau| scratch.sums[tau]).sum::<f64>() / count);
                 }
             }
             Estimator::ExactKl => {

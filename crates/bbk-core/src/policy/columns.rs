@@ -99,26 +99,106 @@ pub(crate) fn binary_block_sum(
     let z = &mut buf[..end - start];
     let mut total = 0.0;
     for (f, weights) in theta.chunks_exact(k).enumerate() {
-        let signed = &columns.signed[f * k..(f + 1) * k];
-        match k {
-            1 => signed_logits::<1>(weights, signed, start, z),
-            2 => signed_logits::<2>(weights, signed, start, z),
-            3 => signed_logits::<3>(weights, signed, start, z),
-            4 => signed_logits::<4>(weights, signed, start, z),
-            5 => signed_logits::<5>(weights, signed, start, z),
-            6 => signed_logits::<6>(weights, signed, start, z),
-            7 => signed_logits::<7>(weights, signed, start, z),
-            8 => signed_logits::<8>(weights, signed, start, z),
-            _ => signed_logits_dyn(weights, signed, start, z),
-        }
-        if !z.iter().fold(true, |ok, v| ok & v.is_finite()) {
-            repair_logits(f, weights, (rows, &actions[..z.len()]), z);
-        }
+        block_logits(f, weights, columns, (rows, actions), start, z);
         let value = log_sigmoid_sum(z);
         // The first choice starts the sum, so that one choice gives exactly its value.
         total = if f == 0 { value } else { total + value };
     }
     total
+}
+
+/// Σ over the steps `start..end` of the exact symmetric KL divergence between the action distributions
+/// of θ and of the policy that produced each step, for an active [`StepColumns`] of a logistic-family
+/// policy: `owner[f][t]` is the producing policy's signed logit of choice f at step t
+/// ([`append_signed_logits`]). Arguments otherwise as [`binary_block_sum`].
+///
+/// The choices are independent Bernoulli variables, so the divergence of the joint action distribution is
+/// the sum over choices of the Bernoulli one, `(σ(z) − σ(z')) · (z − z')` for logits z and z' (the same
+/// for signed logits: flipping both signs flips both factors). That is O(c) per step instead of the
+/// O(2^c) sum over joint actions, and each term is ≥ 0 and exactly 0 when z = z'. σ is evaluated from
+/// `e^(−|z|)` (within a few ulp), so each term is within ≈ 4·2⁻⁵³·|z − z'| of the exact one.
+#[inline(always)]
+pub(crate) fn binary_block_kl(
+    policy: Policy,
+    theta: &[f64],
+    columns: &StepColumns,
+    owner: &[Vec<f64>],
+    (rows, actions): (&[f64], &[usize]),
+    (start, end): (usize, usize),
+    buf: &mut [f64],
+) -> f64 {
+    debug_assert!(columns.is_active() && !matches!(policy.kind, PolicyKind::Softmax { .. }));
+    let k = policy.feature_dim();
+    let z = &mut buf[..end - start];
+    let mut total = 0.0;
+    for (f, weights) in theta.chunks_exact(k).enumerate() {
+        block_logits(f, weights, columns, (rows, actions), start, z);
+        let value = bernoulli_divergence_sum(z, &owner[f][start..end]);
+        total = if f == 0 { value } else { total + value };
+    }
+    total
+}
+
+/// Appends to `out[f]` the signed logits of every choice f of θ over the steps `start..end` (computed
+/// exactly as [`binary_block_kl`] computes a candidate's, so that a candidate equal to the owner gives
+/// a divergence of exactly 0). `buf` is scratch of any non-zero length.
+pub(crate) fn append_signed_logits(
+    policy: Policy,
+    theta: &[f64],
+    columns: &StepColumns,
+    (rows, actions): (&[f64], &[usize]),
+    (start, end): (usize, usize),
+    buf: &mut [f64],
+    out: &mut [Vec<f64>],
+) {
+    let k = policy.feature_dim();
+    let mut block = start;
+    while block < end {
+        let stop = (block + buf.len()).min(end);
+        let local = (block - start, stop - start);
+        let z = &mut buf[..stop - block];
+        for (f, weights) in theta.chunks_exact(k).enumerate() {
+            block_logits(
+                f,
+                weights,
+                columns,
+                (&rows[local.0 * k..local.1 * k], &actions[local.0..local.1]),
+                block,
+                z,
+            );
+            out[f].extend_from_slice(z);
+        }
+        block = stop;
+    }
+}
+
+/// The signed logits `±θ_f·x_t` of choice f over a block of `z.len()` steps from `start` into `z`, the
+/// rare overflowing ones repaired from the row-major steps.
+#[inline(always)]
+fn block_logits(
+    f: usize,
+    weights: &[f64],
+    columns: &StepColumns,
+    (rows, actions): (&[f64], &[usize]),
+    start: usize,
+    z: &mut [f64],
+) {
+    let k = weights.len();
+    let signed = &columns.signed[f * k..(f + 1) * k];
+    match k {
+        1 => signed_logits::<1>(weights, signed, start, z),
+        2 => signed_logits::<2>(weights, signed, start, z),
+        3 => signed_logits::<3>(weights, signed, start, z),
+        4 => signed_logits::<4>(weights, signed, start, z),
+        5 => signed_logits::<5>(weights, signed, start, z),
+        6 => signed_logits::<6>(weights, signed, start, z),
+        7 => signed_logits::<7>(weights, signed, start, z),
+        8 => signed_logits::<8>(weights, signed, start, z),
+        _ => signed_logits_dyn(weights, signed, start, z),
+    }
+    if !z.iter().fold(true, |ok, v| ok & v.is_finite()) {
+        repair_logits(f, weights, (rows, &actions[..z.len()]), z);
+    }
 }
 
 /// `z[t] = ±θ·x_t` (the signed logit) over a block from the signed columns, k = K known at compile time.
@@ -194,6 +274,44 @@ fn repair_logits(
     }
 }
 
+/// The lanes summed in a fixed pairwise order.
+#[inline(always)]
+fn pairwise(v: [f64; LANES]) -> f64 {
+    ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7]))
+}
+
+/// `Σ_t (σ(z_t) − σ(z'_t)) · (z_t − z'_t)` over a block, [`LANES`] lanes; each term clamped at 0, which
+/// only removes a rounding-level negative when z ≈ z' (σ is monotone). No term is NaN: z − z' can only
+/// overflow when z and z' have opposite signs, and then the σ difference is not 0.
+#[inline(always)]
+fn bernoulli_divergence_sum(z: &[f64], owner: &[f64]) -> f64 {
+    let mut acc = [0.0f64; LANES];
+    let mut zs = z.chunks_exact(LANES);
+    let mut os = owner.chunks_exact(LANES);
+    for (a, b) in (&mut zs).zip(&mut os) {
+        for l in 0..LANES {
+            acc[l] += bernoulli_divergence(a[l], b[l]);
+        }
+    }
+    for (l, (&a, &b)) in zs.remainder().iter().zip(os.remainder()).enumerate() {
+        acc[l] += bernoulli_divergence(a, b);
+    }
+    pairwise(acc)
+}
+
+#[inline(always)]
+fn bernoulli_divergence(z: f64, owner: f64) -> f64 {
+    ((sigmoid_fast(z) - sigmoid_fast(owner)) * (z - owner)).max(0.0)
+}
+
+/// σ(z) from `e^(−|z|)`: `1/(1 + e)` for z ≥ 0, `e/(1 + e)` below, branch-free.
+#[inline(always)]
+fn sigmoid_fast(z: f64) -> f64 {
+    let e = exp_nonpositive(-z.abs());
+    let r = 1.0 / (1.0 + e);
+    if z >= 0.0 { r } else { e * r }
+}
+
 /// `Σ log σ(z)` over a block in product form: `Σ min(z, 0) − log Π (1 + e^(−|z|))`, [`LANES`] lanes.
 #[inline(always)]
 fn log_sigmoid_sum(z: &[f64]) -> f64 {
@@ -210,8 +328,6 @@ fn log_sigmoid_sum(z: &[f64]) -> f64 {
         linear[l] += v.min(0.0);
         product[l] *= 1.0 + exp_nonpositive(-v.abs());
     }
-    let pairwise =
-        |v: [f64; LANES]| ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7]));
     let p = product;
     // One log per block: the lanes' products multiply to at most 2^len (finite for len < 1024).
     let product = ((p[0] * p[1]) * (p[2] * p[3])) * ((p[4] * p[5]) * (p[6] * p[7]));
@@ -283,6 +399,71 @@ mod tests {
                 prop_assert!((got - want).abs() <= tol, "{} vs {} (tol {})", got, want, tol);
             }
         }
+
+    /// The column-layout exact-KL block sum against the definition over joint actions,
+    /// `Σ_t Σ_a (p_a − q_a)(log p_a − log q_a)` with p, q from `Policy::probabilities` (the O(2^c) sum the
+    /// factorisation replaces), compensated. The owner is a second random θ whose logits go through
+    /// `append_signed_logits` in blocks of 7 steps, so the block boundaries of owner and candidate differ.
+    /// Tolerance: each Bernoulli term is within ≈ 4·2⁻⁵³·|z − z'| (σ by a few-ulp exp) and the joint sum
+    /// in the reference carries a like error per action; 1e-13 relative to the sum of |z − z'| covers both
+    /// with room (a wrong formula is off by O(1) relative).
+    #[test]
+    fn exact_kl_block_sums_match_the_joint_action_definition(
+        len in 1usize..300,
+        k in 1usize..6,
+        choices in 1usize..4,
+        seed in any::<u64>(),
+        scale in prop::sample::select(vec![0.1, 1.0, 10.0]),
+    ) {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+        for policy in [Policy::logistic(k), Policy::factored_logistic(choices, k)] {
+            let policy = policy.expect("valid");
+            let p = policy.num_parameters();
+            let theta: Vec<f64> = (0..p).map(|_| scale * rng.random_range(-1.0..1.0)).collect();
+            let owner: Vec<f64> = (0..p).map(|_| scale * rng.random_range(-1.0..1.0)).collect();
+            let features: Vec<f64> = (0..len * k).map(|_| rng.random_range(-2.0..2.0)).collect();
+            let actions: Vec<usize> =
+                (0..len).map(|_| rng.random_range(0..policy.num_actions())).collect();
+            let mut columns = StepColumns::new(policy);
+            columns.extend(&features, &actions);
+            let c = policy.num_actions().trailing_zeros() as usize;
+            let mut owner_logits = vec![Vec::new(); c];
+            append_signed_logits(
+                policy, &owner, &columns, (&features, &actions), (0, len), &mut [0.0; 7],
+                &mut owner_logits,
+            );
+            let mut buf = vec![0.0; len];
+            let got = binary_block_kl(
+                policy, &theta, &columns, &owner_logits, (&features, &actions), (0, len), &mut buf,
+            );
+            let a = policy.num_actions();
+            let (mut pt, mut qt) = (vec![0.0; a], vec![0.0; a]);
+            let (mut want, mut carry, mut spread) = (0.0f64, 0.0f64, 0.0f64);
+            for x in features.chunks_exact(k) {
+                policy.probabilities(&theta, x, &mut pt).expect("valid");
+                policy.probabilities(&owner, x, &mut qt).expect("valid");
+                for (pa, qa) in pt.iter().zip(&qt) {
+                    let v = (pa - qa) * (pa.ln() - qa.ln()) - carry;
+                    let t = want + v;
+                    carry = (t - want) - v;
+                    want = t;
+                }
+                for f in 0..c {
+                    let w = |th: &[f64]| (0..k).map(|d| th[f * k + d] * x[d]).sum::<f64>();
+                    spread += (w(&theta) - w(&owner)).abs();
+                }
+            }
+            prop_assert!(got >= 0.0);
+            let tol = 1e-13 * (1.0 + spread);
+            prop_assert!((got - want).abs() <= tol, "{} vs {} (tol {})", got, want, tol);
+            // The owner's own θ is at exactly 0.
+            let same = binary_block_kl(
+                policy, &owner, &columns, &owner_logits, (&features, &actions), (0, len), &mut buf,
+            );
+            prop_assert_eq!(same.to_bits(), 0f64.to_bits());
+        }
+    }
     }
 
     /// Logits whose plain dot product overflows are repaired, as by the row-major path: θ = (1e10, 1e10)
