@@ -1,7 +1,38 @@
-//! bbk-py: the Python wheel `bbk`.
+//! The native module `bbk._bbk` behind the Python package `bbk` (built by maturin; see `pyproject.toml`).
 //!
-//! This crate will become the pyo3 extension module behind the Python package `bbk` (built by maturin),
-//! exposing the environments, policies, the Gaussian process, DIRECT and the ask/tell Bayesian
-//! optimiser to Python. Until its issue lands it only re-exports the core crate.
+//! The public Python API lives in `python/bbk`, a pure-Python package that re-exports these classes and
+//! functions and adds what is better written in Python (Gymnasium spaces and registration, the policy
+//! search loop over a Python environment). Everything here is a thin layer over `bbk-core` and
+//! `bbk-envs`:
+//!
+//! * arrays cross the boundary as numpy `float64` arrays, checked by [`convert`] (shape, dtype, finite
+//!   values) before any Rust code sees them, so that bad input is a `ValueError` or `TypeError` naming
+//!   the argument, never a panic;
+//! * the libraries' typed errors become Python exceptions by [`errors`];
+//! * long computations (DIRECT, GP fits, `ask`, rollouts) run with the GIL released
+//!   (`Python::detach`).
+//!
+//! The type stubs (`python/bbk/_bbk.pyi`) are checked against this module by `mypy.stubtest` in CI.
 
-pub use bbk_core;
+mod bo;
+mod convert;
+mod direct;
+mod envs;
+mod errors;
+mod gp;
+mod policy;
+
+use pyo3::prelude::*;
+
+/// The native module; its contents are documented in the stubs and re-exported by `bbk`.
+#[pymodule]
+fn _bbk(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    errors::register(m)?;
+    policy::register(m)?;
+    envs::register(m)?;
+    gp::register(m)?;
+    direct::register(m)?;
+    bo::register(m)?;
+    Ok(())
+}

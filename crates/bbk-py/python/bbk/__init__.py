@@ -1,0 +1,37 @@
+"""bbk: sample-efficient policy search by Bayesian optimisation with a behaviour-based kernel.
+
+The engine is Rust (the ``bbk`` workspace); this package is its Python face:
+
+* ``bbk.envs`` -- the built-in environments with Gymnasium's API (Gymnasium-exact classic control and
+  the paper's four domains), and ``rollout`` to run a whole episode in Rust;
+* ``bbk.Policy`` -- the logistic, softmax and factored-logistic policies;
+* ``bbk.GaussianProcess`` and ``bbk.direct_minimize`` -- the model and the optimiser underneath;
+* ``bbk.BayesOpt`` -- ask/tell Bayesian optimisation over policy parameters, with the behaviour kernel
+  of Wilson, Fern & Tadepalli (2011) or a squared-exponential / Matern kernel, whose state can be saved
+  and loaded;
+* ``bbk.policy_search`` -- the whole loop over any Gymnasium-style environment.
+
+Arrays go in and come out as numpy ``float64`` arrays. Bad input raises ``ValueError`` or
+``TypeError`` naming the argument; a numerical failure with valid input raises
+``bbk.NumericalError`` (a ``RuntimeError``).
+"""
+
+from ._bbk import NumericalError, Policy, __version__
+
+# Environments:
+from . import envs
+
+# The Gaussian process and DIRECT:
+# (part 2)
+
+# Bayesian optimisation:
+# (part 3)
+
+__all__ = [
+    "__version__",
+    "NumericalError",
+    "Policy",
+    "envs",
+    # part 2
+    # part 3
+]

@@ -1,0 +1,43 @@
+"""Type stubs of the native module ``bbk._bbk`` (checked by ``python -m mypy.stubtest bbk._bbk``)."""
+
+from typing import Any, final
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+FloatArray = npt.NDArray[np.float64]
+ArrayLike = npt.ArrayLike
+
+class NumericalError(RuntimeError): ...
+
+# ---- policies -------------------------------------------------------------------------------------
+
+@final
+class Policy:
+    @staticmethod
+    def logistic(features: int) -> Policy: ...
+    @staticmethod
+    def softmax(actions: int, features: int) -> Policy: ...
+    @staticmethod
+    def factored_logistic(choices: int, features: int) -> Policy: ...
+    @property
+    def kind(self) -> str: ...
+    @property
+    def num_features(self) -> int: ...
+    @property
+    def num_actions(self) -> int: ...
+    @property
+    def num_parameters(self) -> int: ...
+    def probabilities(self, theta: ArrayLike, x: ArrayLike) -> FloatArray: ...
+    def act(self, theta: ArrayLike, x: ArrayLike, rng: Any | None = None) -> int: ...
+    def log_prob(self, theta: ArrayLike, features: ArrayLike, actions: ArrayLike) -> FloatArray: ...
+    def __eq__(self, other: object) -> bool: ...
+    def __reduce__(self) -> tuple[Any, ...]: ...
+
+# ---- environments (part 1) ------------------------------------------------------------------------
+
+# ---- Gaussian process and DIRECT (part 2) ---------------------------------------------------------
+
+# ---- Bayesian optimisation (part 3) ---------------------------------------------------------------

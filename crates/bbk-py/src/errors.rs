@@ -1,0 +1,45 @@
+//! The libraries' typed errors as Python exceptions.
+//!
+//! Bad arguments (shapes, values, unknown names, a θ that was not asked) are `ValueError`; a numerical
+//! failure that no argument explains (a GP fit that fails even after every repair) is
+//! `bbk.NumericalError`, a subclass of `RuntimeError`; calls in the wrong order on an environment
+//! (`step` before `reset`, after the episode ended) are `RuntimeError`. The message is always the
+//! library's, which names the argument, index and value.
+
+use pyo3::create_exception;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+
+create_exception!(
+    _bbk,
+    NumericalError,
+    PyRuntimeError,
+    "A numerical computation failed although its inputs were valid (for example a Gaussian-process fit whose covariance stayed indefinite after every repair)."
+);
+
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("NumericalError", m.py().get_type::<NumericalError>())?;
+    Ok(())
+}
+
+/// A `bbk-core` error as a Python exception.
+pub(crate) fn core(error: bbk_core::Error) -> PyErr {
+    use bbk_core::Error as E;
+    match error {
+        E::NotPositiveDefinite { .. } | E::FitFailed { .. } => {
+            NumericalError::new_err(error.to_string())
+        }
+        _ => PyValueError::new_err(error.to_string()),
+    }
+}
+
+/// A `bbk-envs` error as a Python exception.
+#[allow(dead_code)] // TEMPORARY until the parts land
+pub(crate) fn env(error: bbk_envs::error::EnvError) -> PyErr {
+    use bbk_envs::error::EnvError as E;
+    match error {
+        E::NotReset { .. } | E::EpisodeOver { .. } => PyRuntimeError::new_err(error.to_string()),
+        E::Core(core_error) => core(core_error),
+        _ => PyValueError::new_err(error.to_string()),
+    }
+}

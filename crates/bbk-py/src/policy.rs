@@ -1,0 +1,225 @@
+//! `bbk.Policy`: the parametric stochastic policies (logistic, softmax, factored logistic).
+
+use bbk_core::policy::{Policy, PolicyKind};
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyTuple;
+
+use crate::convert;
+use crate::errors;
+
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyPolicy>()
+}
+
+/// The shape of a parametric stochastic policy over feature vectors x of length `num_features`.
+/// Parameters θ (length `num_parameters`) are passed to each call, so one `Policy` serves every θ.
+#[pyclass(module = "bbk._bbk", name = "Policy", frozen, eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct PyPolicy {
+    pub(crate) inner: Policy,
+}
+
+impl PyPolicy {
+    fn features_of(&self, x: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, usize)> {
+        let k = self.inner.feature_dim();
+        let array_ndim: usize = x
+            .py()
+            .import("numpy")?
+            .call_method1("ndim", (x,))?
+            .extract()?;
+        if array_ndim == 1 {
+            Ok((convert::vector("x", x, Some(k))?, 1))
+        } else {
+            let (values, rows, _) = convert::matrix("x", x, Some(k))?;
+            Ok((values, rows))
+        }
+    }
+
+    fn theta(&self, theta: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+        convert::vector("theta", theta, Some(self.inner.num_parameters()))
+    }
+}
+
+#[pymethods]
+impl PyPolicy {
+    /// Two actions, P(a = 1 | x) = σ(θ·x), θ of length `features`.
+    #[staticmethod]
+    fn logistic(features: usize) -> PyResult<Self> {
+        Ok(Self {
+            inner: Policy::logistic(features).map_err(errors::core)?,
+        })
+    }
+
+    /// `actions` ≥ 2 actions, P(a | x) ∝ exp(θ_a·x) with θ_0 ≡ 0; θ holds the rows of actions
+    /// 1..actions−1 ((actions − 1)·features values).
+    #[staticmethod]
+    fn softmax(actions: usize, features: usize) -> PyResult<Self> {
+        Ok(Self {
+            inner: Policy::softmax(actions, features).map_err(errors::core)?,
+        })
+    }
+
+    /// `choices` independent binary choices sharing the features, one weight row each; the joint action
+    /// is an integer in 0..2**choices whose bit j is choice j.
+    #[staticmethod]
+    fn factored_logistic(choices: usize, features: usize) -> PyResult<Self> {
+        Ok(Self {
+            inner: Policy::factored_logistic(choices, features).map_err(errors::core)?,
+        })
+    }
+
+    /// "logistic", "softmax" or "factored_logistic".
+    #[getter]
+    fn kind(&self) -> &'static str {
+        match self.inner.kind() {
+            PolicyKind::Softmax { .. } => "softmax",
+            PolicyKind::FactoredLogistic { .. } => "factored_logistic",
+            _ => "logistic",
+        }
+    }
+
+    /// Length k of a feature vector.
+    #[getter]
+    fn num_features(&self) -> usize {
+        self.inner.feature_dim()
+    }
+
+    /// Number of actions.
+    #[getter]
+    fn num_actions(&self) -> usize {
+        self.inner.num_actions()
+    }
+
+    /// Length of θ.
+    #[getter]
+    fn num_parameters(&self) -> usize {
+        self.inner.num_parameters()
+    }
+
+    /// π_θ(a | x) for every action: shape (num_actions,) for one feature vector x of shape (k,), or
+    /// (T, num_actions) for T of them (shape (T, k)).
+    fn probabilities<'py>(
+        &self,
+        py: Python<'py>,
+        theta: &Bound<'py, PyAny>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let theta = self.theta(theta)?;
+        let single = py
+            .import("numpy")?
+            .call_method1("ndim", (x,))?
+            .extract::<usize>()?
+            == 1;
+        let (features, rows) = self.features_of(x)?;
+        let (k, a) = (self.inner.feature_dim(), self.inner.num_actions());
+        let mut out = vec![0.0; rows * a];
+        for (row, o) in features.chunks_exact(k).zip(out.chunks_exact_mut(a)) {
+            self.inner
+                .probabilities(&theta, row, o)
+                .map_err(errors::core)?;
+        }
+        if single {
+            Ok(PyArray1::from_vec(py, out).into_any())
+        } else {
+            Ok(PyArray1::from_vec(py, out).reshape([rows, a])?.into_any())
+        }
+    }
+
+    /// The action at x (shape (k,)): the most probable one (ties to the lowest index) when `rng` is None,
+    /// as the paper executes policies; otherwise a draw from π_θ(· | x) with one `rng.random()` of the
+    /// given `numpy.random.Generator`.
+    #[pyo3(signature = (theta, x, rng=None))]
+    fn act(
+        &self,
+        theta: &Bound<'_, PyAny>,
+        x: &Bound<'_, PyAny>,
+        rng: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<usize> {
+        let theta = self.theta(theta)?;
+        let x = convert::vector("x", x, Some(self.inner.feature_dim()))?;
+        match rng {
+            None => self
+                .inner
+                .act_deterministic(&theta, &x)
+                .map_err(errors::core),
+            Some(rng) => {
+                let u: f64 = rng.call_method0("random")?.extract()?;
+                if !(0.0..1.0).contains(&u) {
+                    return Err(PyValueError::new_err(format!(
+                        "rng.random() returned {u}, outside [0, 1)"
+                    )));
+                }
+                let mut p = vec![0.0; self.inner.num_actions()];
+                self.inner
+                    .probabilities(&theta, &x, &mut p)
+                    .map_err(errors::core)?;
+                let mut cumulative = 0.0;
+                for (a, &pa) in p.iter().enumerate() {
+                    cumulative += pa;
+                    if u < cumulative {
+                        return Ok(a);
+                    }
+                }
+                // Rounding left the total just below 1: the last action with positive probability.
+                Ok(p.iter().rposition(|&pa| pa > 0.0).unwrap_or(0))
+            }
+        }
+    }
+
+    /// log π_θ(a_t | x_t) for every step of a batch: `features` of shape (T, k), `actions` of shape (T,)
+    /// (integers); returns shape (T,).
+    fn log_prob<'py>(
+        &self,
+        py: Python<'py>,
+        theta: &Bound<'py, PyAny>,
+        features: &Bound<'py, PyAny>,
+        actions: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let theta = self.theta(theta)?;
+        let (features, rows, _) =
+            convert::matrix("features", features, Some(self.inner.feature_dim()))?;
+        let actions = convert::indices("actions", actions)?;
+        if actions.len() != rows {
+            return Err(PyValueError::new_err(format!(
+                "actions: expected one per row of features ({rows}), got {}",
+                actions.len()
+            )));
+        }
+        let mut out = vec![0.0; rows];
+        let policy = self.inner;
+        py.detach(|| policy.log_prob_batch(&theta, &features, &actions, &mut out))
+            .map_err(errors::core)?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+
+    fn __repr__(&self) -> String {
+        let k = self.inner.feature_dim();
+        match self.inner.kind() {
+            PolicyKind::Softmax { actions } => {
+                format!("Policy.softmax(actions={actions}, features={k})")
+            }
+            PolicyKind::FactoredLogistic { choices } => {
+                format!("Policy.factored_logistic(choices={choices}, features={k})")
+            }
+            _ => format!("Policy.logistic(features={k})"),
+        }
+    }
+
+    /// Pickling: the constructor and its arguments.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let this = slf.get();
+        let k = this.inner.feature_dim();
+        let class = py.get_type::<Self>();
+        let (constructor, args) = match this.inner.kind() {
+            PolicyKind::Softmax { actions } => ("softmax", PyTuple::new(py, [actions, k])?),
+            PolicyKind::FactoredLogistic { choices } => {
+                ("factored_logistic", PyTuple::new(py, [choices, k])?)
+            }
+            _ => ("logistic", PyTuple::new(py, [k])?),
+        };
+        PyTuple::new(py, [class.getattr(constructor)?, args.into_any()])
+    }
+}
