@@ -25,7 +25,8 @@ from . import envs
 # (part 2)
 
 # Bayesian optimisation:
-# (part 3)
+from ._bbk import BayesOpt, episode_seed
+from ._search import EpisodeRecord, ObservationFeatures, SearchResult, policy_search
 
 __all__ = [
     "__version__",
@@ -33,5 +34,10 @@ __all__ = [
     "Policy",
     "envs",
     # part 2
-    # part 3
+    "BayesOpt",
+    "episode_seed",
+    "policy_search",
+    "EpisodeRecord",
+    "ObservationFeatures",
+    "SearchResult",
 ]

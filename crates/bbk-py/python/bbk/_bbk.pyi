@@ -1,5 +1,6 @@
 """Type stubs of the native module ``bbk._bbk`` (checked by ``python -m mypy.stubtest bbk._bbk``)."""
 
+import os
 from typing import Any, final
 
 import numpy as np
@@ -41,3 +42,57 @@ class Policy:
 # ---- Gaussian process and DIRECT (part 2) ---------------------------------------------------------
 
 # ---- Bayesian optimisation (part 3) ---------------------------------------------------------------
+
+def episode_seed(seed: int, index: int) -> int: ...
+
+class BayesOpt:
+    def __init__(
+        self,
+        policy: Policy,
+        bounds: ArrayLike,
+        *,
+        kernel: str = "behavior",
+        alpha: float | str | None = None,
+        estimator: str = "paper",
+        rho: ArrayLike | float | str | None = None,
+        length_scale: ArrayLike | float | str | None = None,
+        seed: int = 0,
+        initial_points: int = 1,
+        direct: str = "direct-l",
+        direct_budget: int = 2000,
+        max_jitter: float = 0.0001,
+    ) -> None: ...
+    def ask(self) -> FloatArray: ...
+    def tell(
+        self,
+        theta: ArrayLike,
+        episode_return: float,
+        features: ArrayLike | None = None,
+        actions: ArrayLike | None = None,
+        lengths: ArrayLike | None = None,
+    ) -> None: ...
+    def best(self) -> tuple[FloatArray, float] | None: ...
+    @property
+    def history(self) -> list[tuple[FloatArray, float]]: ...
+    @property
+    def thetas(self) -> FloatArray: ...
+    @property
+    def values(self) -> FloatArray: ...
+    @property
+    def pending(self) -> FloatArray | None: ...
+    @property
+    def policy(self) -> Policy: ...
+    @property
+    def bounds(self) -> FloatArray: ...
+    @property
+    def kernel(self) -> str: ...
+    @property
+    def seed(self) -> int: ...
+    @property
+    def hyperparameters(self) -> list[tuple[str, float]] | None: ...
+    @property
+    def restored_exactly(self) -> bool: ...
+    def __len__(self) -> int: ...
+    def save(self, path: str | os.PathLike[str]) -> None: ...
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> BayesOpt: ...

@@ -1,0 +1,331 @@
+"""bbk.BayesOpt and bbk.policy_search: against bbk-cli's Rust loop, on a function with a known optimum,
+save/load, checkpoints, the GIL, and hostile input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bbk
+from conftest import run_cli
+
+gymnasium = pytest.importorskip("gymnasium")
+
+
+def cli_episodes(tmp_path: Path, env: str, kernel: str, episodes: int, seed: int) -> tuple[list[float], np.ndarray]:
+    out = tmp_path / "cli"
+    done = run_cli("run", "--env", env, "--kernel", kernel, "--episodes", str(episodes),
+                   "--seed", str(seed), "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(open(out / "episodes.csv")))
+    p = sum(1 for key in rows[0] if key.startswith("theta_"))
+    thetas = np.array([[float(r[f"theta_{i}"]) for i in range(p)] for r in rows])
+    return [float(r["return"]) for r in rows], thetas
+
+
+@pytest.mark.parametrize("kernel", ["behavior", "se"])
+def test_python_loop_over_gymnasium_cartpole_is_the_rust_search(tmp_path: Path, kernel: str) -> None:
+    # Two independent paths: bbk-cli runs the whole search in Rust on bbk's own CartPole-v1; here
+    # Python steps Gymnasium's CartPole-v1, builds the features in numpy and drives bbk.BayesOpt. They
+    # agree bit for bit only if the binding, the feature map, the episode seeds and the environment
+    # all do (episodes.csv prints θ in shortest round-trip form, so parsing it back is exact).
+    returns, thetas = cli_episodes(tmp_path, "CartPole-v1", kernel, 10, 3)
+    result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=10, kernel=kernel, seed=3)
+    assert list(result.returns) == returns
+    assert np.array_equal(np.stack([r.theta for r in result.records]), thetas)
+    assert np.array_equal(result.optimizer.thetas, thetas)
+
+
+def test_short_gymnasium_cartpole_example_reaches_500() -> None:
+    # The short version of examples/gymnasium_cartpole.py: seed 0 reaches the maximum return at
+    # episode 6 (docs/python.md); 10 episodes leave room.
+    result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=10, seed=0)
+    assert result.best_return == 500.0
+    assert result.best_episode <= 10
+
+
+def test_se_kernel_finds_the_maximum_of_a_quadratic() -> None:
+    # Maximise -(|θ - c|²) on [-1, 1]²; 30 uniform draws land within 0.1 of c with probability ≈ 21 %,
+    # so a broken model or acquisition fails this with high probability.
+    c = np.array([0.3, -0.55])
+    bo = bbk.BayesOpt(bbk.Policy.logistic(2), [(-1, 1), (-1, 1)], kernel="se", seed=1)
+    for _ in range(30):
+        theta = bo.ask()
+        assert np.all(theta >= -1) and np.all(theta <= 1)
+        bo.tell(theta, -float(np.sum((theta - c) ** 2)))
+    best = bo.best()
+    assert best is not None
+    assert np.linalg.norm(best[0] - c) < 0.1, best
+    assert len(bo) == 30 and bo.values.shape == (30,) and bo.thetas.shape == (30, 2)
+    assert best[1] == bo.values.max()
+    names = [name for name, _ in bo.hyperparameters or []]
+    assert "signal_variance" in names and "noise_variance" in names
+
+
+def run_domain(bo: bbk.BayesOpt, start: int, stop: int, seed: int) -> None:
+    env = bbk.envs.make("cartpole") if hasattr(bbk.envs, "make") else None
+    if env is None:
+        pytest.skip("bbk.envs.make is not available")
+    featurize = env.features
+    for i in range(start, stop):
+        theta = bo.ask()
+        obs, _ = env.reset(seed=int(bbk.episode_seed(seed, i)))
+        xs, acts, total = [], [], 0.0
+        while True:
+            x = np.asarray(featurize(obs), dtype=np.float64)
+            a = bo.policy.act(theta, x)
+            xs.append(x)
+            acts.append(a)
+            obs, r, term, trunc, _ = env.step(a)
+            total += r
+            if term or trunc:
+                break
+        bo.tell(theta, total, features=np.stack(xs), actions=np.array(acts))
+
+
+def quadratic_run(bo: bbk.BayesOpt, count: int) -> None:
+    c = np.linspace(-0.5, 0.5, bo.policy.num_parameters)
+    for _ in range(count):
+        theta = bo.ask()
+        # A synthetic trajectory that depends on θ, so the behaviour kernel has something to compare.
+        x = np.column_stack([np.sin(np.arange(20) + k) for k in range(bo.policy.num_features)])
+        a = (x @ theta > 0).astype(np.int64)
+        bo.tell(theta, -float(np.sum((theta - c) ** 2)), features=x, actions=a)
+
+
+@pytest.mark.parametrize("kernel", ["behavior", "se"])
+def test_save_and_load_continue_exactly(tmp_path: Path, kernel: str) -> None:
+    policy = bbk.Policy.logistic(3)
+    box = [(-2, 2)] * 3
+    whole = bbk.BayesOpt(policy, box, kernel=kernel, seed=7)
+    quadratic_run(whole, 9)
+
+    first = bbk.BayesOpt(policy, box, kernel=kernel, seed=7)
+    quadratic_run(first, 5)
+    pending = first.ask()  # asked, not told: a robot was running it when the machine went down
+    path = tmp_path / "state.json"
+    first.save(path)
+    assert not list(tmp_path.glob(".*tmp*")), "the temporary file of the atomic write is left behind"
+    restored = bbk.BayesOpt.load(path)
+    assert restored.restored_exactly
+    assert len(restored) == 5
+    assert np.array_equal(restored.pending, pending)
+    assert np.array_equal(restored.thetas, first.thetas)
+    # Tell the pending θ, then continue: the θ's are those of the uninterrupted run, bit for bit.
+    x = np.column_stack([np.sin(np.arange(20) + k) for k in range(3)])
+    c = np.linspace(-0.5, 0.5, 3)
+    restored.tell(pending, -float(np.sum((pending - c) ** 2)), features=x,
+                  actions=(x @ pending > 0).astype(np.int64))
+    quadratic_run(restored, 3)
+    assert np.array_equal(restored.thetas, whole.thetas)
+    assert np.array_equal(restored.values, whole.values)
+    # The file is plain JSON with every observation.
+    state = json.loads(path.read_text())
+    assert state["format"] == "bbk.BayesOpt" and len(state["observations"]) == 5
+
+
+def test_load_rejects_damaged_files(tmp_path: Path) -> None:
+    with pytest.raises(OSError, match="missing.json"):
+        bbk.BayesOpt.load(tmp_path / "missing.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(ValueError, match="not a saved bbk.BayesOpt state"):
+        bbk.BayesOpt.load(bad)
+    bad.write_text(json.dumps({"format": "other", "version": 1}))
+    with pytest.raises(ValueError):
+        bbk.BayesOpt.load(bad)
+
+
+def test_checkpoint_resumes_an_interrupted_search(tmp_path: Path) -> None:
+    env = gymnasium.make("CartPole-v1")
+    whole = bbk.policy_search(env, episodes=8, seed=2)
+    path = tmp_path / "run.json"
+    interrupted = bbk.policy_search(env, episodes=8, seed=2, checkpoint=path,
+                                    callback=lambda record: record.episode < 3)
+    assert len(interrupted.returns) == 3
+    resumed = bbk.policy_search(env, episodes=8, seed=2, checkpoint=path)
+    assert list(resumed.returns) == list(whole.returns)
+    assert np.array_equal(resumed.optimizer.thetas, whole.optimizer.thetas)
+    assert [r.episode for r in resumed.records] == list(range(4, 9))
+    with pytest.raises(ValueError, match="seed"):
+        bbk.policy_search(env, episodes=9, seed=5, checkpoint=path)
+
+
+def test_callback_sees_every_episode_in_order() -> None:
+    seen: list[bbk.EpisodeRecord] = []
+    result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=4, seed=0, callback=seen.append)
+    assert [r.episode for r in seen] == [1, 2, 3, 4]
+    assert [r.episode_return for r in seen] == list(result.returns)
+    assert all(r.length == r.episode_return for r in seen)  # CartPole pays 1 per step
+    assert [r.best_return for r in seen] == list(np.maximum.accumulate(result.returns))
+
+
+class PythonChain:
+    """A user's environment written in Python: walk right along a chain of 8 cells; action 1 moves
+    right, 0 left; reward 1 on reaching the end, episodes of at most 20 steps."""
+
+    def __init__(self) -> None:
+        self.position = 0
+        self.steps = 0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        rng = np.random.default_rng(seed)
+        self.position = int(rng.integers(0, 3))
+        self.steps = 0
+        return np.array([self.position / 7.0]), {}
+
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
+        self.position = max(0, self.position + (1 if action == 1 else -1))
+        self.steps += 1
+        done = self.position >= 7
+        return np.array([self.position / 7.0]), float(done), done, self.steps >= 20 and not done, {}
+
+
+def test_policy_search_over_a_python_environment() -> None:
+    # Features: the position and a bias; the policy "always right" (θ with a positive bias) solves it.
+    result = bbk.policy_search(
+        PythonChain(),
+        bbk.Policy.logistic(2),
+        episodes=12,
+        seed=0,
+        features=lambda obs: np.array([obs[0], 1.0]),
+    )
+    assert result.best_return == 1.0
+
+
+def test_ask_releases_the_gil() -> None:
+    # A behaviour-kernel ask over 40 stored 200-step trajectories takes well over 50 ms; a Python
+    # thread counting meanwhile only advances if the ask released the GIL.
+    # initial_points=40: the set-up asks are uniform draws, only the timed one runs DIRECT.
+    bo = bbk.BayesOpt(bbk.Policy.logistic(5), [(-5, 5)] * 5, seed=0, direct_budget=20000,
+                      initial_points=40)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        theta = bo.ask()
+        x = rng.normal(size=(200, 5))
+        bo.tell(theta, float(rng.normal()), features=x, actions=(x @ theta > 0).astype(np.int64))
+    done = threading.Event()
+    counter = 0
+
+    def ask() -> None:
+        bo.ask()
+        done.set()
+
+    thread = threading.Thread(target=ask)
+    start = time.perf_counter()
+    thread.start()
+    while not done.is_set():
+        counter += 1
+    thread.join()
+    elapsed = time.perf_counter() - start
+    assert elapsed > 0.05, f"the ask took only {elapsed:.3f} s; the test needs a longer one"
+    assert counter > 10_000, counter
+
+
+# ---- hostile input ---------------------------------------------------------------------------------
+
+
+def fresh(kernel: str = "behavior") -> bbk.BayesOpt:
+    return bbk.BayesOpt(bbk.Policy.logistic(2), [(-1, 1), (-1, 1)], kernel=kernel, seed=0)
+
+
+GOOD_X = np.ones((3, 2))
+GOOD_A = np.array([0, 1, 1])
+
+
+@pytest.mark.parametrize(
+    "kwargs, error, message",
+    [
+        (dict(bounds=[(1, 0), (0, 1)]), ValueError, "lo"),
+        (dict(bounds=[(0, 1)]), ValueError, "bounds"),
+        (dict(bounds=[(0, np.nan), (0, 1)]), ValueError, "non-finite"),
+        (dict(bounds=[]), ValueError, "bounds"),
+        (dict(bounds="abc"), TypeError, "bounds"),
+        (dict(kernel="rbf"), ValueError, "known"),
+        (dict(alpha=0.0), ValueError, "alpha"),
+        (dict(alpha=float("nan")), ValueError, "alpha"),
+        (dict(estimator="mystery"), ValueError, "estimator"),
+        (dict(rho=1.0), ValueError, "rho"),
+        (dict(kernel="se", rho=[1.0, -1.0]), ValueError, "rho"),
+        (dict(kernel="se", rho=[1.0, 1.0, 1.0]), ValueError, "rho"),
+        (dict(kernel="se", length_scale=1.0), ValueError, "length_scale"),
+        (dict(direct="nelder-mead"), ValueError, "direct"),
+        (dict(direct_budget=0), ValueError, "budget"),
+        (dict(initial_points=0), ValueError, "initial"),
+        (dict(max_jitter=-1.0), ValueError, "max_jitter"),
+    ],
+)
+def test_bad_settings_raise(kwargs: dict, error: type, message: str) -> None:
+    args = dict(bounds=[(-1, 1), (-1, 1)])
+    args.update(kwargs)
+    bounds = args.pop("bounds")
+    with pytest.raises(error, match=message):
+        bbk.BayesOpt(bbk.Policy.logistic(2), bounds, **args)
+
+
+def test_bad_tells_raise_and_change_nothing() -> None:
+    bo = fresh()
+    with pytest.raises(ValueError, match="ask"):
+        bo.tell([0.0, 0.0], 1.0, features=GOOD_X, actions=GOOD_A)
+    theta = bo.ask()
+    cases = [
+        (dict(theta=theta + 0.1), ValueError, "last ask"),
+        (dict(theta=theta[:1]), ValueError, "length"),
+        (dict(theta=np.array([theta[0], np.nan])), ValueError, "non-finite"),
+        (dict(theta=np.array(["a", "b"])), TypeError, "theta"),
+        (dict(episode_return=float("nan")), ValueError, "episode_return"),
+        (dict(episode_return=float("inf")), ValueError, "episode_return"),
+        (dict(episode_return="high"), TypeError, "episode_return"),
+        (dict(features=None, actions=None), ValueError, "trajectories"),
+        (dict(actions=None), ValueError, "both"),
+        (dict(features=np.ones((3, 3))), ValueError, "columns"),
+        (dict(features=np.ones(6)), ValueError, "2-D"),
+        (dict(features=np.ones((0, 2)), actions=np.array([], dtype=np.int64)), ValueError, "empty"),
+        (dict(features=np.array([[1.0, np.inf]] * 3)), ValueError, "non-finite"),
+        (dict(actions=np.array([0.0, 1.0, 1.0])), TypeError, "integers"),
+        (dict(actions=np.array([0, 1])), ValueError, "one per row"),
+        (dict(actions=np.array([0, 2, 1])), ValueError, "action"),
+        (dict(actions=np.array([0, -1, 1])), ValueError, "negative"),
+        (dict(lengths=[2, 2]), ValueError, "lengths"),
+        (dict(lengths=[3, 0]), ValueError, "lengths"),
+    ]
+    for change, error, message in cases:
+        args = dict(theta=theta, episode_return=1.0, features=GOOD_X, actions=GOOD_A)
+        args.update(change)
+        with pytest.raises(error, match=message):
+            bo.tell(**args)
+        assert len(bo) == 0 and np.array_equal(bo.pending, theta), change
+    # Non-contiguous and integer-typed arrays are read, not refused.
+    wide = np.ones((3, 4))[:, ::2]
+    assert not wide.flags.c_contiguous
+    bo.tell(list(theta), 1, features=wide, actions=GOOD_A.astype(np.int32))
+    assert len(bo) == 1 and bo.pending is None
+    with pytest.raises(ValueError, match="ask"):
+        bo.tell(theta, 1.0, features=GOOD_X, actions=GOOD_A)  # told once already
+
+
+def test_vector_kernels_do_not_need_trajectories() -> None:
+    bo = fresh("matern")
+    theta = bo.ask()
+    bo.tell(theta, 0.5)
+    assert bo.best() is not None and bo.best()[1] == 0.5
+
+
+def test_policy_search_rejects_bad_arguments() -> None:
+    env = gymnasium.make("CartPole-v1")
+    with pytest.raises(ValueError, match="episodes"):
+        bbk.policy_search(env, episodes=0)
+    with pytest.raises(TypeError, match="callback"):
+        bbk.policy_search(env, episodes=1, callback=3)
+    with pytest.raises(TypeError, match="features"):
+        bbk.policy_search(env, episodes=1, features=[1, 2])
+    with pytest.raises(ValueError, match="Box"):
+        bbk.policy_search(object(), episodes=1)
+    with pytest.raises(ValueError, match="features"):
+        bbk.policy_search(env, bbk.Policy.logistic(3), episodes=1)  # 5 features from the env
