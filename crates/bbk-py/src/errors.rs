@@ -34,7 +34,6 @@ pub(crate) fn core(error: bbk_core::Error) -> PyErr {
 }
 
 /// A `bbk-envs` error as a Python exception.
-#[allow(dead_code)] // TEMPORARY until the parts land
 pub(crate) fn env(error: bbk_envs::error::EnvError) -> PyErr {
     use bbk_envs::error::EnvError as E;
     match error {
