@@ -261,7 +261,8 @@ def test_rollout_equals_stepping_by_hand(name: str) -> None:
         np.testing.assert_array_equal(trajectory.actions, actions)
         np.testing.assert_array_equal(trajectory.rewards, rewards)
         assert trajectory.length == len(actions)
-        assert trajectory.episode_return == pytest.approx(float(np.sum(rewards)), rel=1e-12)
+        # Summed in step order, as Python's sum() adds.
+        assert trajectory.episode_return == sum(rewards.tolist())
         assert (trajectory.terminated, trajectory.truncated) == (terminated, truncated)
         log_prob = policy.log_prob(theta, trajectory.features, trajectory.actions)
         assert log_prob.shape == (trajectory.length,) and np.all(np.isfinite(log_prob))
@@ -289,6 +290,21 @@ def test_rollout_is_reproducible_and_seed_dependent(name: str, deterministic: bo
     else:
         # cartpole draws its start state from the seed; stochastic rollouts draw their actions too.
         assert not same
+
+
+def test_rollouts_in_threads_equal_serial_ones() -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    env = bbk.envs.make("cartpole")
+    policy = env.policy()
+    theta = np.array([0.3, -1.0, 2.0, 0.5])
+    serial = [bbk.envs.rollout("cartpole", policy, theta, seed=s) for s in range(16)]
+    with ThreadPoolExecutor(4) as pool:
+        threaded = list(pool.map(lambda s: bbk.envs.rollout("cartpole", policy, theta, seed=s), range(16)))
+    for a, b in zip(serial, threaded):
+        np.testing.assert_array_equal(a.features, b.features)
+        np.testing.assert_array_equal(a.actions, b.actions)
+        assert a.episode_return == b.episode_return
 
 
 def test_stochastic_rollout_samples_the_policy() -> None:

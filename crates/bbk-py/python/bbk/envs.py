@@ -17,6 +17,9 @@ Differences from Gymnasium, all deliberate:
 * ``step`` before ``reset``, or after the episode terminated or was truncated, raises
   ``RuntimeError``. Gymnasium's CartPole only warns after termination and keeps stepping (reward 0),
   its other environments silently keep stepping.
+* ``env.np_random`` (Gymnasium's generator) is seeded by ``reset`` exactly as Gymnasium seeds it, but
+  the start states are drawn in Rust by an identical, separate generator, so ``np_random`` is not
+  advanced by resets the way Gymnasium's own environments advance theirs.
 * ``reset(options=...)`` with non-empty options raises ``ValueError`` (Gymnasium's classic control
   accepts ``{"low": ..., "high": ...}`` to change the start-state range; that is not supported).
 * The environments truncate at their own time limit (``max_episode_steps``: 500 for CartPole-v1, 200
