@@ -147,14 +147,15 @@ impl PyNativeEnv {
     }
 }
 
+/// The registered name equal to `name`; an unknown one is the library's `ValueError` listing them all.
 fn lookup(name: &str) -> PyResult<&'static str> {
-    bbk_envs::registry::names()
-        .into_iter()
-        .find(|&known| known == name)
-        .ok_or_else(|| match bbk_envs::make(name) {
-            Err(error) => errors::env(error),
-            Ok(_) => PyValueError::new_err(format!("unknown environment `{name}`")),
+    let known = bbk_envs::registry::names();
+    known.iter().copied().find(|&k| k == name).ok_or_else(|| {
+        errors::env(bbk_envs::EnvError::UnknownEnvironment {
+            name: name.to_owned(),
+            known: known.join(", "),
         })
+    })
 }
 
 #[pymethods]
@@ -163,7 +164,7 @@ impl PyNativeEnv {
     #[new]
     fn new(name: &str) -> PyResult<Self> {
         let name = lookup(name)?;
-        let (inner, domain) = if DOMAIN_NAMES.contains(&name) {
+        let (mut inner, domain) = if DOMAIN_NAMES.contains(&name) {
             let env = bbk_envs::make_domain(name).map_err(errors::env)?;
             let features = features_fn(name).ok_or_else(|| {
                 PyRuntimeError::new_err(format!("internal: no feature function for {name}"))
@@ -182,7 +183,6 @@ impl PyNativeEnv {
                 None,
             )
         };
-        let mut inner = inner;
         let env = inner.env();
         let space = env.observation_space();
         Ok(Self {

@@ -337,6 +337,8 @@ def rollout(
     features, actions, rewards, episode_return, terminated, truncated = _bbk.rollout(
         native, policy, theta, value, bool(deterministic)
     )
+    if isinstance(env, BbkEnv):
+        env._seeded = True  # the Rust environment was reset with `seed`: unseeded resets continue it
     return Trajectory(
         features=features,
         actions=actions,
