@@ -161,6 +161,26 @@ def test_gymnasium_make_episode_equals_gymnasium() -> None:
                 break
 
 
+def test_vector_env_with_autoreset_equals_gymnasium() -> None:
+    """Gymnasium's vector autoreset never steps an ended episode, so it works unchanged."""
+    ours = gym.make_vec("bbk/CartPole-v1", num_envs=2, vectorization_mode="sync")
+    theirs = gym.make_vec("CartPole-v1", num_envs=2, vectorization_mode="sync")
+    a, _ = ours.reset(seed=3)
+    b, _ = theirs.reset(seed=3)
+    np.testing.assert_array_equal(a, b)
+    ended = 0
+    for t in range(300):
+        actions = np.array([t % 2, (t // 3) % 2])
+        step_a = ours.step(actions)
+        step_b = theirs.step(actions)
+        for x, y in zip(step_a[:4], step_b[:4]):
+            np.testing.assert_array_equal(x, y)
+        ended += int(np.sum(step_b[2] | step_b[3]))
+    assert ended >= 2  # autoreset happened
+    ours.close()
+    theirs.close()
+
+
 def test_reimport_does_not_reregister() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
