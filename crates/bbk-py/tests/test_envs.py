@@ -318,9 +318,12 @@ def test_rollouts_in_threads_equal_serial_ones() -> None:
     env = bbk.envs.make("cartpole")
     policy = env.policy()
     theta = np.array([0.3, -1.0, 2.0, 0.5])
-    serial = [bbk.envs.rollout("cartpole", policy, theta, seed=s) for s in range(16)]
+    def run(seed: int) -> bbk.envs.Trajectory:
+        return bbk.envs.rollout("cartpole", policy, theta, seed=seed)
+
+    serial = [run(seed) for seed in range(16)]
     with ThreadPoolExecutor(4) as pool:
-        threaded = list(pool.map(lambda s: bbk.envs.rollout("cartpole", policy, theta, seed=s), range(16)))
+        threaded = list(pool.map(run, range(16)))
     for a, b in zip(serial, threaded):
         np.testing.assert_array_equal(a.features, b.features)
         np.testing.assert_array_equal(a.actions, b.actions)
