@@ -83,14 +83,9 @@ def test_action_space_equals_gymnasium(name: str) -> None:
 @pytest.mark.parametrize(
     "name",
     [
-        pytest.param(
-            "CartPole-v1",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="bbk-envs gives CartPole's velocity bounds as ±f32::MAX (old gym's "
-                "np.finfo(np.float32).max); Gymnasium 1.x uses ±inf",
-            ),
-        ),
+        # Gymnasium 1.x: CartPole's velocity bounds are ±inf (bbk-envs gave ±f32::MAX, old gym's
+        # value, until this test caught it).
+        "CartPole-v1",
         "MountainCar-v0",
         "Acrobot-v1",
     ],
@@ -102,15 +97,6 @@ def test_observation_space_equals_gymnasium(name: str) -> None:
     assert ours == theirs
     np.testing.assert_array_equal(ours.low, theirs.low)
     np.testing.assert_array_equal(ours.high, theirs.high)
-
-
-def test_cartpole_observation_space_differs_only_in_the_unbounded_velocities() -> None:
-    ours = bbk.envs.make("CartPole-v1").observation_space
-    theirs = gym.make("CartPole-v1").observation_space
-    finite = np.isfinite(theirs.high)
-    np.testing.assert_array_equal(ours.high[finite], theirs.high[finite])
-    np.testing.assert_array_equal(ours.low[finite], theirs.low[finite])
-    assert np.all(ours.high[~finite] == np.finfo(np.float32).max)
 
 
 def test_is_a_gymnasium_env() -> None:
@@ -194,6 +180,8 @@ def test_env_checker(name: str) -> None:
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        # The checker warns about any ±inf bound, and Gymnasium's own CartPole-v1 has them (velocities).
+        warnings.filterwarnings("ignore", message=".*Box observation space m(in|ax)imum value is .*infinity")
         check_env(gym.make(f"bbk/{name}").unwrapped)
 
 

@@ -70,13 +70,14 @@ pub fn cartpole_start(rng: &mut Pcg64, state: &mut [f64]) {
     rng.fill_uniform_valid(-START_HALF_WIDTH, START_HALF_WIDTH, state);
 }
 
-/// The observation space: `[±4.8, ±f32::MAX, ±24°, ±f32::MAX]`.
+/// The observation space: `[±4.8, ±∞, ±24°, ±∞]`, as Gymnasium 1.x gives it (old gym used
+/// `±np.finfo(np.float32).max` for the velocities).
 pub fn cartpole_observation_space() -> BoxSpace {
     BoxSpace::symmetric(&[
         (X_THRESHOLD * 2.0) as f32,
-        f32::MAX,
+        f32::INFINITY,
         (THETA_THRESHOLD * 2.0) as f32,
-        f32::MAX,
+        f32::INFINITY,
     ])
 }
 
