@@ -171,7 +171,6 @@ pub(crate) fn indices(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<usize>
 }
 
 /// A finite real scalar.
-#[allow(dead_code)] // TEMPORARY until the parts land
 pub(crate) fn finite(name: &str, value: f64) -> PyResult<f64> {
     if value.is_finite() {
         Ok(value)
@@ -182,7 +181,6 @@ pub(crate) fn finite(name: &str, value: f64) -> PyResult<f64> {
     }
 }
 
-#[allow(dead_code)] // TEMPORARY until the parts land
 /// A box `[(lo, hi), ...]` (any 2-column array-like) with finite lo < hi in every row.
 pub(crate) fn bounds(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<(f64, f64)>> {
     let (values, rows, _) = matrix(name, obj, Some(2))?;
