@@ -71,13 +71,27 @@ impl PyDirectResult {
     }
 }
 
+/// `value` as Python's `str(value)` writes it (as scipy's messages do).
+fn py_str(py: Python<'_>, value: f64) -> String {
+    pyo3::types::PyFloat::new(py, value)
+        .str()
+        .map_or_else(|_| value.to_string(), |s| s.to_string())
+}
+
+/// A `bbk-core` option error as a `ValueError` naming the Python argument.
+fn option_error(name: &'static str) -> impl Fn(bbk_core::Error) -> PyErr {
+    move |error| PyValueError::new_err(format!("{name}: {error}"))
+}
+
 fn result(
+    py: Python<'_>,
     r: DirectResult,
     options: &DirectOptions,
     rtol: f64,
     vol: f64,
     len: f64,
 ) -> PyDirectResult {
+    let (rtol, vol, len) = (py_str(py, rtol), py_str(py, vol), py_str(py, len));
     let (status, message) = match r.stop {
         DirectStop::MaxEvaluations => (
             1,
@@ -218,22 +232,24 @@ fn direct_minimize(
     let mut options = DirectOptions::default()
         .variant(variant_of(locally_biased, variant)?)
         .max_evaluations(max_evaluations)
-        .map_err(errors::core)?
+        .map_err(option_error("max_evaluations"))?
         .epsilon(convert::finite("eps", eps)?)
-        .map_err(errors::core)?
+        .map_err(option_error("eps"))?
         .target_relative_tolerance(f_min_rtol)
-        .map_err(errors::core)?
+        .map_err(option_error("f_min_rtol"))?
         .volume_tolerance(vol_tol)
-        .map_err(errors::core)?
+        .map_err(option_error("vol_tol"))?
         .length_tolerance(len_tol)
-        .map_err(errors::core)?;
+        .map_err(option_error("len_tol"))?;
     if let Some(iterations) = max_iterations {
-        options = options.max_iterations(iterations).map_err(errors::core)?;
+        options = options
+            .max_iterations(iterations)
+            .map_err(option_error("max_iterations"))?;
     }
     if let Some(target) = f_min {
         options = options
             .target(convert::finite("f_min", target)?)
-            .map_err(errors::core)?;
+            .map_err(option_error("f_min"))?;
     }
     let extra: Vec<Bound<'_, PyAny>> = args.map_or_else(Vec::new, |a| a.iter().collect());
 
@@ -281,5 +297,5 @@ fn direct_minimize(
         return Err(error);
     }
     let outcome = outcome.map_err(errors::core)?;
-    Ok(result(outcome, &options, f_min_rtol, vol_tol, len_tol))
+    Ok(result(py, outcome, &options, f_min_rtol, vol_tol, len_tol))
 }

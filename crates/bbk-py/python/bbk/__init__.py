@@ -22,7 +22,7 @@ from ._bbk import NumericalError, Policy, __version__
 from . import envs
 
 # The Gaussian process and DIRECT:
-# (part 2)
+from ._bbk import DirectResult, GaussianProcess, direct_minimize
 
 # Bayesian optimisation:
 # (part 3)
@@ -32,6 +32,8 @@ __all__ = [
     "NumericalError",
     "Policy",
     "envs",
-    # part 2
+    "DirectResult",
+    "GaussianProcess",
+    "direct_minimize",
     # part 3
 ]
