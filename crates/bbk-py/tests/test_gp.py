@@ -275,3 +275,28 @@ def test_duplicate_inputs_with_tiny_noise_are_repaired_not_crashing():
     X = np.array([[0.0], [0.0], [1.0]])
     gp = bbk.GaussianProcess(noise_variance=1e-300).fit(X, [1.0, 1.0, 2.0])
     assert math.isfinite(gp.log_marginal_likelihood())
+
+
+def test_fit_and_predict_release_the_gil():
+    import threading
+    import time
+
+    X, y = data(n=300, seed=6)
+    gp = bbk.GaussianProcess("se", optimize=True, n_restarts=0, max_evaluations_per_start=300)
+    start = time.perf_counter()
+    gp.fit(X, y)
+    duration = time.perf_counter() - start
+    assert duration > 0.1, "fit too fast to measure on this machine"
+
+    worker = threading.Thread(target=lambda: (gp.fit(X, y), gp.predict(np.tile(X, (20, 1)))))
+    # The first tick before start: a fit holding the GIL may run entirely inside `start()`.
+    ticks = [time.perf_counter()]
+    worker.start()
+    while worker.is_alive():
+        ticks.append(time.perf_counter())
+    worker.join()
+    ticks.append(time.perf_counter())
+    # With the GIL held for the whole fit, this thread could not tick during it: one gap would be as
+    # long as the fit. Released, the gaps are scheduling delays, far below half of it.
+    gaps = np.diff(ticks)
+    assert len(ticks) > 10 and gaps.max() < 0.5 * duration
