@@ -161,7 +161,7 @@ fn fit_config<K: Kernel<Data = Points>>(
 ) -> bbk_core::Result<Gp<K>> {
     if optimize {
         let options = FitOptions::default()
-            .with_starts(settings.n_restarts + 1)?
+            .with_starts(settings.n_restarts.saturating_add(1))?
             .with_max_evaluations_per_start(settings.max_evaluations_per_start)?;
         let mut rng = rand_pcg::Pcg64::seed_from_u64(settings.seed);
         Ok(config.fit_hyperparameters(x, y, &options, &mut rng)?.gp)

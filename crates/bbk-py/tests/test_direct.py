@@ -276,3 +276,19 @@ def test_result_object():
     with pytest.raises(AttributeError):
         r.fun = 0.0
     assert bbk.direct_minimize.__doc__ and "DIRECT-L" in bbk.direct_minimize.__doc__
+
+
+def test_exception_on_the_first_evaluation():
+    def f(x):
+        raise ZeroDivisionError("first")
+
+    with pytest.raises(ZeroDivisionError, match="first"):
+        bbk.direct_minimize(f, [(-1, 1)] * 2, locally_biased=True)
+
+
+def test_tiny_budgets_are_hard_caps():
+    for budget in (1, 2, 3, 4, 7):
+        calls = Recorder(shifted_sphere)
+        r = bbk.direct_minimize(calls, [(-2, 2)] * 3, max_evaluations=budget)
+        assert r.nfev == len(calls.values) <= budget and r.status == 1
+        assert r.fun == min(calls.values)
