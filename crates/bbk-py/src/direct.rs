@@ -170,7 +170,7 @@ fn variant_of(locally_biased: bool, variant: Option<&str>) -> PyResult<DirectVar
 }
 
 /// Minimises ``f(x, *args)`` over the box ``bounds`` (shape (d, 2): a (lo, hi) row per dimension,
-/// lo < hi, finite) by DIRECT (Jones, Perttunen & Stuckman 1993) or, with ``locally_biased=True``,
+/// lo < hi, finite; or a ``scipy.optimize.Bounds``) by DIRECT (Jones, Perttunen & Stuckman 1993) or, with ``locally_biased=True``,
 /// DIRECT-L (Gablonsky & Kelley 2001). Returns a ``DirectResult`` with scipy's field names (``x``,
 /// ``fun``, ``nfev``, ``nit``, ``status``, ``success``, ``message``).
 ///
@@ -228,7 +228,20 @@ fn direct_minimize(
             f.get_type().name()?
         )));
     }
-    let bounds = convert::bounds("bounds", bounds)?;
+    // A `scipy.optimize.Bounds` (anything with `lb` and `ub`) as the (d, 2) array it stands for.
+    let bounds = if bounds.hasattr("lb")? && bounds.hasattr("ub")? {
+        let numpy = py.import("numpy")?;
+        let lb = numpy.call_method1("atleast_1d", (bounds.getattr("lb")?,))?;
+        let ub = numpy.call_method1("atleast_1d", (bounds.getattr("ub")?,))?;
+        let pairs = numpy
+            .call_method1("column_stack", ((lb, ub),))
+            .map_err(|e| {
+                PyValueError::new_err(format!("bounds: lb and ub do not pair up ({e})"))
+            })?;
+        convert::bounds("bounds", &pairs)?
+    } else {
+        convert::bounds("bounds", bounds)?
+    };
     let mut options = DirectOptions::default()
         .variant(variant_of(locally_biased, variant)?)
         .max_evaluations(max_evaluations)

@@ -292,3 +292,13 @@ def test_tiny_budgets_are_hard_caps():
         r = bbk.direct_minimize(calls, [(-2, 2)] * 3, max_evaluations=budget)
         assert r.nfev == len(calls.values) <= budget and r.status == 1
         assert r.fun == min(calls.values)
+
+
+def test_scipy_bounds_object_is_accepted():
+    f, bounds, _ = CASES["branin"]
+    lo, hi = np.array(bounds).T
+    a = bbk.direct_minimize(f, scipy_optimize.Bounds(lo, hi), max_evaluations=300)
+    b = bbk.direct_minimize(f, bounds, max_evaluations=300)
+    assert (a.nfev, a.fun) == (b.nfev, b.fun)
+    with pytest.raises(ValueError, match="bounds"):
+        bbk.direct_minimize(f, scipy_optimize.Bounds([0.0, 1.0], [1.0, 0.5]))

@@ -111,7 +111,7 @@ class DirectResult:
 
 def direct_minimize(
     f: Callable[..., float],
-    bounds: ArrayLike,
+    bounds: ArrayLike | Any,  # or a scipy.optimize.Bounds
     *,
     args: tuple[Any, ...] | None = None,
     max_evaluations: int = 2000,
