@@ -170,10 +170,14 @@ fn fit_config<K: Kernel<Data = Points>>(
     }
 }
 
-fn fit(settings: &Settings, x: Points, y: &[f64], optimize: bool) -> bbk_core::Result<Fitted> {
-    let scales = settings.length_scale.for_dim(x.dim());
-    // Checked by the constructor; `for_dim` only fails on a length mismatch, handled by the caller.
-    let scales = scales.unwrap_or_default();
+/// Fits `settings`' model with length-scales `scales` (one per column of `x`).
+fn fit(
+    settings: &Settings,
+    scales: &[f64],
+    x: Points,
+    y: &[f64],
+    optimize: bool,
+) -> bbk_core::Result<Fitted> {
     match settings.kind {
         KernelKind::SquaredExponential => {
             let rho: Vec<f64> = scales.iter().map(|l| 1.0 / (l * l)).collect();
@@ -181,7 +185,7 @@ fn fit(settings: &Settings, x: Points, y: &[f64], optimize: bool) -> bbk_core::R
             fit_config(settings, &config, x, y, optimize).map(Fitted::Se)
         }
         KernelKind::Matern52 => {
-            let config = configure(settings, Matern52::new(&scales)?)?;
+            let config = configure(settings, Matern52::new(scales)?)?;
             fit_config(settings, &config, x, y, optimize).map(Fitted::Matern)
         }
     }
@@ -405,13 +409,13 @@ impl PyGaussianProcess {
                 targets.len()
             )));
         }
-        this.settings.length_scale.for_dim(columns)?;
+        let scales = this.settings.length_scale.for_dim(columns)?;
         let points = Points::from_flat(columns, values).map_err(errors::core)?;
         let settings = this.settings.clone();
         let optimize = optimize.unwrap_or(settings.optimize);
         let fitted = slf
             .py()
-            .detach(|| fit(&settings, points, &targets, optimize))
+            .detach(|| fit(&settings, &scales, points, &targets, optimize))
             .map_err(errors::core)?;
         *this.fitted.lock().unwrap_or_else(|e| e.into_inner()) = Some(Arc::new(fitted));
         Ok(slf.clone())
