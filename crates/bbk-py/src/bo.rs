@@ -26,7 +26,7 @@ use bbk_core::kernel::{
 };
 use bbk_core::linalg::JitterLadder;
 use bbk_core::policy::{Policy, PolicyKind};
-use bbk_envs::search::{DEFAULT_ALPHA, DEFAULT_DIRECT_BUDGET, DEFAULT_MAX_JITTER, DEFAULT_SCALE};
+use bbk_envs::search::{DEFAULT_ALPHA, DEFAULT_SCALE};
 use bbk_envs::seeding::Pcg64;
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyOSError, PyValueError};
@@ -487,8 +487,10 @@ impl PyBayesOpt {
         seed = 0,
         initial_points = 1,
         direct = "direct-l",
-        direct_budget = DEFAULT_DIRECT_BUDGET,
-        max_jitter = DEFAULT_MAX_JITTER,
+        // Literals, so that the text signature (and the stubs checked against it) show them; the test
+        // below keeps them equal to bbk-cli's defaults.
+        direct_budget = 2000,
+        max_jitter = 1e-4,
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -872,5 +874,16 @@ impl PyBayesOpt {
         Ok(Self {
             state: Mutex::new(state),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use bbk_envs::search::{DEFAULT_DIRECT_BUDGET, DEFAULT_MAX_JITTER};
+
+    #[test]
+    fn signature_defaults_are_bbk_cli_defaults() {
+        assert_eq!(DEFAULT_DIRECT_BUDGET, 2000);
+        assert_eq!(DEFAULT_MAX_JITTER.to_bits(), 1e-4f64.to_bits());
     }
 }

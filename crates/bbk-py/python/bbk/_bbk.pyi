@@ -1,15 +1,29 @@
 """Type stubs of the native module ``bbk._bbk`` (checked by ``python -m mypy.stubtest bbk._bbk``)."""
 
 import os
-from typing import Any, final
+from typing import Any, TypeAlias, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
 
-FloatArray = npt.NDArray[np.float64]
-ArrayLike = npt.ArrayLike
+_FloatArray: TypeAlias = npt.NDArray[np.float64]
+_ArrayLike: TypeAlias = npt.ArrayLike
+
+__all__ = [
+    "BayesOpt",
+    "DirectResult",
+    "GaussianProcess",
+    "NativeEnv",
+    "NumericalError",
+    "Policy",
+    "__version__",
+    "direct_minimize",
+    "episode_seed",
+    "names",
+    "rollout",
+]
 
 class NumericalError(RuntimeError): ...
 
@@ -31,10 +45,10 @@ class Policy:
     def num_actions(self) -> int: ...
     @property
     def num_parameters(self) -> int: ...
-    def probabilities(self, theta: ArrayLike, x: ArrayLike) -> FloatArray: ...
-    def act(self, theta: ArrayLike, x: ArrayLike, rng: Any | None = None) -> int: ...
-    def log_prob(self, theta: ArrayLike, features: ArrayLike, actions: ArrayLike) -> FloatArray: ...
-    def __eq__(self, other: object) -> bool: ...
+    def probabilities(self, theta: _ArrayLike, x: _ArrayLike) -> _FloatArray: ...
+    def act(self, theta: _ArrayLike, x: _ArrayLike, rng: Any | None = None) -> int: ...
+    def log_prob(self, theta: _ArrayLike, features: _ArrayLike, actions: _ArrayLike) -> _FloatArray: ...
+    def __eq__(self, other: object, /) -> bool: ...
     def __reduce__(self) -> tuple[Any, ...]: ...
 
 # ---- environments (part 1) ------------------------------------------------------------------------
@@ -58,71 +72,157 @@ class NativeEnv:
     @property
     def elapsed_steps(self) -> int: ...
     @property
-    def state(self) -> FloatArray: ...
+    def state(self) -> _FloatArray: ...
     def reset(self, seed: int | None = None) -> npt.NDArray[np.float32]: ...
     def step(self, action: Any) -> tuple[npt.NDArray[np.float32], float, bool, bool]: ...
     @property
     def feature_dim(self) -> int: ...
-    def features(self, observation: ArrayLike) -> FloatArray: ...
+    def features(self, observation: _ArrayLike) -> _FloatArray: ...
     def policy(self) -> Policy: ...
     @property
-    def parameter_box(self) -> FloatArray: ...
+    def parameter_box(self) -> _FloatArray: ...
     @property
     def solved_threshold(self) -> float: ...
 
 def rollout(
     env: str | NativeEnv,
     policy: Policy,
-    theta: ArrayLike,
+    theta: _ArrayLike,
     seed: int,
     deterministic: bool = True,
-) -> tuple[FloatArray, npt.NDArray[np.int64], FloatArray, float, bool, bool]: ...
+) -> tuple[_FloatArray, npt.NDArray[np.int64], _FloatArray, float, bool, bool]: ...
 
 # ---- Gaussian process and DIRECT (part 2) ---------------------------------------------------------
+
+from collections.abc import Callable
+from typing import Literal, overload
+
+@final
+class GaussianProcess:
+    def __new__(
+        cls,
+        kernel: str = "se",
+        *,
+        length_scale: float | _ArrayLike | None = None,
+        rho: float | _ArrayLike | None = None,
+        signal_variance: float = 1.0,
+        noise_variance: float = 1e-6,
+        optimize: bool = False,
+        optimize_noise: bool = True,
+        signal_variance_bounds: tuple[float, float] | None = None,
+        noise_variance_bounds: tuple[float, float] | None = None,
+        n_restarts: int = 4,
+        max_evaluations_per_start: int = 500,
+        seed: int = 0,
+    ) -> GaussianProcess: ...
+    def fit(self, X: _ArrayLike, y: _ArrayLike, optimize: bool | None = None) -> GaussianProcess: ...
+    @overload
+    def predict(
+        self, X: _ArrayLike, return_std: Literal[False] = False, return_var: Literal[False] = False
+    ) -> _FloatArray: ...
+    @overload
+    def predict(
+        self, X: _ArrayLike, return_std: Literal[True], return_var: Literal[False] = False
+    ) -> tuple[_FloatArray, _FloatArray]: ...
+    @overload
+    def predict(
+        self, X: _ArrayLike, return_std: bool = False, *, return_var: Literal[True]
+    ) -> tuple[_FloatArray, _FloatArray]: ...
+    def log_marginal_likelihood(self) -> float: ...
+    @property
+    def kernel(self) -> str: ...
+    @property
+    def is_fitted(self) -> bool: ...
+    @property
+    def n_samples(self) -> int: ...
+    @property
+    def length_scale(self) -> _FloatArray | float: ...
+    @property
+    def rho(self) -> _FloatArray | float: ...
+    @property
+    def signal_variance(self) -> float: ...
+    @property
+    def noise_variance(self) -> float: ...
+
+@final
+class DirectResult:
+    @property
+    def x(self) -> _FloatArray: ...
+    @property
+    def fun(self) -> float: ...
+    @property
+    def nfev(self) -> int: ...
+    @property
+    def nit(self) -> int: ...
+    @property
+    def status(self) -> int: ...
+    @property
+    def success(self) -> bool: ...
+    @property
+    def message(self) -> str: ...
+    @property
+    def best_evaluation(self) -> int: ...
+
+def direct_minimize(
+    f: Callable[..., float],
+    bounds: _ArrayLike | Any,  # or a scipy.optimize.Bounds
+    *,
+    args: tuple[Any, ...] | None = None,
+    max_evaluations: int = 2000,
+    max_iterations: int | None = None,
+    locally_biased: bool | None = None,
+    variant: str | None = None,
+    eps: float = 1e-4,
+    f_min: float | None = None,
+    f_min_rtol: float = 1e-4,
+    vol_tol: float = 1e-16,
+    len_tol: float = 1e-6,
+) -> DirectResult: ...
 
 # ---- Bayesian optimisation (part 3) ---------------------------------------------------------------
 
 def episode_seed(seed: int, index: int) -> int: ...
 
+@final
 class BayesOpt:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         policy: Policy,
-        bounds: ArrayLike,
+        bounds: _ArrayLike,
         *,
         kernel: str = "behavior",
         alpha: float | str | None = None,
         estimator: str = "paper",
-        rho: ArrayLike | float | str | None = None,
-        length_scale: ArrayLike | float | str | None = None,
+        rho: _ArrayLike | float | str | None = None,
+        length_scale: _ArrayLike | float | str | None = None,
         seed: int = 0,
         initial_points: int = 1,
         direct: str = "direct-l",
         direct_budget: int = 2000,
         max_jitter: float = 0.0001,
-    ) -> None: ...
-    def ask(self) -> FloatArray: ...
+    ) -> BayesOpt: ...
+    def ask(self) -> _FloatArray: ...
     def tell(
         self,
-        theta: ArrayLike,
+        theta: _ArrayLike,
         episode_return: float,
-        features: ArrayLike | None = None,
-        actions: ArrayLike | None = None,
-        lengths: ArrayLike | None = None,
+        features: _ArrayLike | None = None,
+        actions: _ArrayLike | None = None,
+        lengths: _ArrayLike | None = None,
     ) -> None: ...
-    def best(self) -> tuple[FloatArray, float] | None: ...
+    def best(self) -> tuple[_FloatArray, float] | None: ...
     @property
-    def history(self) -> list[tuple[FloatArray, float]]: ...
+    def history(self) -> list[tuple[_FloatArray, float]]: ...
     @property
-    def thetas(self) -> FloatArray: ...
+    def thetas(self) -> _FloatArray: ...
     @property
-    def values(self) -> FloatArray: ...
+    def values(self) -> _FloatArray: ...
     @property
-    def pending(self) -> FloatArray | None: ...
+    def pending(self) -> _FloatArray | None: ...
     @property
     def policy(self) -> Policy: ...
     @property
-    def bounds(self) -> FloatArray: ...
+    def bounds(self) -> _FloatArray: ...
     @property
     def kernel(self) -> str: ...
     @property
