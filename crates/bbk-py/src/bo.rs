@@ -214,34 +214,18 @@ impl Engine {
                         .map_err(core)?,
                 ))
             }
-            "se" => {
-                let kernel = fixed_unless_fitted(
-                    SquaredExponential::new(&scales("rho")?).map_err(core)?,
-                    settings.scales.is_some(),
-                )?;
-                Ok(Self::SquaredExponential(
-                    BayesOpt::new(
-                        config,
-                        GpConfig::new(kernel).with_jitter(jitter),
-                        Points::new(dim).map_err(core)?,
-                    )
-                    .map_err(core)?,
-                ))
-            }
-            "matern" => {
-                let kernel = fixed_unless_fitted(
-                    Matern52::new(&scales("length_scale")?).map_err(core)?,
-                    settings.scales.is_some(),
-                )?;
-                Ok(Self::Matern(
-                    BayesOpt::new(
-                        config,
-                        GpConfig::new(kernel).with_jitter(jitter),
-                        Points::new(dim).map_err(core)?,
-                    )
-                    .map_err(core)?,
-                ))
-            }
+            "se" => Ok(Self::SquaredExponential(vector_optimiser(
+                config,
+                SquaredExponential::new(&scales("rho")?).map_err(core)?,
+                settings.scales.is_some(),
+                jitter,
+            )?)),
+            "matern" => Ok(Self::Matern(vector_optimiser(
+                config,
+                Matern52::new(&scales("length_scale")?).map_err(core)?,
+                settings.scales.is_some(),
+                jitter,
+            )?)),
             other => Err(PyValueError::new_err(format!(
                 "kernel: unknown kernel {other:?}; known: \"behavior\", \"se\", \"matern\""
             ))),
@@ -311,11 +295,18 @@ impl Engine {
     }
 }
 
-fn fixed_unless_fitted<K: Kernel>(mut kernel: K, fixed: bool) -> PyResult<K> {
+/// The optimiser of a kernel over θ itself, its hyper-parameters fixed unless they are to be fitted.
+fn vector_optimiser<K: Kernel<Data = Points, Query = Points>>(
+    config: BayesOptConfig,
+    mut kernel: K,
+    fixed: bool,
+    jitter: JitterLadder,
+) -> PyResult<BayesOpt<K>> {
     for index in 0..kernel.hyperparameters().len() {
         kernel.set_fixed(index, fixed).map_err(errors::core)?;
     }
-    Ok(kernel)
+    let points = Points::new(config.dim()).map_err(errors::core)?;
+    BayesOpt::new(config, GpConfig::new(kernel).with_jitter(jitter), points).map_err(errors::core)
 }
 
 /// The optimiser and everything needed to save it.

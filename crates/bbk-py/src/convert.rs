@@ -10,25 +10,34 @@ use numpy::{PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-/// `obj` as a C-contiguous float64 numpy array (a copy unless it already is one).
-fn float_array<'py>(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let py = obj.py();
-    let numpy = py.import("numpy")?;
+/// `obj` as a C-contiguous numpy array of `dtype` (a copy unless it already is one), refused with a
+/// `TypeError` unless its own dtype kind is one of `kinds` (numpy's `dtype.kind` letters).
+fn numpy_array<'py>(
+    name: &str,
+    obj: &Bound<'py, PyAny>,
+    (kinds, dtype, what): (&[&str], &str, &str),
+) -> PyResult<Bound<'py, PyAny>> {
+    let numpy = obj.py().import("numpy")?;
     let array = numpy.call_method1("asarray", (obj,)).map_err(|error| {
         PyTypeError::new_err(format!(
-            "{name}: expected an array of real numbers, got {} ({error})",
+            "{name}: expected an array of {what}, got {} ({error})",
             type_name(obj)
         ))
     })?;
-    let dtype = array.getattr("dtype")?;
-    let kind: String = dtype.getattr("kind")?.extract()?;
-    if !matches!(kind.as_str(), "f" | "i" | "u") {
+    let own = array.getattr("dtype")?;
+    let kind: String = own.getattr("kind")?.extract()?;
+    if !kinds.contains(&kind.as_str()) {
         return Err(PyTypeError::new_err(format!(
-            "{name}: expected an array of real numbers, got dtype {}",
-            dtype.str()?
+            "{name}: expected an array of {what}, got dtype {}",
+            own.str()?
         )));
     }
-    let array = numpy.call_method1("ascontiguousarray", (array, "float64"))?;
+    numpy.call_method1("ascontiguousarray", (array, dtype))
+}
+
+/// `obj` as a C-contiguous float64 numpy array (a copy unless it already is one).
+fn float_array<'py>(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let array = numpy_array(name, obj, (&["f", "i", "u"], "float64", "real numbers"))?;
     Ok(array.cast_into::<PyArrayDyn<f64>>()?)
 }
 
@@ -129,25 +138,12 @@ pub(crate) fn matrix(
 /// A non-empty 1-D array of non-negative integers (any integer dtype, or floats that are whole numbers
 /// are refused: actions are indices).
 pub(crate) fn indices(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<usize>> {
-    let py = obj.py();
-    let numpy = py.import("numpy")?;
-    let array = numpy.call_method1("asarray", (obj,)).map_err(|error| {
-        PyTypeError::new_err(format!(
-            "{name}: expected an array of integers, got {} ({error})",
-            type_name(obj)
-        ))
-    })?;
-    let dtype = array.getattr("dtype")?;
-    let kind: String = dtype.getattr("kind")?.extract()?;
-    if !matches!(kind.as_str(), "i" | "u") {
-        return Err(PyTypeError::new_err(format!(
-            "{name}: expected an array of integers (action indices), got dtype {}",
-            dtype.str()?
-        )));
-    }
-    let array = numpy
-        .call_method1("ascontiguousarray", (array, "int64"))?
-        .cast_into::<PyArrayDyn<i64>>()?;
+    let array = numpy_array(
+        name,
+        obj,
+        (&["i", "u"], "int64", "integers (action indices)"),
+    )?
+    .cast_into::<PyArrayDyn<i64>>()?;
     let shape = array.shape().to_vec();
     if shape.len() != 1 {
         return Err(PyValueError::new_err(format!(
