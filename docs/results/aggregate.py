@@ -4,10 +4,16 @@
 Reads docs/results/data/<part>/{experiment.json, runs/<env>/<method>/<run>.csv, timings/...}; a part
 whose runs are not all done is reported with the runs that are.
 
-Usage: python3 docs/results/aggregate.py
+Usage: python3 docs/results/aggregate.py            # the tables on stdout
+       python3 docs/results/aggregate.py --into docs/results.md
+                                                     # replace the "## Tables" section of the page
 """
+import contextlib
 import csv
+import io
 import json
+import os
+import sys
 import math
 import statistics
 from pathlib import Path
@@ -103,7 +109,7 @@ def parts():
                   if (p / "experiment.json").exists() and not p.name.endswith("-all"))
 
 
-if __name__ == "__main__":
+def report():
     for part in parts():
         config = json.loads((DATA / part / "experiment.json").read_text())
         for env in config["envs"]:
@@ -114,3 +120,32 @@ if __name__ == "__main__":
                     methods = [(f"{env}-bo", "behavior")] + methods
             print(f"## part `{part}`: {config['runs']} runs × {config['episodes']} episodes\n")
             table(part, env, methods)
+
+
+TABLES_HEADING = "## Tables (from `python3 docs/results/aggregate.py`)"
+
+
+def splice(page):
+    """Replaces everything below TABLES_HEADING in `page` with the tables, one heading level deeper,
+    writing the file atomically."""
+    text = Path(page).read_text()
+    if TABLES_HEADING not in text:
+        sys.exit(f"{page}: no line {TABLES_HEADING!r}")
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer):
+        report()
+    tables = "\n".join("#" + line if line.startswith("#") else line
+                       for line in buffer.getvalue().splitlines())
+    head = text[:text.index(TABLES_HEADING) + len(TABLES_HEADING)]
+    temporary = Path(page).with_suffix(".tmp")
+    temporary.write_text(head + "\n\n" + tables.rstrip() + "\n")
+    os.replace(temporary, page)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "--into":
+        splice(sys.argv[2])
+    elif len(sys.argv) == 1:
+        report()
+    else:
+        sys.exit(__doc__)
