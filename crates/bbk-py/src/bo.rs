@@ -159,7 +159,7 @@ impl Engine {
                 )));
             }
         };
-        let core = |e| errors::core(e);
+        let core = errors::core;
         let config = BayesOptConfig::new(settings.bounds.clone())
             .map_err(core)?
             .initial_points(settings.initial_points)
@@ -389,15 +389,13 @@ impl BayesOptState {
         }
     }
 
-    fn best(&self) -> Option<&Observation> {
-        // The first of the largest values, as `BayesOpt::best`.
-        let mut best: Option<&Observation> = None;
-        for o in &self.observations {
-            if best.is_none_or(|b| o.value > b.value) {
-                best = Some(o);
-            }
+    /// (θ, value) of the first of the largest values, from the optimiser itself.
+    fn best(&self) -> Option<(&[f64], f64)> {
+        match &self.engine {
+            Engine::Behavior(bo) => bo.best(),
+            Engine::SquaredExponential(bo) => bo.best(),
+            Engine::Matern(bo) => bo.best(),
         }
-        best
     }
 }
 
@@ -722,7 +720,7 @@ impl PyBayesOpt {
         let state = self.lock();
         state
             .best()
-            .map(|o| (PyArray1::from_slice(py, &o.theta), o.value))
+            .map(|(theta, value)| (PyArray1::from_slice(py, theta), value))
     }
 
     /// Every observation so far, in order, as (θ, return) pairs.

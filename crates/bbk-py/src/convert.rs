@@ -75,25 +75,27 @@ fn check_finite(name: &str, values: &[f64], columns: usize) -> PyResult<()> {
     Ok(())
 }
 
+/// The length of a 1-D, non-empty `shape`.
+fn non_empty_1d(name: &str, shape: &[usize]) -> PyResult<usize> {
+    match shape {
+        [0] => Err(PyValueError::new_err(format!("{name} is empty"))),
+        [n] => Ok(*n),
+        _ => Err(PyValueError::new_err(format!(
+            "{name}: expected a 1-D array, got shape {}",
+            shape_text(shape)
+        ))),
+    }
+}
+
 /// A non-empty 1-D array of finite reals, of length `len` when given.
 pub(crate) fn vector(name: &str, obj: &Bound<'_, PyAny>, len: Option<usize>) -> PyResult<Vec<f64>> {
     let array = float_array(name, obj)?;
-    let shape = array.shape().to_vec();
-    if shape.len() != 1 {
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected a 1-D array, got shape {}",
-            shape_text(&shape)
-        )));
-    }
-    if shape[0] == 0 {
-        return Err(PyValueError::new_err(format!("{name} is empty")));
-    }
+    let shape = non_empty_1d(name, array.shape())?;
     if let Some(len) = len
-        && shape[0] != len
+        && shape != len
     {
         return Err(PyValueError::new_err(format!(
-            "{name}: expected length {len}, got {}",
-            shape[0]
+            "{name}: expected length {len}, got {shape}"
         )));
     }
     let values = array.readonly().as_slice()?.to_vec();
@@ -144,16 +146,7 @@ pub(crate) fn indices(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<usize>
         (&["i", "u"], "int64", "integers (action indices)"),
     )?
     .cast_into::<PyArrayDyn<i64>>()?;
-    let shape = array.shape().to_vec();
-    if shape.len() != 1 {
-        return Err(PyValueError::new_err(format!(
-            "{name}: expected a 1-D array, got shape {}",
-            shape_text(&shape)
-        )));
-    }
-    if shape[0] == 0 {
-        return Err(PyValueError::new_err(format!("{name} is empty")));
-    }
+    non_empty_1d(name, array.shape())?;
     let values = array.readonly().as_slice()?.to_vec();
     values
         .iter()

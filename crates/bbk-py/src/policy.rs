@@ -22,18 +22,20 @@ pub(crate) struct PyPolicy {
 }
 
 impl PyPolicy {
-    fn features_of(&self, x: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, usize)> {
+    /// One feature vector (shape (k,)) or a batch (shape (T, k)): (row-major values, rows, whether it
+    /// was a single vector).
+    fn features_of(&self, x: &Bound<'_, PyAny>) -> PyResult<(Vec<f64>, usize, bool)> {
         let k = self.inner.feature_dim();
-        let array_ndim: usize = x
+        let ndim: usize = x
             .py()
             .import("numpy")?
             .call_method1("ndim", (x,))?
             .extract()?;
-        if array_ndim == 1 {
-            Ok((convert::vector("x", x, Some(k))?, 1))
+        if ndim == 1 {
+            Ok((convert::vector("x", x, Some(k))?, 1, true))
         } else {
             let (values, rows, _) = convert::matrix("x", x, Some(k))?;
-            Ok((values, rows))
+            Ok((values, rows, false))
         }
     }
 
@@ -107,12 +109,7 @@ impl PyPolicy {
         x: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyAny>> {
         let theta = self.theta(theta)?;
-        let single = py
-            .import("numpy")?
-            .call_method1("ndim", (x,))?
-            .extract::<usize>()?
-            == 1;
-        let (features, rows) = self.features_of(x)?;
+        let (features, rows, single) = self.features_of(x)?;
         let (k, a) = (self.inner.feature_dim(), self.inner.num_actions());
         let mut out = vec![0.0; rows * a];
         for (row, o) in features.chunks_exact(k).zip(out.chunks_exact_mut(a)) {
