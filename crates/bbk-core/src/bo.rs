@@ -55,6 +55,7 @@
 use std::time::Instant;
 
 use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
 
 use crate::acquisition::Acquisition;
 use crate::direct::{self, Batch, DirectOptions, DirectVariant};
@@ -686,7 +687,10 @@ pub struct BayesOpt<K: Kernel<Query = Points>> {
     thetas: Vec<f64>,
     values: Vec<f64>,
     best: Option<usize>,
-    pending: Option<Vec<f64>>,
+    /// Points asked and not yet told (nor reported failed), oldest first.
+    pending: Vec<Vec<f64>>,
+    /// θ's whose evaluation failed ([`BayesOpt::tell_failure`]), flat: excluded like evaluated points.
+    failed: Vec<f64>,
     /// Number of observations at the last refit.
     refitted_at: Option<usize>,
     /// Repairs counted by the GPs that refits replaced.
@@ -790,7 +794,8 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             thetas: Vec::new(),
             values: Vec::new(),
             best: None,
-            pending: None,
+            pending: Vec::new(),
+            failed: Vec::new(),
             refitted_at: None,
             retired_repairs: RepairStats::default(),
             scratch: Scratch {
@@ -816,6 +821,17 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// ```
     pub fn add_observer(&mut self, observer: impl Observer + Send + 'static) {
         self.observers.push(Box::new(observer));
+    }
+
+    /// [`BayesOpt::add_observer`] for an observer that is already boxed (a trait object).
+    pub fn add_boxed_observer(&mut self, observer: Box<dyn Observer + Send>) {
+        self.observers.push(observer);
+    }
+
+    /// The GP configuration the optimiser was built with (its initial hyper-parameters); the current
+    /// ones are [`Gp::config`] of [`BayesOpt::gp`].
+    pub fn gp_config(&self) -> &GpConfig<K> {
+        &self.gp_config
     }
 
     /// The next point to evaluate: uniform in the box while fewer than
@@ -886,7 +902,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         for observer in &mut self.observers {
             observer.observe(&event);
         }
-        self.pending = Some(theta.clone());
+        self.pending.push(theta.clone());
         Ok(theta)
     }
 
@@ -900,7 +916,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                 .iter()
                 .map(|&(lo, hi)| rng.random_range(lo..hi))
                 .collect();
-            if self.duplicate_of(&theta).is_none() {
+            if !self.excluded(&theta) {
                 return Ok(theta);
             }
         }
@@ -928,6 +944,12 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// ```
     pub fn duplicate_of(&self, theta: &[f64]) -> Option<usize> {
         self.config.duplicate_in(&self.thetas, theta)
+    }
+
+    /// Whether `theta` counts as evaluated for the duplicate check: within the tolerance of an
+    /// evaluated point or of a point whose evaluation failed.
+    fn excluded(&self, theta: &[f64]) -> bool {
+        self.duplicate_of(theta).is_some() || self.config.duplicate_in(&self.failed, theta).is_some()
     }
 
     /// The acquisition value at one point.
@@ -987,7 +1009,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         let best = gp.best_target();
         let acquisition = self.config.acquisition;
         let scratch = &mut self.scratch;
-        let (config, thetas) = (&self.config, &self.thetas);
+        let (config, thetas, failed) = (&self.config, &self.thetas, &self.failed);
         let mut failure = None;
         // Extremes and number of the feasible (non-duplicate) values, to recognise a flat acquisition.
         let (mut lowest, mut highest, mut feasible) = (f64::INFINITY, f64::NEG_INFINITY, 0_usize);
@@ -999,7 +1021,9 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                     match scratch.negated_acquisition(gp, acquisition, best, batch.as_flat(), out) {
                         Ok(()) => {
                             for (o, x) in out.iter_mut().zip(batch.iter()) {
-                                if config.duplicate_in(thetas, x).is_some() {
+                                if config.duplicate_in(thetas, x).is_some()
+                                    || config.duplicate_in(failed, x).is_some()
+                                {
                                     *o = f64::INFINITY;
                                 } else {
                                     lowest = lowest.min(*o);
@@ -1089,12 +1113,8 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             _ => index,
         };
         self.best = Some(best);
-        if self
-            .pending
-            .as_deref()
-            .is_some_and(|asked| bits_equal(asked, theta))
-        {
-            self.pending = None;
+        if let Some(i) = self.pending_index(theta) {
+            self.pending.remove(i);
         }
         let event = Event::Told {
             index,
@@ -1111,6 +1131,11 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     }
 
     fn check_tell(&self, theta: &[f64], value: f64) -> Result<()> {
+        self.check_observation(theta, value)?;
+        self.check_pairing(theta)
+    }
+
+    fn check_observation(&self, theta: &[f64], value: f64) -> Result<()> {
         let index = self.values.len();
         if !value.is_finite() {
             return Err(Error::NonFinite {
@@ -1126,6 +1151,10 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                 reason: "magnitude must be at most 1e100 (gp::MAX_TARGET_MAGNITUDE)",
             });
         }
+        self.check_point(theta)
+    }
+
+    fn check_point(&self, theta: &[f64]) -> Result<()> {
         ensure_len("theta", self.config.dim(), theta.len())?;
         ensure_finite("theta", theta)?;
         for (d, (&x, &(lo, hi))) in theta.iter().zip(&self.config.bounds).enumerate() {
@@ -1138,8 +1167,14 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                 });
             }
         }
-        if !self.config.allow_foreign_points {
-            let Some(asked) = &self.pending else {
+        Ok(())
+    }
+
+    /// The one ask/tell pairing check: unless foreign points are allowed, a told θ must be pending.
+    fn check_pairing(&self, theta: &[f64]) -> Result<()> {
+        if !self.config.allow_foreign_points && self.pending_index(theta).is_none() {
+            // Report against the most recent ask, the one a mixed-up evaluation most likely meant.
+            let Some(asked) = self.pending.last() else {
                 return Err(Error::NothingAsked);
             };
             if let Some(d) = (0..theta.len()).find(|&d| !bits_equal(&asked[d..=d], &theta[d..=d])) {
@@ -1150,6 +1185,170 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                 });
             }
         }
+        Ok(())
+    }
+
+    fn pending_index(&self, theta: &[f64]) -> Option<usize> {
+        self.pending.iter().position(|asked| bits_equal(asked, theta))
+    }
+
+    /// Records that the evaluation of `theta` failed (a robot fault, a crashed simulator): it leaves the
+    /// pending set, never enters the model, and later asks treat it like an evaluated point (so the
+    /// search does not propose it again).
+    ///
+    /// ```
+    /// # use bbk_core::bo::{BayesOpt, BayesOptConfig};
+    /// # use bbk_core::gp::GpConfig;
+    /// # use bbk_core::kernel::Matern52;
+    /// # use rand::SeedableRng;
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
+    /// let mut optimiser = BayesOpt::for_points(config, GpConfig::new(Matern52::new(&[0.3]).unwrap())).unwrap();
+    /// let theta = optimiser.ask(&mut rand_pcg::Pcg64::seed_from_u64(0)).unwrap();
+    /// optimiser.tell_failure(&theta).unwrap();
+    /// assert!(optimiser.pending().is_empty() && optimiser.is_empty());
+    /// assert_eq!(optimiser.failures().count(), 1);
+    /// ```
+    ///
+    /// # Errors
+    /// As [`BayesOpt::tell`] for θ (length, finiteness, box, pairing); on error nothing changes.
+    pub fn tell_failure(&mut self, theta: &[f64]) -> Result<()> {
+        self.check_tell(theta, 0.0)?;
+        if let Some(i) = self.pending_index(theta) {
+            self.pending.remove(i);
+        }
+        self.failed.extend_from_slice(theta);
+        Ok(())
+    }
+
+    /// The θ's whose evaluation failed, in the order reported.
+    pub fn failures(&self) -> impl ExactSizeIterator<Item = &[f64]> + '_ {
+        self.failed.chunks_exact(self.config.dim())
+    }
+
+    /// What, beyond the observations, a checkpoint needs to continue this optimiser exactly.
+    pub fn model_state(&self) -> ModelState {
+        let hyper = match &self.gp {
+            Some(gp) => gp.config().hyperparameters(),
+            None => self.gp_config.hyperparameters(),
+        };
+        ModelState {
+            hyperparameter_names: hyper.iter().map(|h| h.name.clone()).collect(),
+            log_hyperparameters: hyper.iter().map(|h| h.log_value).collect(),
+            refitted_at: self.refitted_at,
+            retired_repairs: self.retired_repairs,
+            pending: self.pending.clone(),
+            failed: self.failures().map(<[f64]>::to_vec).collect(),
+        }
+    }
+
+    /// Restores a fresh optimiser (built with the same configuration) to the state described by
+    /// `state` and the told `observations` `(θ, data item, value)`, in the order they were told.
+    ///
+    /// The GP is rebuilt the way the uninterrupted optimiser built it: one factorisation of the
+    /// observations of the last hyper-parameter fit (the first observation if none happened), then an
+    /// O(n²) append for each later one. Nothing is re-asked, so restoring costs one factorisation, and the
+    /// restored optimiser's factor, weights and counters equal the original's bit for bit.
+    ///
+    /// # Errors
+    /// [`Error::InvalidCheckpoint`] when the optimiser is not fresh, the hyper-parameters do not match
+    /// the kernel's by name and number, `refitted_at` exceeds the observations, or a pending or failed θ
+    /// does not fit the box; the errors of [`BayesOpt::tell`] for an observation (wrong length, outside
+    /// the box, non-finite value). On error the optimiser is left fresh.
+    pub fn restore<'a, I>(&mut self, state: &ModelState, observations: I) -> Result<()>
+    where
+        I: IntoIterator<Item = (&'a [f64], <K::Data as Dataset>::Item<'a>, f64)>,
+    {
+        let invalid = |reason: String| Error::InvalidCheckpoint { reason };
+        if !self.is_empty() || !self.pending.is_empty() || !self.failed.is_empty() {
+            return Err(invalid("restore needs a fresh optimiser".into()));
+        }
+        let mut config = self.gp_config.clone();
+        let names: Vec<String> = config
+            .hyperparameters()
+            .into_iter()
+            .map(|h| h.name)
+            .collect();
+        if names != state.hyperparameter_names
+            || state.log_hyperparameters.len() != names.len()
+        {
+            return Err(invalid(format!(
+                "hyper-parameters {:?} do not match the kernel's {names:?}",
+                state.hyperparameter_names
+            )));
+        }
+        config
+            .set_log_hyperparameters(&state.log_hyperparameters)
+            .map_err(|e| invalid(format!("hyper-parameters: {e}")))?;
+        // Restored into a copy, so that a failure half-way leaves `self` fresh.
+        let mut restored = Self {
+            config: self.config.clone(),
+            gp_config: self.gp_config.clone(),
+            empty: self.empty.clone(),
+            gp: None,
+            thetas: Vec::new(),
+            values: Vec::new(),
+            best: None,
+            pending: Vec::new(),
+            failed: Vec::new(),
+            refitted_at: None,
+            retired_repairs: RepairStats::default(),
+            scratch: self.scratch.clone(),
+            observers: Vec::new(),
+        };
+        restored.restore_into_fresh(state, &config, observations)?;
+        restored.observers = std::mem::take(&mut self.observers);
+        *self = restored;
+        Ok(())
+    }
+
+    fn restore_into_fresh<'a, I>(
+        &mut self,
+        state: &ModelState,
+        config: &GpConfig<K>,
+        observations: I,
+    ) -> Result<()>
+    where
+        I: IntoIterator<Item = (&'a [f64], <K::Data as Dataset>::Item<'a>, f64)>,
+    {
+        let invalid = |reason: String| Error::InvalidCheckpoint { reason };
+        let fitted_on = state.refitted_at.unwrap_or(1);
+        let mut data = self.empty.clone();
+        let mut values = Vec::new();
+        for (index, (theta, item, value)) in observations.into_iter().enumerate() {
+            self.check_observation(theta, value)?;
+            match &mut self.gp {
+                Some(gp) => gp.append(item, value)?,
+                None => {
+                    data.push(item)?;
+                    values.push(value);
+                    if index + 1 == fitted_on {
+                        self.gp = Some(config.fit(std::mem::replace(&mut data, self.empty.clone()), &values)?);
+                    }
+                }
+            }
+            self.thetas.extend_from_slice(theta);
+            self.values.push(value);
+            if self.best.is_none_or(|b| value > self.values[b]) {
+                self.best = Some(index);
+            }
+        }
+        let n = self.values.len();
+        if n > 0 && (fitted_on == 0 || fitted_on > n) {
+            return Err(invalid(format!(
+                "refitted_at = {fitted_on} but {n} observations are stored"
+            )));
+        }
+        if n == 0 && state.refitted_at.is_some() {
+            return Err(invalid("refitted_at is set but no observation is stored".into()));
+        }
+        for theta in state.pending.iter().chain(&state.failed) {
+            self.check_point(theta)
+                .map_err(|e| invalid(format!("pending or failed θ: {e}")))?;
+        }
+        self.pending = state.pending.clone();
+        self.failed = state.failed.concat();
+        self.refitted_at = state.refitted_at;
+        self.retired_repairs = state.retired_repairs;
         Ok(())
     }
 
@@ -1310,8 +1509,8 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// let optimiser = BayesOpt::for_points(config, GpConfig::new(Matern52::new(&[0.3]).unwrap())).unwrap();
     /// assert_eq!(optimiser.pending(), None);
     /// ```
-    pub fn pending(&self) -> Option<&[f64]> {
-        self.pending.as_deref()
+    pub fn pending(&self) -> &[Vec<f64>] {
+        &self.pending
     }
 
     /// The settings.
@@ -1327,6 +1526,25 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     pub fn config(&self) -> &BayesOptConfig {
         &self.config
     }
+}
+
+/// The state of a [`BayesOpt`] beyond its observations: what [`BayesOpt::restore`] needs to continue
+/// exactly where [`BayesOpt::model_state`] was taken.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelState {
+    /// The names of the GP's hyper-parameters ([`GpConfig::hyperparameters`]), to check that the
+    /// values belong to this kernel.
+    pub hyperparameter_names: Vec<String>,
+    /// Their current log values, in the same order.
+    pub log_hyperparameters: Vec<f64>,
+    /// Observations at the last hyper-parameter fit (`None` if none happened yet).
+    pub refitted_at: Option<usize>,
+    /// Repair counts of the GPs that refits replaced.
+    pub retired_repairs: RepairStats,
+    /// Points asked and not yet told, oldest first.
+    pub pending: Vec<Vec<f64>>,
+    /// Points whose evaluation failed.
+    pub failed: Vec<Vec<f64>>,
 }
 
 /// Bit-for-bit equality (so that −0.0 ≠ 0.0 and NaN equals itself).

@@ -135,6 +135,25 @@ pub enum Error {
         "tell without a pending ask: call ask first, or allow foreign points in the configuration"
     )]
     NothingAsked,
+
+    /// A name (of a kernel, estimator, environment, hyper-parameter …) that is not one of the known ones.
+    #[error("unknown {what} `{name}`; known: {known}")]
+    UnknownName {
+        /// What kind of thing was named.
+        what: &'static str,
+        /// The name given.
+        name: String,
+        /// The accepted names, comma-separated.
+        known: String,
+    },
+
+    /// A saved search state (checkpoint) that cannot be restored: damaged, of another format or version,
+    /// or inconsistent with itself.
+    #[error("invalid checkpoint: {reason}")]
+    InvalidCheckpoint {
+        /// What is wrong with it.
+        reason: String,
+    },
 }
 
 /// `Result` with [`Error`] as the default error type.

@@ -15,6 +15,8 @@
 //! | [`special`] | φ, Φ, log Φ, erfcx, log1mexp, accurate in both tails | mpmath, scipy |
 //! | [`direct`] | DIRECT and DIRECT-L with a batch objective | scipy.optimize.direct 1.17.1 |
 //! | [`policy`] | logistic, softmax and factored-logistic policies with batched log-probabilities | naive formulas, exact asymptotics |
+//! | [`session`] | the search specification, its one builder, the object-safe [`Optimizer`](session::Optimizer), the episode loop with observers, and checkpoints restored without replay | the uninterrupted run, bit for bit |
+//! | [`random`] | numpy's `SeedSequence` and `PCG64`, bit for bit, and the seed streams | numpy 2.4.6 |
 //! | [`error`] | the typed [`Error`] every fallible function returns | |
 //!
 //! Conventions: returns are *maximised*; DIRECT *minimises*, so the acquisition is negated for it. All
@@ -67,6 +69,8 @@ pub mod gp;
 pub mod kernel;
 pub mod linalg;
 pub mod policy;
+pub mod random;
+pub mod session;
 pub mod special;
 
 pub use error::{Error, Result};

@@ -130,7 +130,7 @@ impl EigenvalueClip {
 
 /// What [`Cholesky::factor`] / [`Cholesky::factor_repairing`] had to do to the matrix before it
 /// factorised.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub enum Repair {
     /// Nothing: `A = L Lᵀ`.
     #[default]

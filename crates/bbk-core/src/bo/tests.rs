@@ -15,11 +15,12 @@ fn matern(dim: usize) -> GpConfig<Matern52> {
 /// Everything a tell may change, exactly (Debug of f64 round-trips).
 fn fingerprint<K: Kernel<Query = Points>>(bo: &BayesOpt<K>) -> String {
     format!(
-        "{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
+        "{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
         bo.thetas,
         bo.values,
         bo.best,
         bo.pending,
+        bo.failed,
         bo.refitted_at,
         bo.gp.as_ref().map(|gp| (
             gp.data().clone(),
@@ -444,7 +445,8 @@ fn foreign_points_are_accepted_when_allowed() {
         0.3
     };
     bo.tell_point(&[foreign], 0.5).expect("foreign");
-    assert!(bo.pending().is_some_and(|p| bits(p) == bits(&theta)));
+    assert_eq!(bo.pending().len(), 1);
+    assert_eq!(bits(&bo.pending()[0]), bits(&theta));
     assert_eq!(bo.best(), Some((&[1.0][..], 1.0)));
     let history: Vec<f64> = bo.history().map(|(t, _)| t[0]).collect();
     assert_eq!(history, [0.0, 1.0, foreign]);
@@ -1062,4 +1064,157 @@ fn vector_kernels_report_no_clipped_estimates() {
     bo.tell_point(&[0.8], 0.0).expect("inside");
     assert_eq!(*reports.lock().expect("unpoisoned"), [(0, None), (0, None)]);
     assert_eq!(bo.clipped_estimates(), None);
+}
+
+/// The factor, weights and counters that decide every later ask, exactly.
+fn model_fingerprint<K: Kernel<Query = Points>>(bo: &BayesOpt<K>) -> String {
+    format!(
+        "{}|{:?}|{:?}|{:?}",
+        fingerprint(bo),
+        bo.repair_stats(),
+        bo.model_state(),
+        bo.gp.as_ref().map(|gp| (
+            gp.factor().log_determinant().to_bits(),
+            gp.predict(&Points::from_rows(&[[0.3, -0.4], [0.9, 0.1]]).expect("valid"))
+                .expect("predicts")
+                .mean
+                .iter()
+                .map(|m| m.to_bits())
+                .collect::<Vec<_>>()
+        )),
+    )
+}
+
+#[test]
+fn restore_rebuilds_the_model_bit_for_bit_and_continues_the_same_asks() {
+    // Refitted every 2 observations, so the GP at the end was built by a refit and later appends.
+    let options = crate::gp::FitOptions::default().with_starts(2).expect("valid");
+    let config = BayesOptConfig::new(vec![(0.0, 1.0), (-1.0, 1.0)])
+        .and_then(|c| c.initial_points(2))
+        .and_then(|c| c.inner_budget(150))
+        .and_then(|c| c.hyperparameters(HyperPolicy::refit_every(2, options).expect("valid")))
+        .expect("valid");
+    let mut free = matern(2);
+    for i in 0..2 {
+        free.kernel_mut().set_fixed(i, false).expect("valid");
+    }
+    let fresh = || BayesOpt::for_points(config.clone(), free.clone()).expect("valid");
+    let mut bo = fresh();
+    let mut rng = Pcg64::seed_from_u64(9);
+    for _ in 0..7 {
+        let theta = bo.ask(&mut rng).expect("ask");
+        bo.tell_point(&theta, (3.0 * theta[0]).sin() + theta[1]).expect("tell");
+    }
+    let pending = bo.ask(&mut rng).expect("ask");
+    assert!(bo.model_state().refitted_at.is_some_and(|at| at < bo.len()));
+    let mut restored = fresh();
+    let history: Vec<(Vec<f64>, f64)> = bo.history().map(|(t, v)| (t.to_vec(), v)).collect();
+    restored
+        .restore(
+            &bo.model_state(),
+            history.iter().map(|(t, v)| (&t[..], &t[..], *v)),
+        )
+        .expect("restores");
+    assert_eq!(model_fingerprint(&restored), model_fingerprint(&bo));
+    // Both continue identically from the same generator state.
+    let mut copy = rng.clone();
+    let mut theta = pending;
+    for _ in 0..3 {
+        let value = theta[0] - theta[1];
+        bo.tell_point(&theta, value).expect("tell");
+        restored.tell_point(&theta, value).expect("tell");
+        theta = bo.ask(&mut rng).expect("ask");
+        assert_eq!(bits(&restored.ask(&mut copy).expect("ask")), bits(&theta));
+        assert_eq!(model_fingerprint(&restored), model_fingerprint(&bo));
+    }
+}
+
+#[test]
+fn restore_refuses_inconsistent_states_and_stays_fresh() {
+    let config = BayesOptConfig::new(vec![(0.0, 1.0)]).expect("valid").allow_foreign_points(true);
+    let mut bo = BayesOpt::for_points(config.clone(), matern(1)).expect("valid");
+    bo.tell_point(&[0.2], 1.0).expect("tell");
+    bo.tell_point(&[0.6], 2.0).expect("tell");
+    let good = bo.model_state();
+    let points = [([0.2], 1.0), ([0.6], 2.0)];
+    let items = || points.iter().map(|(t, v)| (&t[..], &t[..], *v));
+    let mut cases = Vec::new();
+    let mut s = good.clone();
+    s.hyperparameter_names[0] = "rho[0]".into();
+    cases.push(s);
+    let mut s = good.clone();
+    s.log_hyperparameters.pop();
+    cases.push(s);
+    let mut s = good.clone();
+    s.refitted_at = Some(3);
+    cases.push(s);
+    let mut s = good.clone();
+    s.pending = vec![vec![1.5]];
+    cases.push(s);
+    let mut s = good.clone();
+    s.failed = vec![vec![0.1, 0.2]];
+    cases.push(s);
+    for state in cases {
+        let mut target = BayesOpt::for_points(config.clone(), matern(1)).expect("valid");
+        let error = target.restore(&state, items()).expect_err("inconsistent");
+        assert!(matches!(error, Error::InvalidCheckpoint { .. }), "{error}");
+        assert!(target.is_empty() && target.gp().is_none() && target.pending().is_empty());
+    }
+    // An observation outside the box is the tell's own error.
+    let mut target = BayesOpt::for_points(config.clone(), matern(1)).expect("valid");
+    let outside = [([1.5], 1.0)];
+    assert!(matches!(
+        target.restore(&good, outside.iter().map(|(t, v)| (&t[..], &t[..], *v))),
+        Err(Error::OutOfDomain { .. })
+    ));
+    assert!(target.is_empty());
+    let mut target = BayesOpt::for_points(config, matern(1)).expect("valid");
+    target.restore(&good, items()).expect("consistent");
+    assert_eq!(target.best(), Some((&[0.6][..], 2.0)));
+    assert!(target.restore(&good, items()).is_err(), "only a fresh optimiser restores");
+}
+
+#[test]
+fn a_failed_evaluation_leaves_the_pending_set_and_is_never_asked_again() {
+    let config = BayesOptConfig::new(vec![(0.0, 1.0), (-1.0, 1.0)])
+        .and_then(|c| c.initial_points(2))
+        .and_then(|c| c.inner_budget(200))
+        .and_then(|c| c.hyperparameters(HyperPolicy::Fixed))
+        .expect("valid");
+    let mut bo = BayesOpt::for_points(config, matern(2)).expect("valid");
+    let mut rng = Pcg64::seed_from_u64(4);
+    for _ in 0..3 {
+        let theta = bo.ask(&mut rng).expect("ask");
+        bo.tell_point(&theta, theta[0] - theta[1]).expect("tell");
+    }
+    // With fixed hyper-parameters and no new data DIRECT is deterministic: without the failure record
+    // the next ask would propose the failed point again.
+    let failed = bo.ask(&mut rng).expect("ask");
+    let mut twin = rng.clone();
+    bo.pending.clear();
+    assert_eq!(bits(&bo.ask(&mut twin).expect("ask")), bits(&failed));
+    bo.tell_failure(&failed).expect("recorded");
+    assert!(bo.pending().is_empty());
+    assert_eq!(bo.len(), 3);
+    let next = bo.ask(&mut rng).expect("ask");
+    assert_ne!(bits(&next), bits(&failed));
+    assert_eq!(bo.failures().collect::<Vec<_>>(), vec![&failed[..]]);
+    // A failure for a point never asked is a pairing error, like a tell.
+    assert_eq!(bo.tell_failure(&[0.5, 0.5]).map_err(|e| matches!(e, Error::UnaskedPoint { .. })), Err(true));
+}
+
+#[test]
+fn pending_points_form_a_set_told_in_any_order() {
+    let config = BayesOptConfig::new(vec![(0.0, 1.0)])
+        .and_then(|c| c.initial_points(3))
+        .expect("valid");
+    let mut bo = BayesOpt::for_points(config, matern(1)).expect("valid");
+    let mut rng = Pcg64::seed_from_u64(1);
+    let first = bo.ask(&mut rng).expect("ask");
+    let second = bo.ask(&mut rng).expect("ask");
+    assert_eq!(bo.pending().len(), 2);
+    bo.tell_point(&second, 1.0).expect("either order");
+    bo.tell_point(&first, 0.0).expect("either order");
+    assert!(bo.pending().is_empty());
+    assert_eq!(bo.tell_point(&first, 0.0), Err(Error::NothingAsked));
 }

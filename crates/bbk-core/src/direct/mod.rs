@@ -112,21 +112,24 @@ use std::collections::BinaryHeap;
 use crate::error::{Error, Result, ensure_finite, ensure_positive};
 
 /// Which DIRECT variant to run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum DirectVariant {
     /// Jones, Perttunen & Stuckman (1993) as scipy runs it (`locally_biased=False`): sizes are
     /// half-diagonals, ties within a size class are all divided, and a class minimum that no
     /// larger class matches or beats is selected even when no Lipschitz constant puts it on the
     /// convex hull (the ε test applies only when one does). See the module documentation.
+    #[serde(rename = "direct")]
     Original,
     /// Jones, Perttunen & Stuckman (1993) with the textbook potentially-optimal test: like
     /// [`DirectVariant::Original`], but a rectangle must lie on the lower-right convex hull of
     /// `(size, f)` for some `K > 0` and pass the ε test with that `K`. Fewer evaluations than
     /// `Original` on eight of the nine standard test functions, more on Shubert.
+    #[serde(rename = "direct-textbook")]
     OriginalTextbook,
     /// Gablonsky & Kelley (2001), DIRECT-L: sizes are longest sides, one rectangle per size class.
     /// scipy's default `locally_biased=True`.
     #[default]
+    #[serde(rename = "direct-l")]
     LocallyBiased,
 }
 

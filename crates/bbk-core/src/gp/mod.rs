@@ -372,7 +372,7 @@ impl Prediction {
 /// A factorisation from scratch happens in [`GpConfig::fit`] and whenever the O(n²) update of
 /// [`Gp::append`] finds a non-positive pivot. Each is counted once, by the step of the repair ladder that
 /// succeeded (see [`Cholesky::factor_repairing`]).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct RepairStats {
     /// Factorisations from scratch: 1 for the fit plus one per append that fell back.
     pub factorisations: usize,

@@ -74,7 +74,10 @@ mod tests;
 
 /// How the divergence between two policies is estimated from stored trajectories; see the
 /// documentation of [`BehaviorKernel`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
 #[non_exhaustive]
 pub enum Estimator {
     /// Monte Carlo over the trajectories of both policies (evaluated pairs), importance sampling over the

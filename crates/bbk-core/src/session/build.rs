@@ -1,0 +1,94 @@
+//! The builder: the one place that turns a kernel choice into a running optimiser.
+//!
+//! To add a kernel, add a [`KernelSpec`] variant and one arm here; the session, the checkpoints and
+//! every front end then work with it unchanged.
+
+use crate::bo::{BayesOpt, BayesOptConfig, HyperPolicy};
+use crate::error::Result;
+use crate::gp::{FitOptions, GpConfig};
+use crate::kernel::{BehaviorData, BehaviorKernel, Kernel, Matern52, Points, SquaredExponential};
+use crate::linalg::JitterLadder;
+
+use super::optimizer::{ObservationData, Optimizer};
+use super::spec::{KernelSpec, RefitPolicy, SearchSpec};
+
+impl SearchSpec {
+    /// Validates the specification and builds its optimiser.
+    ///
+    /// Every tell through the result may carry a θ that was not asked (an existing evaluation seeding
+    /// the search); asked points leave the pending set when told.
+    ///
+    /// # Errors
+    /// The errors of [`SearchSpec::validate`] and of the kernels' constructors.
+    pub fn build(&self) -> Result<Box<dyn Optimizer>> {
+        self.validate()?;
+        let dim = self.dim();
+        let config = BayesOptConfig::new(self.bounds.clone())?
+            .initial_points(self.initial_design.points())?
+            .acquisition(self.acquisition)?
+            .inner_variant(self.inner.variant)
+            .inner_budget(self.inner.budget)?
+            .hyperparameters(self.hyper_policy()?)?
+            .allow_foreign_points(true);
+        let jitter = JitterLadder::new(1e-12, 10.0, self.max_jitter)?;
+        match &self.kernel {
+            KernelSpec::Behavior { alpha, estimator } => {
+                let mut kernel = BehaviorKernel::new(alpha.initial(), *estimator)?;
+                fix_all(&mut kernel, !alpha.is_fitted())?;
+                // `validate` checked that the behaviour kernel has a policy.
+                let policy = self
+                    .policy
+                    .ok_or(crate::Error::Empty { what: "policy" })?
+                    .policy()?;
+                optimizer(config, kernel, jitter, BehaviorData::new(policy, *estimator))
+            }
+            KernelSpec::Se { rho } => {
+                let mut kernel = SquaredExponential::new(&rho.values(dim)?)?;
+                fix_all(&mut kernel, !rho.is_fitted())?;
+                optimizer(config, kernel, jitter, Points::new(dim)?)
+            }
+            KernelSpec::Matern { length_scales } => {
+                let mut kernel = Matern52::new(&length_scales.values(dim)?)?;
+                fix_all(&mut kernel, !length_scales.is_fitted())?;
+                optimizer(config, kernel, jitter, Points::new(dim)?)
+            }
+        }
+    }
+
+    fn hyper_policy(&self) -> Result<HyperPolicy> {
+        match self.refit {
+            RefitPolicy::Never => Ok(HyperPolicy::Fixed),
+            RefitPolicy::Every {
+                every,
+                starts,
+                evaluations_per_start,
+            } => HyperPolicy::refit_every(
+                every,
+                FitOptions::default()
+                    .with_starts(starts)?
+                    .with_max_evaluations_per_start(evaluations_per_start)?,
+            ),
+        }
+    }
+}
+
+fn fix_all<K: Kernel>(kernel: &mut K, fixed: bool) -> Result<()> {
+    for index in 0..kernel.hyperparameters().len() {
+        kernel.set_fixed(index, fixed)?;
+    }
+    Ok(())
+}
+
+fn optimizer<K>(
+    config: BayesOptConfig,
+    kernel: K,
+    jitter: JitterLadder,
+    data: K::Data,
+) -> Result<Box<dyn Optimizer>>
+where
+    K: Kernel<Query = Points> + 'static,
+    K::Data: ObservationData,
+{
+    let gp = GpConfig::new(kernel).with_jitter(jitter);
+    Ok(Box::new(BayesOpt::new(config, gp, data)?))
+}

@@ -1,0 +1,434 @@
+//! The episode loop of a [`Session`]: Algorithm 1 of Wilson, Fern & Tadepalli (2011) over any
+//! [`EpisodeEvaluator`] (a Rust domain, a Gymnasium environment seen from Python, a robot).
+//!
+//! Each evaluation: ask for θ, run it for E episodes (episode `i` of the whole search is reset with
+//! [`episode_seed`]`(seed, i)`), score it by the mean return, tell it with its trajectories, save the
+//! checkpoint (if the session has a path), then hand one [`EpisodeRecord`] per episode to the
+//! [`EpisodeObserver`], which may stop the search.
+
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use super::Session;
+use super::optimizer::{Observation, Trajectories};
+use crate::error::{Error, Result};
+use crate::gp::RepairStats;
+use crate::kernel::ClippedEstimates;
+use crate::random::episode_seed;
+
+/// Consecutive failed evaluations after which [`Session::run`] gives up: a robot that fails this
+/// often needs a person, not more asks.
+pub const MAX_CONSECUTIVE_FAILURES: usize = 16;
+
+/// How many episodes a run spends, and how many go to each θ.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Budget {
+    /// Total episodes N (≥ 1, a multiple of `episodes_per_theta`).
+    pub episodes: usize,
+    /// Episodes E per evaluated θ (≥ 1); θ is scored by the mean of their returns.
+    pub episodes_per_theta: usize,
+}
+
+impl Budget {
+    /// `episodes` episodes, one per θ.
+    pub fn episodes(episodes: usize) -> Self {
+        Self {
+            episodes,
+            episodes_per_theta: 1,
+        }
+    }
+
+    /// Number of evaluated θ's, N / E.
+    pub fn evaluations(self) -> usize {
+        self.episodes / self.episodes_per_theta.max(1)
+    }
+
+    /// Checks the counts.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the count.
+    pub fn validate(self) -> Result<()> {
+        if self.episodes == 0 {
+            return Err(Error::InvalidParameter {
+                name: "episodes",
+                value: 0.0,
+                reason: "must be at least 1",
+            });
+        }
+        if self.episodes_per_theta == 0 {
+            return Err(Error::InvalidParameter {
+                name: "episodes_per_theta",
+                value: 0.0,
+                reason: "must be at least 1",
+            });
+        }
+        if !self.episodes.is_multiple_of(self.episodes_per_theta) {
+            return Err(Error::InvalidParameter {
+                name: "episodes",
+                value: self.episodes as f64,
+                reason: "must be a multiple of the episodes per θ",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// How one episode ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Episode {
+    /// The undiscounted return.
+    pub episode_return: f64,
+    /// Steps taken.
+    pub length: usize,
+    /// Ended by the task (goal or failure).
+    pub terminated: bool,
+    /// Ended by the time limit.
+    pub truncated: bool,
+}
+
+/// Where an evaluator writes the steps of an episode, when the kernel needs them: the policy
+/// features of every visited state (row-major) and the action taken there, appended.
+#[derive(Debug, Default)]
+pub struct StepLog {
+    /// Row-major features, appended step by step.
+    pub features: Vec<f64>,
+    /// One action per step, appended.
+    pub actions: Vec<usize>,
+}
+
+/// Why an episode produced no result.
+#[derive(Debug, thiserror::Error)]
+pub enum EvaluationError {
+    /// The episode could not be run this time (a robot fault): θ is recorded as failed
+    /// ([`Session::tell_failure`]) and the search goes on with another θ.
+    #[error("the episode failed: {0}")]
+    Failed(String),
+    /// Something is wrong that more episodes will not mend: the search stops with this error.
+    #[error(transparent)]
+    Fatal(Box<dyn std::error::Error + Send + Sync>),
+}
+
+/// Runs episodes of a parametric policy: a simulator, a Gymnasium environment, a robot.
+pub trait EpisodeEvaluator {
+    /// Runs one episode of the policy with parameters `theta`, reset with `reset_seed`. When `steps` is
+    /// `Some`, append the features and action of every step to it (the behaviour kernel needs them).
+    ///
+    /// # Errors
+    /// [`EvaluationError::Failed`] for an episode that could not be run this time,
+    /// [`EvaluationError::Fatal`] to stop the search.
+    fn run_episode(
+        &mut self,
+        theta: &[f64],
+        reset_seed: u64,
+        steps: Option<&mut StepLog>,
+    ) -> std::result::Result<Episode, EvaluationError>;
+
+    /// True when episodes terminate at a goal, so that a terminated episode's length is the number of
+    /// steps to the goal (mountain car, acrobot).
+    fn goal_terminates(&self) -> bool {
+        false
+    }
+}
+
+/// One finished episode: the one record type every front end reports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRecord {
+    /// Episodes run so far, this one included (1..=N).
+    pub episode: usize,
+    /// Zero-based index of the evaluated θ this episode belongs to.
+    pub evaluation: usize,
+    /// The policy parameters.
+    pub theta: Vec<f64>,
+    /// This episode's undiscounted return.
+    pub episode_return: f64,
+    /// This episode's number of steps.
+    pub length: usize,
+    /// The episode ended by the task (goal or failure).
+    pub terminated: bool,
+    /// The episode ended by the time limit.
+    pub truncated: bool,
+    /// The best mean return of the θ's evaluated so far, this episode's θ included.
+    pub best_return: f64,
+    /// Wall-clock seconds since the search started (restarting at 0 in a resumed process; not saved).
+    #[serde(skip)]
+    pub seconds: f64,
+}
+
+/// What an observer tells the loop after an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    /// Go on.
+    Continue,
+    /// Stop after this evaluation (its episodes are recorded and saved).
+    Stop,
+}
+
+/// Sees every finished episode, in order. Any `FnMut(&EpisodeRecord) -> Flow` is one.
+pub trait EpisodeObserver {
+    /// Called once per episode, after the evaluation it belongs to was told and saved.
+    fn episode(&mut self, record: &EpisodeRecord) -> Flow;
+
+    /// Called when an evaluation failed ([`EvaluationError::Failed`]).
+    fn failure(&mut self, _theta: &[f64], _reason: &str) {}
+}
+
+impl<F: FnMut(&EpisodeRecord) -> Flow> EpisodeObserver for F {
+    fn episode(&mut self, record: &EpisodeRecord) -> Flow {
+        self(record)
+    }
+}
+
+/// The loop's own state, saved in a checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunState {
+    /// The budget the run was started with.
+    pub budget: Budget,
+    /// Every finished episode.
+    pub records: Vec<EpisodeRecord>,
+    /// Evaluations that failed.
+    pub failures: usize,
+    /// Wall-clock seconds spent before the last save.
+    pub seconds: f64,
+}
+
+/// The outcome of [`Session::run`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSummary {
+    /// The best mean return over the evaluated θ's.
+    pub best_return: f64,
+    /// The episode (1..=N) at which the best θ finished its evaluation (the earliest among ties).
+    pub best_episode: usize,
+    /// The best θ.
+    pub best_theta: Vec<f64>,
+    /// Episodes run.
+    pub episodes: usize,
+    /// Wall-clock seconds of the whole search (summed over resumed processes).
+    pub seconds: f64,
+    /// For evaluators whose episodes terminate at a goal, when every episode of the best θ reached it:
+    /// its episode length (the longest of its E episodes).
+    pub steps_to_goal: Option<usize>,
+    /// Covariance repairs over the search.
+    pub gram_repairs: RepairStats,
+    /// Behaviour kernel: clipped divergence estimates; `None` for kernels that estimate nothing.
+    pub clipped_divergences: Option<ClippedEstimates>,
+    /// Evaluations that failed.
+    pub failures: usize,
+    /// True when an observer stopped the search before the budget was spent.
+    pub stopped: bool,
+}
+
+/// What stopped [`Session::run`].
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RunError {
+    /// The optimiser, the GP or the settings failed.
+    #[error(transparent)]
+    Core(#[from] Error),
+    /// The evaluator reported a fatal error.
+    #[error("episode evaluation: {0}")]
+    Evaluator(Box<dyn std::error::Error + Send + Sync>),
+    /// [`MAX_CONSECUTIVE_FAILURES`] evaluations in a row failed.
+    #[error("{failures} evaluations in a row failed; the last: {last}")]
+    TooManyFailures {
+        /// How many.
+        failures: usize,
+        /// The last reason.
+        last: String,
+    },
+    /// The checkpoint could not be written: the search stops rather than run on unsaved.
+    #[error("saving the checkpoint: {0}")]
+    Checkpoint(#[from] super::checkpoint::CheckpointIoError),
+}
+
+/// The trajectories of the evaluation in progress.
+#[derive(Debug, Default)]
+struct Batch {
+    steps: StepLog,
+    lengths: Vec<usize>,
+    episodes: Vec<Episode>,
+}
+
+impl Session {
+    /// Runs the loop until `budget` is spent or the observer stops it; a session restored from a
+    /// checkpoint continues where it was saved (with the same budget, or a larger number of episodes).
+    ///
+    /// # Errors
+    /// [`RunError::Core`] for an invalid budget (before anything runs) or an optimiser failure,
+    /// [`RunError::Evaluator`], [`RunError::TooManyFailures`], [`RunError::Checkpoint`]. Everything
+    /// finished before the error is in [`Session::records`] (and in the checkpoint).
+    pub fn run(
+        &mut self,
+        budget: Budget,
+        evaluator: &mut dyn EpisodeEvaluator,
+        observer: &mut dyn EpisodeObserver,
+    ) -> std::result::Result<RunSummary, RunError> {
+        budget.validate()?;
+        let run = self.run.get_or_insert(RunState {
+            budget,
+            records: Vec::new(),
+            failures: 0,
+            seconds: 0.0,
+        });
+        if run.budget.episodes_per_theta != budget.episodes_per_theta
+            || run.records.len() > budget.episodes
+        {
+            return Err(RunError::Core(Error::InvalidCheckpoint {
+                reason: format!(
+                    "the session ran {} episodes with {} per θ; it cannot continue with {} episodes, {} per θ",
+                    run.records.len(),
+                    run.budget.episodes_per_theta,
+                    budget.episodes,
+                    budget.episodes_per_theta
+                ),
+            }));
+        }
+        run.budget = budget;
+        let start = Instant::now();
+        let seconds_before = run.seconds;
+        let per_theta = budget.episodes_per_theta;
+        let needs_steps = self.optimizer.needs_trajectories();
+        let mut batch = Batch::default();
+        let mut consecutive_failures = 0;
+        let mut stopped = false;
+        while self.run_records().len() < budget.episodes && !stopped {
+            let done = self.run_records().len();
+            let evaluation = done / per_theta;
+            let theta = self.ask()?;
+            batch.steps.features.clear();
+            batch.steps.actions.clear();
+            batch.lengths.clear();
+            batch.episodes.clear();
+            let mut failure = None;
+            for e in 0..per_theta {
+                let before = batch.steps.actions.len();
+                let seed = episode_seed(self.spec.seed, (done + e) as u64);
+                let steps = needs_steps.then_some(&mut batch.steps);
+                match evaluator.run_episode(&theta, seed, steps) {
+                    Ok(episode) => {
+                        if needs_steps && batch.steps.actions.len() - before != episode.length {
+                            return Err(RunError::Core(Error::DimensionMismatch {
+                                what: "steps logged by the evaluator vs the episode's length",
+                                expected: episode.length,
+                                got: batch.steps.actions.len() - before,
+                            }));
+                        }
+                        batch.lengths.push(episode.length);
+                        batch.episodes.push(episode);
+                    }
+                    Err(EvaluationError::Failed(reason)) => {
+                        failure = Some(reason);
+                        break;
+                    }
+                    Err(EvaluationError::Fatal(e)) => return Err(RunError::Evaluator(e)),
+                }
+            }
+            if let Some(reason) = failure {
+                self.tell_failure(&theta)?;
+                observer.failure(&theta, &reason);
+                consecutive_failures += 1;
+                let run = self.run_state_mut();
+                run.failures += 1;
+                run.seconds = seconds_before + start.elapsed().as_secs_f64();
+                self.save_if_checkpointing()?;
+                if consecutive_failures >= MAX_CONSECUTIVE_FAILURES {
+                    return Err(RunError::TooManyFailures {
+                        failures: consecutive_failures,
+                        last: reason,
+                    });
+                }
+                continue;
+            }
+            consecutive_failures = 0;
+            let value =
+                batch.episodes.iter().map(|e| e.episode_return).sum::<f64>() / per_theta as f64;
+            let trajectories = needs_steps.then_some(Trajectories {
+                features: &batch.steps.features,
+                actions: &batch.steps.actions,
+                lengths: &batch.lengths,
+            });
+            self.tell(&Observation {
+                theta: &theta,
+                value,
+                trajectories,
+            })?;
+            let best_return = best_of(self.run_records(), per_theta)
+                .map_or(value, |(best, _)| best.max(value));
+            let seconds = start.elapsed().as_secs_f64();
+            let run = self.run_state_mut();
+            for (e, episode) in batch.episodes.iter().enumerate() {
+                run.records.push(EpisodeRecord {
+                    episode: done + e + 1,
+                    evaluation,
+                    theta: theta.clone(),
+                    episode_return: episode.episode_return,
+                    length: episode.length,
+                    terminated: episode.terminated,
+                    truncated: episode.truncated,
+                    best_return,
+                    seconds,
+                });
+            }
+            run.seconds = seconds_before + seconds;
+            self.save_if_checkpointing()?;
+            for record in &self.run_records()[done..] {
+                if observer.episode(record) == Flow::Stop {
+                    stopped = true;
+                }
+            }
+        }
+        let records = self.run_records();
+        let Some((best_return, best_evaluation)) = best_of(records, per_theta) else {
+            return Err(RunError::Core(Error::Empty {
+                what: "episodes (every evaluation failed)",
+            }));
+        };
+        let best = &records[best_evaluation * per_theta..(best_evaluation + 1) * per_theta];
+        let steps_to_goal = (evaluator.goal_terminates() && best.iter().all(|r| r.terminated))
+            .then(|| best.iter().map(|r| r.length).max().unwrap_or(0));
+        let run = self.run.as_ref().map_or(0.0, |r| r.seconds);
+        Ok(RunSummary {
+            best_return,
+            best_episode: (best_evaluation + 1) * per_theta,
+            best_theta: best[0].theta.clone(),
+            episodes: records.len(),
+            seconds: run,
+            steps_to_goal,
+            gram_repairs: self.optimizer.repair_stats(),
+            clipped_divergences: self.optimizer.clipped_estimates(),
+            failures: self.run.as_ref().map_or(0, |r| r.failures),
+            stopped: stopped && records.len() < budget.episodes,
+        })
+    }
+
+    /// Every episode the loop has run (resumed ones included).
+    pub fn records(&self) -> &[EpisodeRecord] {
+        self.run_records()
+    }
+
+    fn run_records(&self) -> &[EpisodeRecord] {
+        self.run.as_ref().map_or(&[], |r| &r.records)
+    }
+
+    fn run_state_mut(&mut self) -> &mut RunState {
+        self.run.get_or_insert(RunState {
+            budget: Budget::episodes(1),
+            records: Vec::new(),
+            failures: 0,
+            seconds: 0.0,
+        })
+    }
+}
+
+/// (best mean return, its evaluation index) over whole evaluations of `per_theta` records; the
+/// earliest among ties.
+fn best_of(records: &[EpisodeRecord], per_theta: usize) -> Option<(f64, usize)> {
+    let mut best: Option<(f64, usize)> = None;
+    for (evaluation, chunk) in records.chunks_exact(per_theta).enumerate() {
+        let value = chunk.iter().map(|r| r.episode_return).sum::<f64>() / per_theta as f64;
+        if best.is_none_or(|(b, _)| value > b) {
+            best = Some((value, evaluation));
+        }
+    }
+    best
+}

@@ -1,0 +1,325 @@
+//! The one object-safe optimiser interface, and what an evaluation is as data.
+//!
+//! [`Optimizer`] is what every front end holds: `Box<dyn Optimizer>`, built by
+//! [`SearchSpec::build`](super::SearchSpec::build). It is implemented once, for every
+//! [`BayesOpt`] whose kernel's training data can be made from an [`Observation`]
+//! ([`ObservationData`]): θ alone for the kernels on θ, θ with its trajectories for the behaviour
+//! kernel. Nothing above this module matches on the kernel kind.
+
+use serde::{Deserialize, Serialize};
+
+use crate::bo::{BayesOpt, ModelState, Observer};
+use crate::error::{Error, Result};
+use crate::gp::RepairStats;
+use crate::kernel::{
+    BehaviorData, ClippedEstimates, Dataset, EvaluatedPolicy, Kernel, Points,
+};
+use crate::random::Pcg64;
+
+/// The trajectories one evaluated θ produced: row-major features of every step (steps × k), the
+/// action of every step, and the length of each episode (they add up to the steps).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trajectories<'a> {
+    /// Policy features of the state each action was chosen in, row-major.
+    pub features: &'a [f64],
+    /// The action taken at each step.
+    pub actions: &'a [usize],
+    /// Steps of each episode (each ≥ 1).
+    pub lengths: &'a [usize],
+}
+
+/// One evaluation told to an optimiser: θ, its score, and for the behaviour kernel its trajectories.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation<'a> {
+    /// The policy parameters.
+    pub theta: &'a [f64],
+    /// The score (the mean return of its episodes).
+    pub value: f64,
+    /// The trajectories; required when [`Optimizer::needs_trajectories`].
+    pub trajectories: Option<Trajectories<'a>>,
+}
+
+/// [`Trajectories`] that own their data (a checkpoint holds these).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct OwnedTrajectories {
+    /// See [`Trajectories::features`].
+    pub features: Vec<f64>,
+    /// See [`Trajectories::actions`].
+    pub actions: Vec<usize>,
+    /// See [`Trajectories::lengths`].
+    pub lengths: Vec<usize>,
+}
+
+impl OwnedTrajectories {
+    /// A view.
+    pub fn view(&self) -> Trajectories<'_> {
+        Trajectories {
+            features: &self.features,
+            actions: &self.actions,
+            lengths: &self.lengths,
+        }
+    }
+}
+
+/// An [`Observation`] that owns its data.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StoredObservation {
+    /// See [`Observation::theta`].
+    pub theta: Vec<f64>,
+    /// See [`Observation::value`].
+    pub value: f64,
+    /// See [`Observation::trajectories`].
+    pub trajectories: Option<OwnedTrajectories>,
+}
+
+impl StoredObservation {
+    /// A view.
+    pub fn view(&self) -> Observation<'_> {
+        Observation {
+            theta: &self.theta,
+            value: self.value,
+            trajectories: self.trajectories.as_ref().map(OwnedTrajectories::view),
+        }
+    }
+}
+
+/// Training data a kernel's GP can be fed from [`Observation`]s.
+pub trait ObservationData: Dataset {
+    /// Whether an observation must carry trajectories.
+    const NEEDS_TRAJECTORIES: bool;
+
+    /// The data item of `observation`.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] when trajectories are needed and missing.
+    fn item<'a>(observation: &Observation<'a>) -> Result<Self::Item<'a>>;
+
+    /// The trajectories stored for observation `j`, if this data keeps any.
+    fn trajectories(&self, j: usize) -> Option<Trajectories<'_>>;
+}
+
+impl ObservationData for Points {
+    const NEEDS_TRAJECTORIES: bool = false;
+
+    fn item<'a>(observation: &Observation<'a>) -> Result<&'a [f64]> {
+        Ok(observation.theta)
+    }
+
+    fn trajectories(&self, _: usize) -> Option<Trajectories<'_>> {
+        None
+    }
+}
+
+impl ObservationData for BehaviorData {
+    const NEEDS_TRAJECTORIES: bool = true;
+
+    fn item<'a>(observation: &Observation<'a>) -> Result<EvaluatedPolicy<'a>> {
+        let Some(t) = observation.trajectories else {
+            return Err(Error::InvalidParameter {
+                name: "trajectories",
+                value: f64::NAN,
+                reason: "the behaviour kernel compares policies by their trajectories: pass the features and actions of every step",
+            });
+        };
+        Ok(EvaluatedPolicy {
+            theta: observation.theta,
+            features: t.features,
+            actions: t.actions,
+            lengths: t.lengths,
+        })
+    }
+
+    fn trajectories(&self, j: usize) -> Option<Trajectories<'_>> {
+        if j >= self.len() {
+            return None;
+        }
+        let k = self.policy().feature_dim();
+        let steps = self.steps_of(j);
+        Some(Trajectories {
+            features: &self.features()[steps.start * k..steps.end * k],
+            actions: &self.actions()[steps],
+            lengths: &self.lengths()[self.trajectories_of(j)],
+        })
+    }
+}
+
+/// A Bayesian optimiser behind a trait object: what every front end holds.
+///
+/// Built by [`SearchSpec::build`](super::SearchSpec::build); [`super::Session`] adds the generator,
+/// the episode loop and checkpoints.
+pub trait Optimizer: Send + std::fmt::Debug {
+    /// The next θ to evaluate; it joins the pending set until told ([`BayesOpt::ask`]).
+    ///
+    /// # Errors
+    /// As [`BayesOpt::ask`].
+    fn ask(&mut self, rng: &mut Pcg64) -> Result<Vec<f64>>;
+
+    /// Adds an evaluation; θ need not have been asked when the specification allows it
+    /// ([`BayesOpt::tell`]).
+    ///
+    /// # Errors
+    /// As [`BayesOpt::tell`], and [`Error::InvalidParameter`] for missing trajectories.
+    fn tell(&mut self, observation: &Observation<'_>) -> Result<()>;
+
+    /// Records a failed evaluation of θ ([`BayesOpt::tell_failure`]).
+    ///
+    /// # Errors
+    /// As [`BayesOpt::tell_failure`].
+    fn tell_failure(&mut self, theta: &[f64]) -> Result<()>;
+
+    /// Number of observations.
+    fn len(&self) -> usize;
+
+    /// True before the first observation.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// θ and value of observation `i` (in the order told).
+    fn observation(&self, i: usize) -> Option<Observation<'_>>;
+
+    /// The observed values, in order.
+    fn values(&self) -> &[f64];
+
+    /// The best observation (largest value; the earliest among ties).
+    fn best(&self) -> Option<(&[f64], f64)>;
+
+    /// Points asked and not yet told, oldest first.
+    fn pending(&self) -> &[Vec<f64>];
+
+    /// Points whose evaluation failed.
+    fn failures(&self) -> Vec<&[f64]>;
+
+    /// Whether observations must carry trajectories.
+    fn needs_trajectories(&self) -> bool;
+
+    /// The GP's current hyper-parameters by name (the kernel's, then `signal_variance` and
+    /// `noise_variance`), as values (not logs).
+    fn hyperparameters(&self) -> Vec<(String, f64)>;
+
+    /// Covariance repairs over the optimiser's life ([`BayesOpt::repair_stats`]).
+    fn repair_stats(&self) -> RepairStats;
+
+    /// Clipped pairwise estimates ([`BayesOpt::clipped_estimates`]).
+    fn clipped_estimates(&self) -> Option<ClippedEstimates>;
+
+    /// Posterior mean and variance of the return at each of `thetas` (row-major, one θ per row).
+    ///
+    /// # Errors
+    /// [`Error::Empty`] before the first observation; the errors of the GP's prediction.
+    fn predict(&self, thetas: &[f64]) -> Result<(Vec<f64>, Vec<f64>)>;
+
+    /// The state beyond the observations ([`BayesOpt::model_state`]).
+    fn model_state(&self) -> ModelState;
+
+    /// Restores a fresh optimiser from a [`ModelState`] and the stored observations
+    /// ([`BayesOpt::restore`]).
+    ///
+    /// # Errors
+    /// As [`BayesOpt::restore`].
+    fn restore(&mut self, state: &ModelState, observations: &[StoredObservation]) -> Result<()>;
+
+    /// Adds an observer of the optimiser's decisions ([`BayesOpt::add_observer`]).
+    fn add_observer(&mut self, observer: Box<dyn Observer + Send>);
+}
+
+impl<K> Optimizer for BayesOpt<K>
+where
+    K: Kernel<Query = Points>,
+    K::Data: ObservationData,
+{
+    fn ask(&mut self, rng: &mut Pcg64) -> Result<Vec<f64>> {
+        BayesOpt::ask(self, rng)
+    }
+
+    fn tell(&mut self, observation: &Observation<'_>) -> Result<()> {
+        let item = <K::Data as ObservationData>::item(observation)?;
+        BayesOpt::tell(self, observation.theta, item, observation.value)
+    }
+
+    fn tell_failure(&mut self, theta: &[f64]) -> Result<()> {
+        BayesOpt::tell_failure(self, theta)
+    }
+
+    fn len(&self) -> usize {
+        BayesOpt::len(self)
+    }
+
+    fn observation(&self, i: usize) -> Option<Observation<'_>> {
+        let (theta, value) = self.history().nth(i)?;
+        let trajectories = self
+            .gp()
+            .and_then(|gp| ObservationData::trajectories(gp.data(), i));
+        Some(Observation {
+            theta,
+            value,
+            trajectories,
+        })
+    }
+
+    fn values(&self) -> &[f64] {
+        BayesOpt::values(self)
+    }
+
+    fn best(&self) -> Option<(&[f64], f64)> {
+        BayesOpt::best(self)
+    }
+
+    fn pending(&self) -> &[Vec<f64>] {
+        BayesOpt::pending(self)
+    }
+
+    fn failures(&self) -> Vec<&[f64]> {
+        BayesOpt::failures(self).collect()
+    }
+
+    fn needs_trajectories(&self) -> bool {
+        <K::Data as ObservationData>::NEEDS_TRAJECTORIES
+    }
+
+    fn hyperparameters(&self) -> Vec<(String, f64)> {
+        let config = match self.gp() {
+            Some(gp) => gp.config().hyperparameters(),
+            None => self.gp_config().hyperparameters(),
+        };
+        config.into_iter().map(|h| (h.name.clone(), h.value())).collect()
+    }
+
+    fn repair_stats(&self) -> RepairStats {
+        BayesOpt::repair_stats(self)
+    }
+
+    fn clipped_estimates(&self) -> Option<ClippedEstimates> {
+        BayesOpt::clipped_estimates(self)
+    }
+
+    fn predict(&self, thetas: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
+        let Some(gp) = self.gp() else {
+            return Err(Error::Empty {
+                what: "observations",
+            });
+        };
+        let query = Points::from_flat(self.config().dim(), thetas.to_vec())?;
+        let prediction = gp.predict(&query)?;
+        Ok((prediction.mean, prediction.variance))
+    }
+
+    fn model_state(&self) -> ModelState {
+        BayesOpt::model_state(self)
+    }
+
+    fn restore(&mut self, state: &ModelState, observations: &[StoredObservation]) -> Result<()> {
+        let items = observations
+            .iter()
+            .map(|o| {
+                let view = o.view();
+                <K::Data as ObservationData>::item(&view).map(|item| (&o.theta[..], item, o.value))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        BayesOpt::restore(self, state, items)
+    }
+
+    fn add_observer(&mut self, observer: Box<dyn Observer + Send>) {
+        self.add_boxed_observer(observer);
+    }
+}

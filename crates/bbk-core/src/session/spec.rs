@@ -1,0 +1,537 @@
+//! The serialisable search specification: everything that decides what a search does.
+//!
+//! A [`SearchSpec`] is plain data (serde, kebab-case names). [`SearchSpec::build`] turns it into
+//! one object-safe [`Optimizer`](super::Optimizer); a checkpoint stores it, so a restored search is
+//! rebuilt from exactly the settings it ran with. Every default lives here, once.
+//!
+//! Hyper-parameters say explicitly whether they are fixed or fitted ([`Scale`], [`Scales`]):
+//! there is no "`None` means fit".
+
+use serde::{Deserialize, Serialize};
+
+use crate::acquisition::Acquisition;
+use crate::direct::DirectVariant;
+use crate::error::{Error, Result};
+use crate::kernel::Estimator;
+use crate::policy::{Policy, PolicyKind};
+
+/// Default α of the behaviour kernel (the paper's value).
+pub const DEFAULT_ALPHA: f64 = 1.0;
+
+/// Default precision ρ of the squared exponential and length-scale of the Matérn kernel, per dimension.
+pub const DEFAULT_SCALE: f64 = 1.0;
+
+/// Default number of acquisition evaluations DIRECT may spend per ask.
+pub const DEFAULT_DIRECT_BUDGET: usize = 2000;
+
+/// Default ceiling of the GP's jitter ladder, relative to the mean diagonal of the covariance (the
+/// ladder runs from 1e-12 by factors of 10 and stops at the first jitter that factorises). The behaviour
+/// kernel's indefinite Gram matrices are repaired by the GP itself (eigenvalue clipping); jitter alone
+/// did not suffice (cart-pole, seed 0, failed even at 1.0).
+pub const DEFAULT_MAX_JITTER: f64 = 1e-4;
+
+/// A positive scalar hyper-parameter, fixed or fitted by maximum marginal likelihood.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scale {
+    /// Kept at this value (> 0).
+    Fixed(f64),
+    /// Fitted by ML-II, starting from `initial` (> 0).
+    Fitted {
+        /// The start of the fit.
+        initial: f64,
+    },
+}
+
+impl Scale {
+    /// The value the kernel is built with (the fixed value, or the start of the fit).
+    pub fn initial(self) -> f64 {
+        match self {
+            Self::Fixed(v) | Self::Fitted { initial: v } => v,
+        }
+    }
+
+    /// True when the value is fitted.
+    pub fn is_fitted(self) -> bool {
+        matches!(self, Self::Fitted { .. })
+    }
+
+    fn validate(self, name: &'static str) -> Result<()> {
+        positive(name, self.initial())
+    }
+}
+
+/// Per-dimension positive scales of a kernel on θ (precisions ρ or length-scales).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scales {
+    /// The same fixed value (> 0) in every dimension.
+    Fixed(f64),
+    /// One fixed value (> 0) per dimension of the parameter box.
+    PerDimension(Vec<f64>),
+    /// Fitted by ML-II per dimension, every dimension starting from `initial` (> 0).
+    Fitted {
+        /// The start of the fit.
+        initial: f64,
+    },
+}
+
+impl Scales {
+    /// The values the kernel is built with, one per dimension.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] when a [`Scales::PerDimension`] has the wrong length.
+    pub fn values(&self, dim: usize) -> Result<Vec<f64>> {
+        match self {
+            Self::Fixed(v) | Self::Fitted { initial: v } => Ok(vec![*v; dim]),
+            Self::PerDimension(values) => {
+                crate::error::ensure_len("per-dimension scales", dim, values.len())?;
+                Ok(values.clone())
+            }
+        }
+    }
+
+    /// True when the scales are fitted.
+    pub fn is_fitted(&self) -> bool {
+        matches!(self, Self::Fitted { .. })
+    }
+
+    fn validate(&self, name: &'static str, dim: usize) -> Result<()> {
+        for v in self.values(dim)? {
+            positive(name, v)?;
+        }
+        Ok(())
+    }
+}
+
+/// The covariance function of the GP over policies.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "name", rename_all = "kebab-case")]
+pub enum KernelSpec {
+    /// The behaviour-based kernel `exp(−α·D)`; needs [`SearchSpec::policy`].
+    Behavior {
+        /// The scale α.
+        alpha: Scale,
+        /// How the divergence D is estimated.
+        estimator: Estimator,
+    },
+    /// The squared exponential kernel over θ with precisions ρ, `exp(−½ Σ ρ_d (θ_d − θ'_d)²)`.
+    Se {
+        /// The precisions.
+        rho: Scales,
+    },
+    /// The Matérn 5/2 kernel over θ.
+    Matern {
+        /// The length-scales.
+        length_scales: Scales,
+    },
+}
+
+/// The kernel families by name, with the spellings every front end accepts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum KernelKind {
+    /// [`KernelSpec::Behavior`].
+    Behavior,
+    /// [`KernelSpec::Se`].
+    Se,
+    /// [`KernelSpec::Matern`].
+    Matern,
+}
+
+impl KernelKind {
+    /// Every kind, in the order front ends list them.
+    pub const ALL: [Self; 3] = [Self::Behavior, Self::Se, Self::Matern];
+
+    /// The canonical name: `behavior`, `se` or `matern`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Behavior => "behavior",
+            Self::Se => "se",
+            Self::Matern => "matern",
+        }
+    }
+
+    /// The other accepted spellings of [`KernelKind::name`].
+    pub fn aliases(self) -> &'static [&'static str] {
+        match self {
+            Self::Behavior => &["behaviour"],
+            Self::Se => &["rbf", "squared-exponential", "squared_exponential"],
+            Self::Matern => &["matern52", "matern-5/2"],
+        }
+    }
+
+    /// The kind called `name` (canonical or alias, case-insensitive).
+    ///
+    /// ```
+    /// use bbk_core::session::KernelKind;
+    /// assert_eq!(KernelKind::from_name("Behaviour").unwrap(), KernelKind::Behavior);
+    /// assert_eq!(KernelKind::from_name("rbf").unwrap(), KernelKind::Se);
+    /// let error = KernelKind::from_name("linear").unwrap_err().to_string();
+    /// assert!(error.contains("behavior") && error.contains("matern52"), "{error}");
+    /// ```
+    ///
+    /// # Errors
+    /// [`Error::UnknownName`] listing every accepted spelling.
+    pub fn from_name(name: &str) -> Result<Self> {
+        let lower = name.to_ascii_lowercase();
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == lower || k.aliases().contains(&lower.as_str()))
+            .ok_or_else(|| Error::UnknownName {
+                what: "kernel",
+                name: name.to_string(),
+                known: Self::ALL
+                    .iter()
+                    .map(|k| {
+                        let mut s = k.name().to_string();
+                        if !k.aliases().is_empty() {
+                            s.push_str(&format!(" (or {})", k.aliases().join(", ")));
+                        }
+                        s
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })
+    }
+
+    /// The default specification of this kind: α = 1 fixed (the paper's) with the paper's estimator,
+    /// and ρ / length-scales fixed at 1 (the paper's SE baseline).
+    pub fn default_spec(self) -> KernelSpec {
+        match self {
+            Self::Behavior => KernelSpec::Behavior {
+                alpha: Scale::Fixed(DEFAULT_ALPHA),
+                estimator: Estimator::Paper,
+            },
+            Self::Se => KernelSpec::Se {
+                rho: Scales::Fixed(DEFAULT_SCALE),
+            },
+            Self::Matern => KernelSpec::Matern {
+                length_scales: Scales::Fixed(DEFAULT_SCALE),
+            },
+        }
+    }
+}
+
+impl KernelSpec {
+    /// The family.
+    pub fn kind(&self) -> KernelKind {
+        match self {
+            Self::Behavior { .. } => KernelKind::Behavior,
+            Self::Se { .. } => KernelKind::Se,
+            Self::Matern { .. } => KernelKind::Matern,
+        }
+    }
+
+    /// True when the kernel needs the trajectories of each evaluated policy.
+    pub fn needs_trajectories(&self) -> bool {
+        matches!(self, Self::Behavior { .. })
+    }
+}
+
+/// The estimators of the behaviour kernel by name.
+///
+/// ```
+/// use bbk_core::kernel::Estimator;
+/// use bbk_core::session::estimator_from_name;
+/// assert_eq!(estimator_from_name("exact_kl").unwrap(), Estimator::ExactKl);
+/// assert!(estimator_from_name("exact").is_err());
+/// ```
+///
+/// # Errors
+/// [`Error::UnknownName`] listing the names (`paper`, `per-step`, `exact-kl`; `_` may stand for `-`).
+pub fn estimator_from_name(name: &str) -> Result<Estimator> {
+    match name.to_ascii_lowercase().replace('_', "-").as_str() {
+        "paper" => Ok(Estimator::Paper),
+        "per-step" => Ok(Estimator::PerStep),
+        "exact-kl" => Ok(Estimator::ExactKl),
+        _ => Err(Error::UnknownName {
+            what: "estimator",
+            name: name.to_string(),
+            known: "paper, per-step, exact-kl".into(),
+        }),
+    }
+}
+
+/// The canonical name of an estimator (`paper`, `per-step`, `exact-kl`).
+pub fn estimator_name(estimator: Estimator) -> &'static str {
+    match estimator {
+        Estimator::PerStep => "per-step",
+        Estimator::ExactKl => "exact-kl",
+        _ => "paper",
+    }
+}
+
+/// The policy family searched over, as data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum PolicySpec {
+    /// [`PolicyKind::Logistic`] over `features` features.
+    Logistic {
+        /// Number of features.
+        features: usize,
+    },
+    /// [`PolicyKind::Softmax`].
+    Softmax {
+        /// Number of actions.
+        actions: usize,
+        /// Number of features.
+        features: usize,
+    },
+    /// [`PolicyKind::FactoredLogistic`].
+    FactoredLogistic {
+        /// Number of binary choices.
+        choices: usize,
+        /// Number of features.
+        features: usize,
+    },
+}
+
+impl PolicySpec {
+    /// The specification of `policy`.
+    pub fn of(policy: Policy) -> Self {
+        let features = policy.feature_dim();
+        match policy.kind() {
+            PolicyKind::Softmax { actions } => Self::Softmax { actions, features },
+            PolicyKind::FactoredLogistic { choices } => {
+                Self::FactoredLogistic { choices, features }
+            }
+            _ => Self::Logistic { features },
+        }
+    }
+
+    /// The policy.
+    ///
+    /// # Errors
+    /// The errors of [`Policy::new`] for an impossible shape.
+    pub fn policy(self) -> Result<Policy> {
+        match self {
+            Self::Logistic { features } => Policy::logistic(features),
+            Self::Softmax { actions, features } => Policy::softmax(actions, features),
+            Self::FactoredLogistic { choices, features } => {
+                Policy::factored_logistic(choices, features)
+            }
+        }
+    }
+}
+
+/// The optimiser that maximises the acquisition function inside each ask.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct InnerOptimizer {
+    /// DIRECT or DIRECT-L.
+    pub variant: DirectVariant,
+    /// Acquisition evaluations per ask (≥ 1).
+    pub budget: usize,
+}
+
+impl Default for InnerOptimizer {
+    /// DIRECT-L with [`DEFAULT_DIRECT_BUDGET`] evaluations.
+    fn default() -> Self {
+        Self {
+            variant: DirectVariant::LocallyBiased,
+            budget: DEFAULT_DIRECT_BUDGET,
+        }
+    }
+}
+
+/// The points evaluated before the model is used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InitialDesign {
+    /// `points` (≥ 1) independent uniform draws in the box (the paper uses 1).
+    Uniform {
+        /// How many.
+        points: usize,
+    },
+}
+
+impl InitialDesign {
+    /// Number of points of the design.
+    pub fn points(self) -> usize {
+        match self {
+            Self::Uniform { points } => points,
+        }
+    }
+}
+
+/// When the GP's free hyper-parameters (the signal and noise variances always, and the kernel's
+/// fitted scales) are chosen by maximum marginal likelihood.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RefitPolicy {
+    /// Never: the hyper-parameters stay at their initial values.
+    Never,
+    /// Before a model-based ask once `every` (≥ 1) observations were added since the last fit, with
+    /// `starts` (≥ 1) starts of at most `evaluations_per_start` (≥ 1) likelihood evaluations.
+    Every {
+        /// Observations between refits.
+        every: usize,
+        /// Starts of the likelihood search (the previous optimum and `starts − 1` random points).
+        starts: usize,
+        /// Likelihood evaluations per start.
+        evaluations_per_start: usize,
+    },
+}
+
+impl Default for RefitPolicy {
+    /// Before every model-based ask, 5 starts of at most 500 evaluations.
+    fn default() -> Self {
+        Self::Every {
+            every: 1,
+            starts: 5,
+            evaluations_per_start: 500,
+        }
+    }
+}
+
+/// Everything that decides what a search does. Build with [`SearchSpec::new`], adjust the public
+/// fields, and [`SearchSpec::build`] (which validates).
+///
+/// ```
+/// use bbk_core::session::{KernelKind, SearchSpec};
+///
+/// # fn main() -> bbk_core::Result<()> {
+/// let spec = SearchSpec::new(vec![(-1.0, 1.0); 3], KernelKind::Se.default_spec());
+/// let json = serde_json::to_string(&spec).expect("plain data");
+/// assert!(json.contains(r#""name":"se""#));
+/// let back: SearchSpec = serde_json::from_str(&json).expect("round trip");
+/// assert_eq!(back, spec);
+/// let optimizer = spec.build()?;
+/// assert_eq!(optimizer.len(), 0);
+/// # Ok(())
+/// # }
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct SearchSpec {
+    /// The parameter box, one `(lower, upper)` per dimension.
+    pub bounds: Vec<(f64, f64)>,
+    /// The policy family; required by the behaviour kernel (it defines the log-probabilities the
+    /// divergences are estimated from), optional otherwise.
+    pub policy: Option<PolicySpec>,
+    /// The GP's kernel.
+    pub kernel: KernelSpec,
+    /// The acquisition function (default log-EI with ξ = 0).
+    pub acquisition: Acquisition,
+    /// The inner optimiser of the acquisition.
+    pub inner: InnerOptimizer,
+    /// The initial design (default one uniform point, the paper's).
+    pub initial_design: InitialDesign,
+    /// When hyper-parameters are refitted.
+    pub refit: RefitPolicy,
+    /// Largest relative diagonal jitter the GP may add (≥ 1e-12; default [`DEFAULT_MAX_JITTER`]).
+    pub max_jitter: f64,
+    /// The seed all of the optimiser's randomness flows from.
+    pub seed: u64,
+}
+
+impl SearchSpec {
+    /// The defaults on `bounds` with `kernel`: log-EI, DIRECT-L with [`DEFAULT_DIRECT_BUDGET`]
+    /// evaluations, one uniform initial point, refit before every model-based ask, seed 0.
+    pub fn new(bounds: Vec<(f64, f64)>, kernel: KernelSpec) -> Self {
+        Self {
+            bounds,
+            policy: None,
+            kernel,
+            acquisition: Acquisition::LogExpectedImprovement { xi: 0.0 },
+            inner: InnerOptimizer::default(),
+            initial_design: InitialDesign::Uniform { points: 1 },
+            refit: RefitPolicy::default(),
+            max_jitter: DEFAULT_MAX_JITTER,
+            seed: 0,
+        }
+    }
+
+    /// Number of policy parameters (the box's dimension).
+    pub fn dim(&self) -> usize {
+        self.bounds.len()
+    }
+
+    /// Checks every setting (the builder calls it).
+    ///
+    /// # Errors
+    /// [`Error::InvalidBounds`] / [`Error::Empty`] for the box, [`Error::InvalidParameter`] naming the
+    /// setting out of range, [`Error::DimensionMismatch`] for scales or a policy that do not fit the box.
+    pub fn validate(&self) -> Result<()> {
+        let dim = self.dim();
+        if dim == 0 {
+            return Err(Error::Empty {
+                what: "parameter box",
+            });
+        }
+        match &self.kernel {
+            KernelSpec::Behavior { alpha, .. } => {
+                alpha.validate("alpha")?;
+                let Some(policy) = self.policy else {
+                    return Err(Error::InvalidParameter {
+                        name: "policy",
+                        value: f64::NAN,
+                        reason: "the behaviour kernel needs the policy family (its log-probabilities define the divergence)",
+                    });
+                };
+                crate::error::ensure_len(
+                    "parameter box vs policy parameters",
+                    policy.policy()?.num_parameters(),
+                    dim,
+                )?;
+            }
+            KernelSpec::Se { rho } => rho.validate("rho", dim)?,
+            KernelSpec::Matern { length_scales } => {
+                length_scales.validate("length_scales", dim)?;
+            }
+        }
+        if let Some(policy) = self.policy {
+            crate::error::ensure_len(
+                "parameter box vs policy parameters",
+                policy.policy()?.num_parameters(),
+                dim,
+            )?;
+        }
+        if self.initial_design.points() == 0 {
+            return Err(Error::InvalidParameter {
+                name: "initial_points",
+                value: 0.0,
+                reason: "must be at least 1",
+            });
+        }
+        if self.inner.budget == 0 {
+            return Err(Error::InvalidParameter {
+                name: "direct_budget",
+                value: 0.0,
+                reason: "must be at least 1",
+            });
+        }
+        if !(self.max_jitter.is_finite() && self.max_jitter >= 1e-12) {
+            return Err(Error::InvalidParameter {
+                name: "max_jitter",
+                value: self.max_jitter,
+                reason: "must be finite and >= 1e-12",
+            });
+        }
+        if let RefitPolicy::Every {
+            every,
+            starts,
+            evaluations_per_start,
+        } = self.refit
+        {
+            for (name, value) in [
+                ("refit every", every),
+                ("refit starts", starts),
+                ("refit evaluations_per_start", evaluations_per_start),
+            ] {
+                if value == 0 {
+                    return Err(Error::InvalidParameter {
+                        name,
+                        value: 0.0,
+                        reason: "must be at least 1",
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn positive(name: &'static str, value: f64) -> Result<()> {
+    crate::error::ensure_positive(name, value)
+}

@@ -1,0 +1,305 @@
+use super::*;
+use crate::kernel::Estimator;
+use crate::policy::Policy;
+use crate::random::Pcg64;
+
+/// A small stochastic chain: the state x ∈ [−1, 1] drifts by ±0.1 with the action; the return is the
+/// number of steps spent right of 0.5. Features [x, 1]; the deterministic logistic policy acts.
+struct Chain {
+    policy: Policy,
+    episodes_run: usize,
+    fail_at: Option<usize>,
+}
+
+impl Chain {
+    fn new() -> Self {
+        Self {
+            policy: Policy::logistic(2).expect("valid"),
+            episodes_run: 0,
+            fail_at: None,
+        }
+    }
+}
+
+impl EpisodeEvaluator for Chain {
+    fn run_episode(
+        &mut self,
+        theta: &[f64],
+        reset_seed: u64,
+        mut steps: Option<&mut StepLog>,
+    ) -> std::result::Result<Episode, EvaluationError> {
+        self.episodes_run += 1;
+        if self.fail_at == Some(self.episodes_run) {
+            return Err(EvaluationError::Failed("the robot's gripper jammed".into()));
+        }
+        let mut rng = Pcg64::from_seed(reset_seed);
+        let mut x = rng.next_f64() - 0.5;
+        let mut total = 0.0;
+        let length = 20;
+        for _ in 0..length {
+            let features = [x, 1.0];
+            let action = self
+                .policy
+                .act_deterministic(theta, &features)
+                .map_err(|e| EvaluationError::Fatal(Box::new(e)))?;
+            if let Some(log) = steps.as_deref_mut() {
+                log.features.extend_from_slice(&features);
+                log.actions.push(action);
+            }
+            let noise = 0.05 * (rng.next_f64() - 0.5);
+            x = (x + if action == 1 { 0.1 } else { -0.1 } + noise).clamp(-1.0, 1.0);
+            if x > 0.5 {
+                total += 1.0;
+            }
+        }
+        Ok(Episode {
+            episode_return: total,
+            length,
+            terminated: false,
+            truncated: true,
+        })
+    }
+}
+
+fn behaviour_spec(seed: u64) -> SearchSpec {
+    let mut spec = SearchSpec::new(
+        vec![(-5.0, 5.0); 2],
+        KernelSpec::Behavior {
+            alpha: Scale::Fitted { initial: 1.0 },
+            estimator: Estimator::Paper,
+        },
+    );
+    spec.policy = Some(PolicySpec::Logistic { features: 2 });
+    spec.inner.budget = 200;
+    spec.initial_design = InitialDesign::Uniform { points: 2 };
+    spec.seed = seed;
+    spec
+}
+
+fn continue_all(_: &EpisodeRecord) -> Flow {
+    Flow::Continue
+}
+
+/// The records and summary of a run, without the wall-clock fields.
+fn outcome(session: &Session, summary: &RunSummary) -> String {
+    let records: Vec<_> = session
+        .records()
+        .iter()
+        .map(|r| {
+            (
+                r.episode,
+                r.evaluation,
+                r.theta.iter().map(|t| t.to_bits()).collect::<Vec<_>>(),
+                r.episode_return.to_bits(),
+                r.best_return.to_bits(),
+                r.length,
+            )
+        })
+        .collect();
+    let mut summary = summary.clone();
+    summary.seconds = 0.0;
+    format!("{records:?}\n{summary:?}\n{:?}", session.optimizer().hyperparameters())
+}
+
+#[test]
+fn a_resumed_run_is_the_uninterrupted_run_bit_for_bit() {
+    for (spec, per_theta) in [
+        (behaviour_spec(3), 1),
+        (behaviour_spec(4), 2),
+        (
+            {
+                let mut s = SearchSpec::new(
+                    vec![(-5.0, 5.0); 2],
+                    KernelSpec::Se {
+                        rho: Scales::Fitted { initial: 1.0 },
+                    },
+                );
+                s.inner.budget = 200;
+                s
+            },
+            1,
+        ),
+    ] {
+        let budget = Budget {
+            episodes: 8 * per_theta,
+            episodes_per_theta: per_theta,
+        };
+        let mut whole = Session::new(spec.clone()).expect("valid");
+        let expected = whole
+            .run(budget, &mut Chain::new(), &mut continue_all)
+            .expect("runs");
+        let expected = outcome(&whole, &expected);
+        for stop_after in [1, 4, 7] {
+            let mut first = Session::new(spec.clone()).expect("valid");
+            let mut seen = 0;
+            first
+                .run(budget, &mut Chain::new(), &mut |_: &EpisodeRecord| {
+                    seen += 1;
+                    if seen == stop_after * per_theta {
+                        Flow::Stop
+                    } else {
+                        Flow::Continue
+                    }
+                })
+                .expect("runs");
+            assert_eq!(first.records().len(), stop_after * per_theta);
+            let json = first.checkpoint().and_then(|c| c.to_json()).expect("saves");
+            let mut resumed = Session::from_checkpoint(Checkpoint::from_json(&json).expect("reads"))
+                .expect("restores");
+            let summary = resumed
+                .run(budget, &mut Chain::new(), &mut continue_all)
+                .expect("runs");
+            assert_eq!(outcome(&resumed, &summary), expected, "stopped after {stop_after}");
+        }
+    }
+}
+
+#[test]
+fn the_loop_saves_a_checkpoint_after_every_evaluation() {
+    let dir = std::env::temp_dir().join(format!("bbk-session-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("checkpoint.json");
+    let mut session = Session::new(behaviour_spec(1)).expect("valid").checkpoint_to(&path);
+    let mut saved = Vec::new();
+    session
+        .run(Budget::episodes(4), &mut Chain::new(), &mut |r: &EpisodeRecord| {
+            let on_disk = Session::load(&path).expect("a complete checkpoint");
+            saved.push((r.episode, on_disk.records().len()));
+            Flow::Continue
+        })
+        .expect("runs");
+    assert_eq!(saved, [(1, 1), (2, 2), (3, 3), (4, 4)]);
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .expect("readable")
+        .map(|e| e.expect("entry").file_name())
+        .collect();
+    assert_eq!(leftovers, ["checkpoint.json"], "no temporary file is left");
+    std::fs::remove_dir_all(&dir).expect("cleanup");
+}
+
+#[test]
+fn a_failed_episode_is_recorded_and_the_search_goes_on() {
+    let mut chain = Chain::new();
+    chain.fail_at = Some(3);
+    let mut session = Session::new(behaviour_spec(2)).expect("valid");
+    let mut failures = Vec::new();
+    struct Watch<'a>(&'a mut Vec<String>);
+    impl EpisodeObserver for Watch<'_> {
+        fn episode(&mut self, _: &EpisodeRecord) -> Flow {
+            Flow::Continue
+        }
+        fn failure(&mut self, _: &[f64], reason: &str) {
+            self.0.push(reason.to_string());
+        }
+    }
+    let summary = session
+        .run(Budget::episodes(5), &mut chain, &mut Watch(&mut failures))
+        .expect("runs");
+    assert_eq!(failures, ["the robot's gripper jammed"]);
+    assert_eq!((summary.failures, summary.episodes), (1, 5));
+    assert_eq!(session.optimizer().len(), 5);
+    assert_eq!(session.optimizer().failures().len(), 1);
+    // The failed θ is never evaluated.
+    let failed = session.optimizer().failures()[0].to_vec();
+    assert!(session.records().iter().all(|r| r.theta != failed));
+    // A checkpoint keeps the failure.
+    let restored = Session::from_checkpoint(session.checkpoint().expect("saves")).expect("restores");
+    assert_eq!(restored.optimizer().failures(), session.optimizer().failures());
+}
+
+#[test]
+fn damaged_checkpoints_are_errors_that_name_the_problem() {
+    let mut session = Session::new(behaviour_spec(5)).expect("valid");
+    session
+        .run(Budget::episodes(3), &mut Chain::new(), &mut continue_all)
+        .expect("runs");
+    let good: serde_json::Value =
+        serde_json::from_slice(&session.checkpoint().and_then(|c| c.to_json()).expect("saves"))
+            .expect("json");
+    let cases: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>)> = vec![
+        ("version", Box::new(|v| v["version"] = 99.into())),
+        ("format", Box::new(|v| v["format"] = "bbk.BayesOpt".into())),
+        ("parameter box", Box::new(|v| v["observations"][1]["theta"][0] = 7.0.into())),
+        ("theta", Box::new(|v| v["observations"][1]["theta"] = serde_json::json!([0.5]))),
+        (
+            "lengths",
+            Box::new(|v| v["observations"][0]["trajectories"]["lengths"] = serde_json::json!([3])),
+        ),
+        ("value", Box::new(|v| v["observations"][2]["value"] = serde_json::Value::Null)),
+        ("hyper-parameters", Box::new(|v| v["model"]["hyperparameter_names"][0] = "beta".into())),
+        ("record", Box::new(|v| v["run"]["records"][1]["theta"][0] = 0.125.into())),
+        (
+            "records",
+            Box::new(|v| {
+                let first = v["run"]["records"][0].clone();
+                v["run"]["records"].as_array_mut().expect("array").push(first);
+            }),
+        ),
+        ("generator", Box::new(|v| v["rng"]["inc"] = "2".into())),
+        ("pending", Box::new(|v| v["model"]["pending"] = serde_json::json!([[9.0, 0.0]]))),
+    ];
+    for (what, damage) in cases {
+        let mut v = good.clone();
+        damage(&mut v);
+        let bytes = serde_json::to_vec(&v).expect("json");
+        let result = Checkpoint::from_json(&bytes).and_then(Session::from_checkpoint);
+        let error = result.expect_err(what);
+        assert!(
+            matches!(
+                error,
+                Error::InvalidCheckpoint { .. } | Error::OutOfDomain { .. } | Error::DimensionMismatch { .. }
+            ),
+            "{what}: {error}"
+        );
+    }
+    assert!(Checkpoint::from_json(b"{\"format\": \"bbk.session\"").is_err(), "truncated");
+    assert!(Checkpoint::from_json(&serde_json::to_vec(&good).expect("json")).is_ok());
+}
+
+#[test]
+fn unasked_evaluations_seed_the_search_and_are_not_episode_records() {
+    let mut session = Session::new(behaviour_spec(6)).expect("valid");
+    // An evaluation made before the search (say, a hand-tuned policy), told with its trajectory.
+    let theta = [1.0, -0.5];
+    let mut log = StepLog::default();
+    let episode = Chain::new()
+        .run_episode(&theta, 123, Some(&mut log))
+        .expect("runs");
+    session
+        .tell(&Observation {
+            theta: &theta,
+            value: episode.episode_return,
+            trajectories: Some(Trajectories {
+                features: &log.features,
+                actions: &log.actions,
+                lengths: &[episode.length],
+            }),
+        })
+        .expect("an unasked point may be told");
+    session
+        .run(Budget::episodes(3), &mut Chain::new(), &mut continue_all)
+        .expect("runs");
+    assert_eq!(session.optimizer().len(), 4);
+    assert_eq!(session.records().len(), 3);
+    let restored = Session::from_checkpoint(session.checkpoint().expect("saves")).expect("restores");
+    assert_eq!(restored.optimizer().len(), 4);
+    // Without trajectories the behaviour kernel cannot use it.
+    let mut other = Session::new(behaviour_spec(6)).expect("valid");
+    assert!(other.tell(&Observation { theta: &theta, value: 1.0, trajectories: None }).is_err());
+}
+
+#[test]
+fn the_spec_round_trips_and_names_its_choices() {
+    let spec = behaviour_spec(0);
+    let json = serde_json::to_string(&spec).expect("json");
+    for expected in [r#""name":"behavior""#, r#""estimator":"paper""#, r#""fitted":{"initial":1.0}"#, r#""variant":"direct-l""#] {
+        assert!(json.contains(expected), "{expected} in {json}");
+    }
+    assert_eq!(serde_json::from_str::<SearchSpec>(&json).expect("parses"), spec);
+    let mut no_policy = spec.clone();
+    no_policy.policy = None;
+    assert!(no_policy.build().is_err());
+    let mut wrong_box = spec;
+    wrong_box.bounds.push((0.0, 1.0));
+    assert!(matches!(wrong_box.build(), Err(Error::DimensionMismatch { .. })));
+}
