@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use bbk_core::kernel::Estimator;
+use bbk_core::session::KernelKind;
 use clap::{Parser, Subcommand, ValueEnum};
 
 /// Sample-efficient policy search by Bayesian optimisation with a behaviour-based kernel.
@@ -32,31 +34,42 @@ pub struct RunArgs {
     /// Acrobot-v1 (Gymnasium's, with a logistic/softmax policy over the scaled observation).
     #[arg(long)]
     pub env: String,
-    /// Covariance function of the GP over policies.
-    #[arg(long, value_enum)]
-    pub kernel: KernelArg,
+    /// Covariance function of the GP over policies: behavior (the behaviour-based kernel exp(−α·D);
+    /// also spelt behaviour), se (squared exponential over θ; also rbf, squared-exponential) or matern
+    /// (Matérn 5/2 over θ; also matern52).
+    #[arg(long, default_value = "behavior", value_parser = parse_kernel)]
+    pub kernel: KernelKind,
     /// Total episode budget N.
     #[arg(long, default_value_t = bbk_envs::search::DEFAULT_EPISODES)]
     pub episodes: usize,
     /// Episodes E per evaluated policy (θ is scored by their mean return); must divide N.
     #[arg(long, default_value_t = 1)]
     pub episodes_per_theta: usize,
-    /// Behaviour kernel: fixed scale α (> 0) [default: 1, the paper's].
-    #[arg(long, allow_hyphen_values = true, conflicts_with = "fit_alpha")]
+    /// Behaviour kernel: the scale α (> 0), fixed unless --fit-alpha [default: 1, the paper's].
+    #[arg(long, allow_hyphen_values = true)]
     pub alpha: Option<f64>,
-    /// Behaviour kernel: fit α by marginal likelihood (starting from 1).
+    /// Behaviour kernel: fit α by marginal likelihood (starting from --alpha, default 1).
     #[arg(long)]
     pub fit_alpha: bool,
-    /// Behaviour kernel: divergence estimator.
-    #[arg(long, value_enum, default_value_t = EstimatorArg::Paper)]
-    pub estimator: EstimatorArg,
-    /// se / matern kernels: fixed precision ρ (se) or length-scale (matern), the same in every
-    /// dimension (> 0) [default: 1].
-    #[arg(long, allow_hyphen_values = true, conflicts_with = "fit_rho")]
+    /// Behaviour kernel: divergence estimator: paper (Monte Carlo / importance sampling over
+    /// trajectories), per-step (each trajectory's log ratio divided by its length) or exact-kl (exact
+    /// symmetric KL of the action distributions along the trajectories).
+    #[arg(long, default_value = "paper", value_parser = parse_estimator)]
+    pub estimator: Estimator,
+    /// se kernel: the precision ρ (> 0) of every dimension, fixed unless --fit-rho [default: 1].
+    #[arg(long, allow_hyphen_values = true)]
     pub rho: Option<f64>,
-    /// se / matern kernels: fit the per-dimension ρ / length-scales (starting from 1).
+    /// se kernel: fit the per-dimension precisions by marginal likelihood (starting from --rho).
     #[arg(long)]
     pub fit_rho: bool,
+    /// matern kernel: the length-scale (> 0) of every dimension, fixed unless --fit-length-scale
+    /// [default: 1].
+    #[arg(long, allow_hyphen_values = true)]
+    pub length_scale: Option<f64>,
+    /// matern kernel: fit the per-dimension length-scales by marginal likelihood (starting from
+    /// --length-scale).
+    #[arg(long)]
+    pub fit_length_scale: bool,
     /// Seed of all randomness (optimiser and episode start states).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -75,9 +88,14 @@ pub struct RunArgs {
     /// Directory for config.json, episodes.csv and summary.json (must be empty or new).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Allow a non-empty --out directory (its config.json, episodes.csv and summary.json are replaced).
-    #[arg(long, requires = "out")]
+    /// Allow a non-empty --out directory (its config.json, episodes.csv, summary.json and
+    /// checkpoint.json are replaced).
+    #[arg(long, requires = "out", conflicts_with = "resume")]
     pub force: bool,
+    /// Continue the interrupted run in --out (from its checkpoint.json) with the same arguments; the
+    /// finished files are those of an uninterrupted run.
+    #[arg(long, requires = "out")]
+    pub resume: bool,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -123,26 +141,14 @@ pub struct ExperimentArgs {
     pub quiet: bool,
 }
 
-/// `--kernel`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum KernelArg {
-    /// The behaviour-based kernel exp(−α·D).
-    Behavior,
-    /// Squared exponential over θ.
-    Se,
-    /// Matérn 5/2 over θ.
-    Matern,
+/// `--kernel`: the session's names and aliases ([`KernelKind::from_name`]).
+fn parse_kernel(name: &str) -> Result<KernelKind, String> {
+    KernelKind::from_name(name).map_err(|e| e.to_string())
 }
 
-/// `--estimator`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum EstimatorArg {
-    /// Monte Carlo / importance sampling over trajectories, as in the paper.
-    Paper,
-    /// The paper's estimator with each trajectory's log ratio divided by its length.
-    PerStep,
-    /// Exact symmetric KL of the action distributions along the trajectories.
-    ExactKl,
+/// `--estimator`: the session's names ([`bbk_core::session::estimator_from_name`]).
+fn parse_estimator(name: &str) -> Result<Estimator, String> {
+    bbk_core::session::estimator_from_name(name).map_err(|e| e.to_string())
 }
 
 /// Arguments of `bbk-cli direct`.

@@ -41,9 +41,12 @@ fn main() -> ExitCode {
 
 /// 2 for input the user got wrong, 1 for failures.
 fn exit_code(error: &anyhow::Error) -> u8 {
-    let usage = error
-        .chain()
-        .any(|e| e.is::<UsageError>() || e.is::<bbk_core::Error>());
+    // A numerical failure (a covariance that cannot be factorised) is not the user's mistake.
+    let usage = error.chain().any(|e| {
+        e.is::<UsageError>()
+            || e.downcast_ref::<bbk_core::Error>()
+                .is_some_and(bbk_core::Error::is_input_error)
+    });
     if usage { 2 } else { 1 }
 }
 
@@ -130,10 +133,33 @@ mod tests {
             Cli::try_parse_from(argv).map(|_| ())
         };
         assert!(parse(&[]).is_ok());
-        assert!(parse(&["--alpha", "1", "--fit-alpha"]).is_err());
+        // --alpha is the start of the fit with --fit-alpha.
+        assert!(parse(&["--alpha", "2", "--fit-alpha"]).is_ok());
         assert!(parse(&["--force"]).is_err()); // --force needs --out
+        assert!(parse(&["--resume"]).is_err()); // so does --resume
+        assert!(parse(&["--out", "x", "--resume", "--force"]).is_err());
+        // The kernel defaults to the behaviour kernel and takes the documented aliases.
+        let kernel = |argv: &[&str]| match Cli::try_parse_from(argv).expect("parses").command {
+            Command::Run(args) => args.kernel,
+            _ => unreachable!("a run"),
+        };
+        use bbk_core::session::KernelKind;
+        assert_eq!(
+            kernel(&["bbk-cli", "run", "--env", "acrobot"]),
+            KernelKind::Behavior
+        );
+        for (alias, kind) in [
+            ("behaviour", KernelKind::Behavior),
+            ("rbf", KernelKind::Se),
+            ("matern52", KernelKind::Matern),
+        ] {
+            assert_eq!(
+                kernel(&["bbk-cli", "run", "--env", "acrobot", "--kernel", alias]),
+                kind
+            );
+        }
         let unknown_kernel =
-            Cli::try_parse_from(["bbk-cli", "run", "--env", "acrobot", "--kernel", "rbf"]);
+            Cli::try_parse_from(["bbk-cli", "run", "--env", "acrobot", "--kernel", "linear"]);
         let error = unknown_kernel.expect_err("unknown kernel").to_string();
         assert!(
             error.contains("behavior") && error.contains("matern"),

@@ -1,5 +1,8 @@
-//! The `--out` directory of `bbk-cli run`: `config.json`, `episodes.csv` (row by row) and
-//! `summary.json` (atomically).
+//! The `--out` directory of `bbk-cli run`: `config.json`, `episodes.csv` (row by row),
+//! `checkpoint.json` (the session's, after every evaluation) and `summary.json` (atomically).
+//!
+//! `--resume` rewrites `episodes.csv` from the checkpoint's records (atomically), so a row written after
+//! the last checkpoint, or one torn by a kill, is replaced by the row the continued run writes again.
 //!
 //! Nothing in these files but `summary.json`'s `seconds` depends on the wall clock, so the same
 //! configuration gives the same bytes at any thread count apart from that one field. The summary's fields
@@ -15,7 +18,12 @@ use bbk_envs::EpisodeRecord;
 use crate::UsageError;
 
 /// Files written to `--out`.
-pub const FILES: [&str; 3] = ["config.json", "episodes.csv", "summary.json"];
+pub const FILES: [&str; 4] = [
+    "config.json",
+    "episodes.csv",
+    "summary.json",
+    crate::commands::run::CHECKPOINT,
+];
 
 /// An open `--out` directory.
 pub struct OutDir {
@@ -71,18 +79,53 @@ impl OutDir {
         let text = serde_json::to_string_pretty(config)? + "\n";
         write_atomically(dir, "config.json", text.as_bytes())
             .map_err(|e| usage("cannot write", e))?;
-        let file = File::create(dir.join("episodes.csv")).map_err(|e| usage("cannot write", e))?;
-        let mut episodes = BufWriter::new(file);
-        let mut header = String::from("episode,return,length,best_return");
-        for d in 0..dim {
-            header.push_str(&format!(",theta_{d}"));
+        Self::open_episodes(dir, dim, &[]).map_err(|e| usage("cannot write", e).into())
+    }
+
+    /// Reopens the `--out` directory of an interrupted run: its `config.json` must be the one these
+    /// arguments write, and `episodes.csv` is rewritten atomically from the checkpoint's `records`.
+    ///
+    /// # Errors
+    /// [`UsageError`] when `dir` holds no run, or a run with other settings.
+    pub fn resume(
+        dir: &Path,
+        config: &serde_json::Value,
+        dim: usize,
+        records: &[EpisodeRecord],
+    ) -> anyhow::Result<Self> {
+        let usage = |what: String| UsageError(format!("--out {} --resume: {what}", dir.display()));
+        let saved = fs::read_to_string(dir.join("config.json"))
+            .map_err(|e| usage(format!("cannot read config.json: {e}")))?;
+        let saved: serde_json::Value = serde_json::from_str(&saved)
+            .map_err(|e| usage(format!("config.json is damaged: {e}")))?;
+        if &saved != config {
+            anyhow::bail!(usage(
+                "config.json records other settings than these arguments (resume with the same ones)"
+                    .into()
+            ));
         }
-        writeln!(episodes, "{header}")
-            .and_then(|()| episodes.flush())
-            .map_err(|e| usage("cannot write", e))?;
+        Self::open_episodes(dir, dim, records)
+            .map_err(|e| usage(format!("cannot write episodes.csv: {e}")).into())
+    }
+
+    /// Writes `episodes.csv` with its header and `records` atomically, then opens it for appending.
+    fn open_episodes(dir: &Path, dim: usize, records: &[EpisodeRecord]) -> std::io::Result<Self> {
+        let mut text = String::from("episode,return,length,best_return");
+        for d in 0..dim {
+            text.push_str(&format!(",theta_{d}"));
+        }
+        text.push('\n');
+        for record in records {
+            text.push_str(&csv_row(record));
+            text.push('\n');
+        }
+        write_atomically(dir, "episodes.csv", text.as_bytes())?;
+        let file = fs::OpenOptions::new()
+            .append(true)
+            .open(dir.join("episodes.csv"))?;
         Ok(Self {
             dir: dir.to_path_buf(),
-            episodes,
+            episodes: BufWriter::new(file),
             error: None,
         })
     }
@@ -93,14 +136,9 @@ impl OutDir {
         if self.error.is_some() {
             return;
         }
-        let mut row = format!(
-            "{},{},{},{}",
-            record.episode, record.episode_return, record.length, record.best_return
-        );
-        for x in &record.theta {
-            row.push_str(&format!(",{x}"));
-        }
-        if let Err(e) = writeln!(self.episodes, "{row}").and_then(|()| self.episodes.flush()) {
+        if let Err(e) =
+            writeln!(self.episodes, "{}", csv_row(record)).and_then(|()| self.episodes.flush())
+        {
             self.error = Some(e);
         }
     }
@@ -122,17 +160,23 @@ impl OutDir {
     }
 }
 
-/// Writes `dir/name` by writing a temporary file in `dir`, syncing it and renaming it into place.
-pub fn write_atomically(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result<()> {
-    let temp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut file = File::create(&temp)?;
-        file.write_all(bytes)?;
-        file.sync_all()?;
-        fs::rename(&temp, dir.join(name))
-    })();
-    if result.is_err() {
-        let _ = fs::remove_file(&temp);
+/// One row of `episodes.csv`: `episode,return,length,best_return,theta_0,…`.
+fn csv_row(record: &EpisodeRecord) -> String {
+    let mut row = format!(
+        "{},{},{},{}",
+        record.episode, record.episode_return, record.length, record.best_return
+    );
+    for x in &record.theta {
+        row.push_str(&format!(",{x}"));
     }
-    result
+    row
+}
+
+/// Writes `dir/name` atomically (the session's writer: a synced temporary file renamed into place,
+/// refusing to replace anything but a regular file).
+pub fn write_atomically(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result<()> {
+    bbk_core::session::write_atomically(&dir.join(name), bytes).map_err(|e| match e {
+        bbk_core::session::CheckpointIoError::Io { source, .. } => source,
+        other => std::io::Error::other(other.to_string()),
+    })
 }

@@ -57,8 +57,8 @@ fn summary_files_and_records_agree_on_every_paper_domain() {
             let summary = read_json(&dir.join("summary.json"));
             let config = read_json(&dir.join("config.json"));
             assert_eq!(config["env"], env);
-            assert_eq!(config["kernel"]["name"], kernel);
-            assert_eq!(config["seed"], 3);
+            assert_eq!(config["spec"]["kernel"]["name"], kernel);
+            assert_eq!(config["spec"]["seed"], 3);
             assert_eq!(config["episodes"], 5);
 
             // summary.json is what --json prints, wall-clock seconds included.
@@ -71,7 +71,7 @@ fn summary_files_and_records_agree_on_every_paper_domain() {
             assert_eq!(header[..4], ["episode", "return", "length", "best_return"]);
             let dim = header.len() - 4;
             assert_eq!(header[4], "theta_0");
-            assert_eq!(config["parameter_box"].as_array().map(Vec::len), Some(dim));
+            assert_eq!(config["spec"]["bounds"].as_array().map(Vec::len), Some(dim));
             let rows: Vec<Vec<f64>> = lines
                 .map(|l| l.split(',').map(|x| x.parse().expect("number")).collect())
                 .collect();
@@ -310,8 +310,8 @@ fn existing_output_directory_needs_force() {
     assert!(forced.status.success());
     let csv = std::fs::read_to_string(dir.join("episodes.csv")).expect("csv");
     assert_eq!(csv.lines().count(), 1 + 3);
-    // Only the three result files: no temporary files left behind.
-    assert_eq!(std::fs::read_dir(&dir).expect("dir").count(), 3);
+    // Only the three result files and the checkpoint: no temporary files left behind.
+    assert_eq!(std::fs::read_dir(&dir).expect("dir").count(), 4);
 }
 
 #[test]
@@ -322,7 +322,10 @@ fn bad_input_exits_with_code_2_and_writes_nothing() {
     let unused = fresh_dir("unused");
     let cases: Vec<Vec<String>> = vec![
         vec!["--env", "pendulum", "--kernel", "behavior"],
-        vec!["--env", "acrobot", "--kernel", "rbf"],
+        vec!["--env", "acrobot", "--kernel", "linear"],
+        vec!["--env", "acrobot", "--kernel", "se", "--alpha", "2"],
+        vec!["--env", "acrobot", "--kernel", "matern", "--rho", "2"],
+        vec!["--env", "acrobot", "--estimator", "exact"],
         vec!["--env", "acrobot", "--kernel", "behavior", "--alpha", "0"],
         vec![
             "--env", "acrobot", "--kernel", "behavior", "--alpha", "-0.5",
@@ -393,4 +396,145 @@ fn gymnasium_environments_run() {
         assert_eq!(printed["env"], env);
         assert_eq!(printed["episodes"], 3);
     }
+}
+
+/// The files of a finished run that must not depend on interruptions: config.json, episodes.csv and
+/// summary.json without its wall-clock `seconds`.
+fn finished_files(dir: &Path) -> Vec<Vec<u8>> {
+    let mut summary = read_json(&dir.join("summary.json"));
+    summary.as_object_mut().and_then(|o| o.remove("seconds"));
+    ["config.json", "episodes.csv"]
+        .map(|name| std::fs::read(dir.join(name)).expect("file written"))
+        .into_iter()
+        .chain([summary.to_string().into_bytes()])
+        .collect()
+}
+
+#[test]
+fn a_run_killed_at_any_moment_resumes_to_the_uninterrupted_files() {
+    let args = |out: &Path, resume: bool| {
+        let mut a: Vec<String> = [
+            "run",
+            "--env",
+            "acrobot",
+            "--kernel",
+            "behaviour",
+            "--fit-alpha",
+            "--episodes",
+            "8",
+            "--seed",
+            "3",
+            "--direct-budget",
+            "300",
+            "--quiet",
+            "--out",
+        ]
+        .map(String::from)
+        .to_vec();
+        a.push(out.to_str().expect("utf-8").to_string());
+        if resume {
+            a.push("--resume".into());
+        }
+        a
+    };
+    let whole = fresh_dir("uninterrupted");
+    let refs = args(&whole, false);
+    let output = bbk(&refs.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(output.status.success(), "{output:?}");
+    let expected = finished_files(&whole);
+
+    // Kill -9 after a growing delay, then resume (itself killed) until a resume finishes.
+    let killed = fresh_dir("killed");
+    let mut kills = 0;
+    let mut delay_ms = 40;
+    let mut resume = false;
+    loop {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_bbk-cli"))
+            .args(args(&killed, resume))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("starts");
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        match child.try_wait().expect("waits") {
+            Some(status) => {
+                assert!(status.success(), "{:?}", child.wait_with_output());
+                break;
+            }
+            None => {
+                child.kill().expect("SIGKILL");
+                child.wait().expect("reaped");
+                kills += 1;
+            }
+        }
+        // After the first attempt the directory exists (or not, if killed before creating it).
+        resume = killed.join("config.json").exists();
+        delay_ms += 70;
+        assert!(kills < 200, "the run never finished");
+    }
+    assert!(
+        kills >= 2,
+        "the test must actually interrupt the run ({kills} kills)"
+    );
+    assert_eq!(finished_files(&killed), expected, "after {kills} kills");
+    // Resuming a finished run changes nothing.
+    let again = bbk(&args(&killed, true)
+        .iter()
+        .map(String::as_str)
+        .collect::<Vec<_>>());
+    assert!(again.status.success(), "{again:?}");
+    assert_eq!(finished_files(&killed), expected);
+}
+
+#[test]
+fn resume_refuses_other_settings_and_damaged_checkpoints() {
+    let dir = fresh_dir("resume-other");
+    assert!(search("arm", "se", 2, 0, &dir).status.success());
+    let out = dir.to_str().expect("utf-8");
+    let other = bbk(&[
+        "run",
+        "--env",
+        "arm",
+        "--kernel",
+        "se",
+        "--episodes",
+        "2",
+        "--seed",
+        "1",
+        "--direct-budget",
+        "300",
+        "--out",
+        out,
+        "--json",
+        "--quiet",
+        "--resume",
+    ]);
+    assert_eq!(other.status.code(), Some(2), "{other:?}");
+    assert!(String::from_utf8_lossy(&other.stderr).contains("other settings"));
+    std::fs::write(
+        dir.join("checkpoint.json"),
+        b"{\"format\": \"bbk.session\", \"version\": 7}",
+    )
+    .expect("write");
+    let damaged = bbk(&[
+        "run",
+        "--env",
+        "arm",
+        "--kernel",
+        "se",
+        "--episodes",
+        "2",
+        "--seed",
+        "0",
+        "--direct-budget",
+        "300",
+        "--out",
+        out,
+        "--json",
+        "--quiet",
+        "--resume",
+    ]);
+    assert_eq!(damaged.status.code(), Some(2), "{damaged:?}");
+    let message = String::from_utf8_lossy(&damaged.stderr);
+    assert!(message.contains("version 7"), "{message}");
 }

@@ -949,7 +949,8 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// Whether `theta` counts as evaluated for the duplicate check: within the tolerance of an
     /// evaluated point or of a point whose evaluation failed.
     fn excluded(&self, theta: &[f64]) -> bool {
-        self.duplicate_of(theta).is_some() || self.config.duplicate_in(&self.failed, theta).is_some()
+        self.duplicate_of(theta).is_some()
+            || self.config.duplicate_in(&self.failed, theta).is_some()
     }
 
     /// The acquisition value at one point.
@@ -1189,7 +1190,9 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     }
 
     fn pending_index(&self, theta: &[f64]) -> Option<usize> {
-        self.pending.iter().position(|asked| bits_equal(asked, theta))
+        self.pending
+            .iter()
+            .position(|asked| bits_equal(asked, theta))
     }
 
     /// Records that the evaluation of `theta` failed (a robot fault, a crashed simulator): it leaves the
@@ -1268,9 +1271,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             .into_iter()
             .map(|h| h.name)
             .collect();
-        if names != state.hyperparameter_names
-            || state.log_hyperparameters.len() != names.len()
-        {
+        if names != state.hyperparameter_names || state.log_hyperparameters.len() != names.len() {
             return Err(invalid(format!(
                 "hyper-parameters {:?} do not match the kernel's {names:?}",
                 state.hyperparameter_names
@@ -1322,7 +1323,10 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                     data.push(item)?;
                     values.push(value);
                     if index + 1 == fitted_on {
-                        self.gp = Some(config.fit(std::mem::replace(&mut data, self.empty.clone()), &values)?);
+                        self.gp = Some(
+                            config
+                                .fit(std::mem::replace(&mut data, self.empty.clone()), &values)?,
+                        );
                     }
                 }
             }
@@ -1339,7 +1343,9 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             )));
         }
         if n == 0 && state.refitted_at.is_some() {
-            return Err(invalid("refitted_at is set but no observation is stored".into()));
+            return Err(invalid(
+                "refitted_at is set but no observation is stored".into(),
+            ));
         }
         for theta in state.pending.iter().chain(&state.failed) {
             self.check_point(theta)

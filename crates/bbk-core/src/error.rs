@@ -156,6 +156,27 @@ pub enum Error {
     },
 }
 
+impl Error {
+    /// True for errors in what the caller passed (arguments, settings, files): a usage error, exit code 2
+    /// in `bbk-cli` and `ValueError` in the wheel. False for numerical failures while running (a
+    /// covariance that cannot be factorised, a hyper-parameter fit that finds nothing finite, an
+    /// objective that returned garbage), which are exit code 1 and `RuntimeError`.
+    ///
+    /// ```
+    /// use bbk_core::Error;
+    /// assert!(Error::Empty { what: "parameter box" }.is_input_error());
+    /// assert!(!Error::FitFailed { starts: 5 }.is_input_error());
+    /// ```
+    pub fn is_input_error(&self) -> bool {
+        !matches!(
+            self,
+            Self::NotPositiveDefinite { .. }
+                | Self::FitFailed { .. }
+                | Self::BadObjectiveValue { .. }
+        )
+    }
+}
+
 /// `Result` with [`Error`] as the default error type.
 pub type Result<T, E = Error> = core::result::Result<T, E>;
 

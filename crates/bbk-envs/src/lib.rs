@@ -12,7 +12,7 @@
 //! its source) wrapped in [`Episode`], the one place that keeps time limits, seeding and misuse checks.
 //! [`rollout`] (or [`rollout_into`], reusing buffers) runs a `bbk_core::policy::Policy` for an episode and records, contiguously, the features
 //! and actions the behaviour kernel needs. [`search`] runs Algorithm 1 of the paper (Bayesian-optimisation
-//! policy search) on a domain: [`run_search`] with a [`SearchConfig`].
+//! policy search) on a domain: a [`DomainSearch`], which runs the search session of `bbk_core::session`.
 //!
 //! ```
 //! use bbk_envs::{ActionMode, Env, make, make_domain, rollout};
@@ -51,6 +51,4 @@ pub use env::{Dynamics, Env, Episode, Step, Transition};
 pub use error::{EnvError, Result};
 pub use registry::{DOMAIN_NAMES, GYMNASIUM_NAMES, make, make_domain, names};
 pub use rollout::{ActionMode, Trajectory, rollout, rollout_into};
-pub use search::{
-    EpisodeRecord, KernelChoice, SearchConfig, SearchError, SearchSummary, run_search,
-};
+pub use search::{DomainEvaluator, DomainSearch, EpisodeRecord, SearchError};

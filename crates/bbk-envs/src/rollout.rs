@@ -112,7 +112,7 @@ pub fn action_rng(seed: u64) -> Pcg64 {
 }
 
 /// The extra entropy word that separates the action stream from the environment's.
-pub const ACTION_STREAM_TAG: u32 = 0x00AC_7105;
+pub const ACTION_STREAM_TAG: u32 = bbk_core::random::streams::ACTION;
 
 /// Runs `policy` with parameters `theta` for one episode of `env`, reset with `seed`, and returns the
 /// trajectory. [`rollout_into`] does the same into a reused [`Trajectory`].

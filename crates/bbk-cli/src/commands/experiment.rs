@@ -14,8 +14,9 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
+use bbk_core::session::EpisodeRecord;
 use bbk_envs::DOMAIN_NAMES;
-use bbk_envs::baselines::{EpisodeMethod, ExecutedEpisode, method, method_names};
+use bbk_envs::baselines::{EpisodeMethod, method, method_names};
 use bbk_envs::seeding::SeedSequence;
 use rayon::prelude::*;
 use serde_json::{Value, json};
@@ -37,8 +38,8 @@ pub const QUICK_RUNS: usize = 3;
 pub const QUICK_EPISODES: usize = 10;
 
 /// The entropy word that keeps the experiment's run seeds apart from every other stream derived from
-/// the same user seed (the episode stream of `bbk_envs::search` uses `0x005E_A4C4`).
-pub const RUN_STREAM_TAG: u32 = 0x00E7_9E75;
+/// the same user seed (all the tags live in `bbk_core::random::streams`).
+pub const RUN_STREAM_TAG: u32 = bbk_core::random::streams::RUN;
 
 /// The header of every run file.
 pub const RUN_HEADER: &str = "episode,return,length,terminated,best_return";
@@ -321,7 +322,7 @@ fn execute(
     let name = method.name();
     let failed = || format!("run {run} of {name} on {env}");
     let seed = run_seed(plan.seed, env, name, run as u64);
-    let mut episodes: Vec<ExecutedEpisode> = Vec::with_capacity(plan.episodes);
+    let mut episodes: Vec<EpisodeRecord> = Vec::with_capacity(plan.episodes);
     let started = std::time::Instant::now();
     method
         .run(env, plan.episodes, seed, &mut |e| episodes.push(e.clone()))

@@ -1,48 +1,77 @@
-//! `bbk-cli run`: policy search on one of the paper's domains.
+//! `bbk-cli run`: policy search on a registered environment, through the search session.
 
 use std::process::ExitCode;
 
-use anyhow::bail;
+use anyhow::{Context, bail};
 use bbk_core::gp::RepairStats;
-use bbk_core::kernel::Estimator;
-use bbk_envs::search::{DEFAULT_ALPHA, DEFAULT_SCALE, KernelChoice, SearchConfig, SearchError};
-use bbk_envs::{SearchSummary, run_search};
+use bbk_core::session::{
+    EpisodeRecord, Flow, KernelKind, KernelSpec, RunSummary, Scale, Scales, Session, estimator_name,
+};
+use bbk_envs::search::{DomainSearch, GOAL_DOMAINS, SearchError};
 use serde_json::{Value, json};
 
 use crate::UsageError;
-use crate::cli::{EstimatorArg, KernelArg, RunArgs};
+use crate::cli::RunArgs;
 use crate::output::OutDir;
 use crate::progress::Progress;
 
+/// The checkpoint file in `--out`, written after every evaluation.
+pub const CHECKPOINT: &str = "checkpoint.json";
+
 /// Runs `bbk-cli run`.
 pub fn run_search_command(args: &RunArgs) -> anyhow::Result<ExitCode> {
-    let (config, parameter_box) = resolve(args)?;
-    let threshold = bbk_envs::search::search_domain(&config.domain)
+    let search = resolve(args)?;
+    let threshold = bbk_envs::search::search_domain(&search.env)
         .map(|d| d.solved_threshold())
         .map_err(usage)?;
-    let mut out = match &args.out {
-        Some(dir) => Some(OutDir::create(
-            dir,
-            args.force,
-            &config_json(&config, &parameter_box),
-            parameter_box.len(),
-        )?),
-        None => None,
+    let config = config_json(&search);
+    let dim = search.spec.dim();
+    let (mut session, mut out) = match &args.out {
+        Some(dir) if args.resume => {
+            let checkpoint = dir.join(CHECKPOINT);
+            let session = if checkpoint.exists() {
+                let session = Session::load(&checkpoint).map_err(|e| {
+                    UsageError(format!(
+                        "--resume: cannot restore {}: {e}",
+                        checkpoint.display()
+                    ))
+                })?;
+                if session.spec() != &search.spec {
+                    bail!(UsageError(format!(
+                        "--resume: {} holds a search with other settings than these arguments",
+                        checkpoint.display()
+                    )));
+                }
+                session
+            } else {
+                // Killed before the first evaluation was saved: nothing to restore.
+                search.session().map_err(usage)?
+            };
+            let out = OutDir::resume(dir, &config, dim, session.records())?;
+            (session.checkpoint_to(checkpoint), Some(out))
+        }
+        Some(dir) => {
+            let session = search.session().map_err(usage)?;
+            let out = OutDir::create(dir, args.force, &config, dim)?;
+            (session.checkpoint_to(dir.join(CHECKPOINT)), Some(out))
+        }
+        None => (search.session().map_err(usage)?, None),
     };
-    let mut progress = Progress::new(config.episodes, args.quiet);
-    let result = run_search(&config, &mut |record| {
+    let mut progress = Progress::new(search.budget.episodes, args.quiet);
+    let result = search.run_in(&mut session, &mut |record: &EpisodeRecord| {
         if let Some(out) = out.as_mut() {
             out.episode(record);
         }
         progress.episode(record);
+        Flow::Continue
     });
     progress.finish();
     let summary = match result {
         Ok(summary) => summary,
         Err(e) if e.is_config_error() => bail!(UsageError(e.to_string())),
-        Err(e) => bail!("policy search failed: {e}"),
+        Err(e) => return Err(e).context("policy search failed"),
     };
-    let mut summary_json = summary_json(&config, &summary, threshold);
+    let mut summary_json = summary_json(&search, &summary, threshold);
     // The one wall-clock value in the files: everything else is a function of the configuration.
     summary_json["seconds"] = json!(summary.seconds);
     if let Some(out) = out {
@@ -51,126 +80,93 @@ pub fn run_search_command(args: &RunArgs) -> anyhow::Result<ExitCode> {
     if args.json {
         println!("{summary_json}");
     } else {
-        print_summary(&config, &summary, threshold);
+        print_summary(&search, &summary, threshold);
     }
     Ok(ExitCode::SUCCESS)
 }
 
 fn usage(e: SearchError) -> anyhow::Error {
-    UsageError(e.to_string()).into()
+    if e.is_config_error() {
+        UsageError(e.to_string()).into()
+    } else {
+        anyhow::Error::new(e)
+    }
 }
 
-/// The validated configuration and the domain's parameter box.
-fn resolve(args: &RunArgs) -> anyhow::Result<(SearchConfig, Vec<(f64, f64)>)> {
-    let estimator = match args.estimator {
-        EstimatorArg::Paper => Estimator::Paper,
-        EstimatorArg::PerStep => Estimator::PerStep,
-        EstimatorArg::ExactKl => Estimator::ExactKl,
+/// The search the arguments describe, validated.
+fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
+    let kind = args.kernel;
+    let misplaced =
+        |flags: &str, kernel: &str| UsageError(format!("{flags} apply to --kernel {kernel} only"));
+    if kind != KernelKind::Behavior && (args.alpha.is_some() || args.fit_alpha) {
+        bail!(misplaced("--alpha and --fit-alpha", "behavior"));
+    }
+    if kind != KernelKind::Se && (args.rho.is_some() || args.fit_rho) {
+        bail!(misplaced("--rho and --fit-rho", "se"));
+    }
+    if kind != KernelKind::Matern && (args.length_scale.is_some() || args.fit_length_scale) {
+        bail!(misplaced("--length-scale and --fit-length-scale", "matern"));
+    }
+    let scales = |value: Option<f64>, fit: bool| {
+        let start = value.unwrap_or(bbk_core::session::DEFAULT_SCALE);
+        if fit {
+            Scales::Fitted { initial: start }
+        } else {
+            Scales::Fixed(start)
+        }
     };
-    let vector_kernel = args.kernel != KernelArg::Behavior;
-    if vector_kernel && (args.alpha.is_some() || args.fit_alpha) {
-        bail!(UsageError(
-            "--alpha and --fit-alpha apply to --kernel behavior only".into()
-        ));
-    }
-    if !vector_kernel && (args.rho.is_some() || args.fit_rho) {
-        bail!(UsageError(
-            "--rho and --fit-rho apply to --kernel se and matern only".into()
-        ));
-    }
-    let kernel = match args.kernel {
-        KernelArg::Behavior => KernelChoice::Behavior {
-            alpha: (!args.fit_alpha).then(|| args.alpha.unwrap_or(DEFAULT_ALPHA)),
-            estimator,
+    let kernel = match kind {
+        KernelKind::Behavior => {
+            let alpha = args.alpha.unwrap_or(bbk_core::session::DEFAULT_ALPHA);
+            KernelSpec::Behavior {
+                alpha: if args.fit_alpha {
+                    Scale::Fitted { initial: alpha }
+                } else {
+                    Scale::Fixed(alpha)
+                },
+                estimator: args.estimator,
+            }
+        }
+        KernelKind::Se => KernelSpec::Se {
+            rho: scales(args.rho, args.fit_rho),
         },
-        KernelArg::Se => KernelChoice::SquaredExponential { rho: None },
-        KernelArg::Matern => KernelChoice::Matern {
-            length_scales: None,
+        KernelKind::Matern => KernelSpec::Matern {
+            length_scales: scales(args.length_scale, args.fit_length_scale),
         },
     };
-    let mut config = SearchConfig::new(args.env.clone(), kernel);
-    config.episodes = args.episodes;
-    config.episodes_per_theta = args.episodes_per_theta;
-    config.seed = args.seed;
-    config.initial_points = args.initial_points;
-    config.direct_variant = args.direct_variant.to_core();
-    config.direct_budget = args.direct_budget;
-    config.max_jitter = args.max_jitter;
-    let parameter_box = config.validate().map_err(usage)?;
-    if vector_kernel && !args.fit_rho {
-        let scales = vec![args.rho.unwrap_or(DEFAULT_SCALE); parameter_box.len()];
-        config.kernel = match args.kernel {
-            KernelArg::Se => KernelChoice::SquaredExponential { rho: Some(scales) },
-            _ => KernelChoice::Matern {
-                length_scales: Some(scales),
-            },
-        };
-        config.validate().map_err(usage)?;
-    }
-    Ok((config, parameter_box))
+    let mut search = DomainSearch::new(&args.env, kernel).map_err(usage)?;
+    search.budget.episodes = args.episodes;
+    search.budget.episodes_per_theta = args.episodes_per_theta;
+    search.spec.seed = args.seed;
+    search.spec.initial_design = bbk_core::session::InitialDesign::Uniform {
+        points: args.initial_points,
+    };
+    search.spec.inner.variant = args.direct_variant.to_core();
+    search.spec.inner.budget = args.direct_budget;
+    search.spec.max_jitter = args.max_jitter;
+    search.validate().map_err(usage)?;
+    Ok(search)
 }
 
-fn estimator_name(estimator: Estimator) -> &'static str {
-    match estimator {
-        Estimator::Paper => "paper",
-        Estimator::PerStep => "per-step",
-        Estimator::ExactKl => "exact-kl",
-        _ => "other",
-    }
-}
-
-fn kernel_json(kernel: &KernelChoice) -> Value {
-    match kernel {
-        KernelChoice::Behavior { alpha, estimator } => json!({
-            "name": "behavior",
-            "alpha": alpha,
-            "fit_alpha": alpha.is_none(),
-            "initial_alpha": alpha.unwrap_or(DEFAULT_ALPHA),
-            "estimator": estimator_name(*estimator),
-        }),
-        KernelChoice::SquaredExponential { rho } => json!({
-            "name": "se",
-            "rho": rho,
-            "fit_rho": rho.is_none(),
-            "initial_rho": DEFAULT_SCALE,
-        }),
-        KernelChoice::Matern { length_scales } => json!({
-            "name": "matern",
-            "length_scales": length_scales,
-            "fit_length_scales": length_scales.is_none(),
-            "initial_length_scale": DEFAULT_SCALE,
-        }),
-    }
-}
-
-fn config_json(config: &SearchConfig, parameter_box: &[(f64, f64)]) -> Value {
+/// `config.json`: every setting, as the session's serialisable specification.
+fn config_json(search: &DomainSearch) -> Value {
     json!({
         "bbk_version": env!("CARGO_PKG_VERSION"),
-        "env": config.domain,
-        "kernel": kernel_json(&config.kernel),
-        "episodes": config.episodes,
-        "episodes_per_theta": config.episodes_per_theta,
-        "evaluations": config.evaluations(),
-        "seed": config.seed,
-        "episode_seeds": "bbk_envs::search::episode_seed(seed, episode index from 0)",
+        "env": search.env,
+        "episodes": search.budget.episodes,
+        "episodes_per_theta": search.budget.episodes_per_theta,
+        "evaluations": search.budget.evaluations(),
+        "episode_seeds": "bbk_core::random::episode_seed(seed, episode index from 0)",
         "action_mode": "deterministic",
-        "initial_points": config.initial_points,
-        "acquisition": "log expected improvement, xi = 0",
-        "gp_hyperparameters": "signal and noise variances refitted by marginal likelihood before every model-based ask",
-        "max_relative_jitter": config.max_jitter,
-        "direct": {
-            "variant": format!("{:?}", config.direct_variant),
-            "budget": config.direct_budget,
-        },
-        "parameter_box": parameter_box.iter().map(|&(lo, hi)| [lo, hi]).collect::<Vec<_>>(),
+        "spec": search.spec,
     })
 }
 
-fn summary_json(config: &SearchConfig, summary: &SearchSummary, threshold: f64) -> Value {
+fn summary_json(search: &DomainSearch, summary: &RunSummary, threshold: f64) -> Value {
     json!({
-        "env": config.domain,
-        "kernel": config.kernel.name(),
-        "seed": config.seed,
+        "env": search.env,
+        "kernel": search.spec.kernel.kind().name(),
+        "seed": search.spec.seed,
         "episodes": summary.episodes,
         "best_return": summary.best_return,
         "best_episode": summary.best_episode,
@@ -195,30 +191,34 @@ fn gram_repairs_json(repairs: &RepairStats) -> Value {
     })
 }
 
-fn print_summary(config: &SearchConfig, summary: &SearchSummary, threshold: f64) {
-    let kernel = match &config.kernel {
-        KernelChoice::Behavior { alpha, estimator } => format!(
+fn scales_text(scales: &Scales) -> String {
+    match scales {
+        Scales::Fixed(v) => format!("= {v} fixed"),
+        Scales::PerDimension(v) => format!("= {v:?} fixed"),
+        Scales::Fitted { .. } => "fitted".into(),
+    }
+}
+
+fn print_summary(search: &DomainSearch, summary: &RunSummary, threshold: f64) {
+    let kernel = match &search.spec.kernel {
+        KernelSpec::Behavior { alpha, estimator } => format!(
             "behavior (α {}, {} estimator)",
-            alpha.map_or("fitted".to_string(), |a| format!("= {a} fixed")),
+            match alpha {
+                Scale::Fixed(a) => format!("= {a} fixed"),
+                Scale::Fitted { .. } => "fitted".into(),
+            },
             estimator_name(*estimator)
         ),
-        KernelChoice::SquaredExponential { rho } => format!(
-            "se (ρ {})",
-            rho.as_ref()
-                .map_or("fitted".to_string(), |r| format!("= {} fixed", r[0]))
-        ),
-        KernelChoice::Matern { length_scales } => format!(
-            "matern (length-scale {})",
-            length_scales
-                .as_ref()
-                .map_or("fitted".to_string(), |r| format!("= {} fixed", r[0]))
-        ),
+        KernelSpec::Se { rho } => format!("se (ρ {})", scales_text(rho)),
+        KernelSpec::Matern { length_scales } => {
+            format!("matern (length-scale {})", scales_text(length_scales))
+        }
     };
-    println!("env            {}", config.domain);
+    println!("env            {}", search.env);
     println!("kernel         {kernel}");
     println!(
         "episodes       {} ({} per policy), seed {}",
-        summary.episodes, config.episodes_per_theta, config.seed
+        summary.episodes, search.budget.episodes_per_theta, search.spec.seed
     );
     println!(
         "best return    {:.4} at episode {} ({} the solved threshold {threshold})",
@@ -230,7 +230,7 @@ fn print_summary(config: &SearchConfig, summary: &SearchSummary, threshold: f64)
             "below"
         }
     );
-    if bbk_envs::search::GOAL_DOMAINS.contains(&config.domain.as_str()) {
+    if GOAL_DOMAINS.contains(&search.env.as_str()) {
         match summary.steps_to_goal {
             Some(steps) => println!("steps to goal  {steps}"),
             None => println!("steps to goal  goal not reached"),

@@ -1088,7 +1088,9 @@ fn model_fingerprint<K: Kernel<Query = Points>>(bo: &BayesOpt<K>) -> String {
 #[test]
 fn restore_rebuilds_the_model_bit_for_bit_and_continues_the_same_asks() {
     // Refitted every 2 observations, so the GP at the end was built by a refit and later appends.
-    let options = crate::gp::FitOptions::default().with_starts(2).expect("valid");
+    let options = crate::gp::FitOptions::default()
+        .with_starts(2)
+        .expect("valid");
     let config = BayesOptConfig::new(vec![(0.0, 1.0), (-1.0, 1.0)])
         .and_then(|c| c.initial_points(2))
         .and_then(|c| c.inner_budget(150))
@@ -1103,7 +1105,8 @@ fn restore_rebuilds_the_model_bit_for_bit_and_continues_the_same_asks() {
     let mut rng = Pcg64::seed_from_u64(9);
     for _ in 0..7 {
         let theta = bo.ask(&mut rng).expect("ask");
-        bo.tell_point(&theta, (3.0 * theta[0]).sin() + theta[1]).expect("tell");
+        bo.tell_point(&theta, (3.0 * theta[0]).sin() + theta[1])
+            .expect("tell");
     }
     let pending = bo.ask(&mut rng).expect("ask");
     assert!(bo.model_state().refitted_at.is_some_and(|at| at < bo.len()));
@@ -1131,7 +1134,9 @@ fn restore_rebuilds_the_model_bit_for_bit_and_continues_the_same_asks() {
 
 #[test]
 fn restore_refuses_inconsistent_states_and_stays_fresh() {
-    let config = BayesOptConfig::new(vec![(0.0, 1.0)]).expect("valid").allow_foreign_points(true);
+    let config = BayesOptConfig::new(vec![(0.0, 1.0)])
+        .expect("valid")
+        .allow_foreign_points(true);
     let mut bo = BayesOpt::for_points(config.clone(), matern(1)).expect("valid");
     bo.tell_point(&[0.2], 1.0).expect("tell");
     bo.tell_point(&[0.6], 2.0).expect("tell");
@@ -1171,7 +1176,10 @@ fn restore_refuses_inconsistent_states_and_stays_fresh() {
     let mut target = BayesOpt::for_points(config, matern(1)).expect("valid");
     target.restore(&good, items()).expect("consistent");
     assert_eq!(target.best(), Some((&[0.6][..], 2.0)));
-    assert!(target.restore(&good, items()).is_err(), "only a fresh optimiser restores");
+    assert!(
+        target.restore(&good, items()).is_err(),
+        "only a fresh optimiser restores"
+    );
 }
 
 #[test]
@@ -1200,7 +1208,11 @@ fn a_failed_evaluation_leaves_the_pending_set_and_is_never_asked_again() {
     assert_ne!(bits(&next), bits(&failed));
     assert_eq!(bo.failures().collect::<Vec<_>>(), vec![&failed[..]]);
     // A failure for a point never asked is a pairing error, like a tell.
-    assert_eq!(bo.tell_failure(&[0.5, 0.5]).map_err(|e| matches!(e, Error::UnaskedPoint { .. })), Err(true));
+    assert_eq!(
+        bo.tell_failure(&[0.5, 0.5])
+            .map_err(|e| matches!(e, Error::UnaskedPoint { .. })),
+        Err(true)
+    );
 }
 
 #[test]

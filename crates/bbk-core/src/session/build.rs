@@ -40,7 +40,12 @@ impl SearchSpec {
                     .policy
                     .ok_or(crate::Error::Empty { what: "policy" })?
                     .policy()?;
-                optimizer(config, kernel, jitter, BehaviorData::new(policy, *estimator))
+                optimizer(
+                    config,
+                    kernel,
+                    jitter,
+                    BehaviorData::new(policy, *estimator),
+                )
             }
             KernelSpec::Se { rho } => {
                 let mut kernel = SquaredExponential::new(&rho.values(dim)?)?;

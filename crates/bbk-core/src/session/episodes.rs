@@ -352,8 +352,8 @@ impl Session {
                 value,
                 trajectories,
             })?;
-            let best_return = best_of(self.run_records(), per_theta)
-                .map_or(value, |(best, _)| best.max(value));
+            let best_return =
+                best_of(self.run_records(), per_theta).map_or(value, |(best, _)| best.max(value));
             let seconds = start.elapsed().as_secs_f64();
             let run = self.run_state_mut();
             for (e, episode) in batch.episodes.iter().enumerate() {

@@ -156,9 +156,9 @@ impl Session {
         let optimizer = self.optimizer.as_ref();
         let observations = (0..optimizer.len())
             .map(|i| {
-                let o = optimizer
-                    .observation(i)
-                    .ok_or(Error::Empty { what: "observation" })?;
+                let o = optimizer.observation(i).ok_or(Error::Empty {
+                    what: "observation",
+                })?;
                 Ok(StoredObservation {
                     theta: o.theta.to_vec(),
                     value: o.value,
@@ -199,7 +199,9 @@ impl Session {
             run,
             ..
         } = checkpoint;
-        let mut optimizer = spec.build().map_err(|e| invalid(format!("specification: {e}")))?;
+        let mut optimizer = spec
+            .build()
+            .map_err(|e| invalid(format!("specification: {e}")))?;
         optimizer.restore(&model, &observations)?;
         if let Some(run) = &run {
             run.budget

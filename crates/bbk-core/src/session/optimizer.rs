@@ -11,9 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::bo::{BayesOpt, ModelState, Observer};
 use crate::error::{Error, Result};
 use crate::gp::RepairStats;
-use crate::kernel::{
-    BehaviorData, ClippedEstimates, Dataset, EvaluatedPolicy, Kernel, Points,
-};
+use crate::kernel::{BehaviorData, ClippedEstimates, Dataset, EvaluatedPolicy, Kernel, Points};
 use crate::random::Pcg64;
 
 /// The trajectories one evaluated θ produced: row-major features of every step (steps × k), the
@@ -282,7 +280,10 @@ where
             Some(gp) => gp.config().hyperparameters(),
             None => self.gp_config().hyperparameters(),
         };
-        config.into_iter().map(|h| (h.name.clone(), h.value())).collect()
+        config
+            .into_iter()
+            .map(|h| (h.name.clone(), h.value()))
+            .collect()
     }
 
     fn repair_stats(&self) -> RepairStats {

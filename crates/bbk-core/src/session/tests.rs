@@ -98,7 +98,10 @@ fn outcome(session: &Session, summary: &RunSummary) -> String {
         .collect();
     let mut summary = summary.clone();
     summary.seconds = 0.0;
-    format!("{records:?}\n{summary:?}\n{:?}", session.optimizer().hyperparameters())
+    format!(
+        "{records:?}\n{summary:?}\n{:?}",
+        session.optimizer().hyperparameters()
+    )
 }
 
 #[test]
@@ -144,12 +147,17 @@ fn a_resumed_run_is_the_uninterrupted_run_bit_for_bit() {
                 .expect("runs");
             assert_eq!(first.records().len(), stop_after * per_theta);
             let json = first.checkpoint().and_then(|c| c.to_json()).expect("saves");
-            let mut resumed = Session::from_checkpoint(Checkpoint::from_json(&json).expect("reads"))
-                .expect("restores");
+            let mut resumed =
+                Session::from_checkpoint(Checkpoint::from_json(&json).expect("reads"))
+                    .expect("restores");
             let summary = resumed
                 .run(budget, &mut Chain::new(), &mut continue_all)
                 .expect("runs");
-            assert_eq!(outcome(&resumed, &summary), expected, "stopped after {stop_after}");
+            assert_eq!(
+                outcome(&resumed, &summary),
+                expected,
+                "stopped after {stop_after}"
+            );
         }
     }
 }
@@ -159,14 +167,20 @@ fn the_loop_saves_a_checkpoint_after_every_evaluation() {
     let dir = std::env::temp_dir().join(format!("bbk-session-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join("checkpoint.json");
-    let mut session = Session::new(behaviour_spec(1)).expect("valid").checkpoint_to(&path);
+    let mut session = Session::new(behaviour_spec(1))
+        .expect("valid")
+        .checkpoint_to(&path);
     let mut saved = Vec::new();
     session
-        .run(Budget::episodes(4), &mut Chain::new(), &mut |r: &EpisodeRecord| {
-            let on_disk = Session::load(&path).expect("a complete checkpoint");
-            saved.push((r.episode, on_disk.records().len()));
-            Flow::Continue
-        })
+        .run(
+            Budget::episodes(4),
+            &mut Chain::new(),
+            &mut |r: &EpisodeRecord| {
+                let on_disk = Session::load(&path).expect("a complete checkpoint");
+                saved.push((r.episode, on_disk.records().len()));
+                Flow::Continue
+            },
+        )
         .expect("runs");
     assert_eq!(saved, [(1, 1), (2, 2), (3, 3), (4, 4)]);
     let leftovers: Vec<_> = std::fs::read_dir(&dir)
@@ -203,8 +217,12 @@ fn a_failed_episode_is_recorded_and_the_search_goes_on() {
     let failed = session.optimizer().failures()[0].to_vec();
     assert!(session.records().iter().all(|r| r.theta != failed));
     // A checkpoint keeps the failure.
-    let restored = Session::from_checkpoint(session.checkpoint().expect("saves")).expect("restores");
-    assert_eq!(restored.optimizer().failures(), session.optimizer().failures());
+    let restored =
+        Session::from_checkpoint(session.checkpoint().expect("saves")).expect("restores");
+    assert_eq!(
+        restored.optimizer().failures(),
+        session.optimizer().failures()
+    );
 }
 
 #[test]
@@ -213,30 +231,55 @@ fn damaged_checkpoints_are_errors_that_name_the_problem() {
     session
         .run(Budget::episodes(3), &mut Chain::new(), &mut continue_all)
         .expect("runs");
-    let good: serde_json::Value =
-        serde_json::from_slice(&session.checkpoint().and_then(|c| c.to_json()).expect("saves"))
-            .expect("json");
+    let good: serde_json::Value = serde_json::from_slice(
+        &session
+            .checkpoint()
+            .and_then(|c| c.to_json())
+            .expect("saves"),
+    )
+    .expect("json");
     let cases: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>)> = vec![
         ("version", Box::new(|v| v["version"] = 99.into())),
         ("format", Box::new(|v| v["format"] = "bbk.BayesOpt".into())),
-        ("parameter box", Box::new(|v| v["observations"][1]["theta"][0] = 7.0.into())),
-        ("theta", Box::new(|v| v["observations"][1]["theta"] = serde_json::json!([0.5]))),
+        (
+            "parameter box",
+            Box::new(|v| v["observations"][1]["theta"][0] = 7.0.into()),
+        ),
+        (
+            "theta",
+            Box::new(|v| v["observations"][1]["theta"] = serde_json::json!([0.5])),
+        ),
         (
             "lengths",
             Box::new(|v| v["observations"][0]["trajectories"]["lengths"] = serde_json::json!([3])),
         ),
-        ("value", Box::new(|v| v["observations"][2]["value"] = serde_json::Value::Null)),
-        ("hyper-parameters", Box::new(|v| v["model"]["hyperparameter_names"][0] = "beta".into())),
-        ("record", Box::new(|v| v["run"]["records"][1]["theta"][0] = 0.125.into())),
+        (
+            "value",
+            Box::new(|v| v["observations"][2]["value"] = serde_json::Value::Null),
+        ),
+        (
+            "hyper-parameters",
+            Box::new(|v| v["model"]["hyperparameter_names"][0] = "beta".into()),
+        ),
+        (
+            "record",
+            Box::new(|v| v["run"]["records"][1]["theta"][0] = 0.125.into()),
+        ),
         (
             "records",
             Box::new(|v| {
                 let first = v["run"]["records"][0].clone();
-                v["run"]["records"].as_array_mut().expect("array").push(first);
+                v["run"]["records"]
+                    .as_array_mut()
+                    .expect("array")
+                    .push(first);
             }),
         ),
         ("generator", Box::new(|v| v["rng"]["inc"] = "2".into())),
-        ("pending", Box::new(|v| v["model"]["pending"] = serde_json::json!([[9.0, 0.0]]))),
+        (
+            "pending",
+            Box::new(|v| v["model"]["pending"] = serde_json::json!([[9.0, 0.0]])),
+        ),
     ];
     for (what, damage) in cases {
         let mut v = good.clone();
@@ -247,12 +290,17 @@ fn damaged_checkpoints_are_errors_that_name_the_problem() {
         assert!(
             matches!(
                 error,
-                Error::InvalidCheckpoint { .. } | Error::OutOfDomain { .. } | Error::DimensionMismatch { .. }
+                Error::InvalidCheckpoint { .. }
+                    | Error::OutOfDomain { .. }
+                    | Error::DimensionMismatch { .. }
             ),
             "{what}: {error}"
         );
     }
-    assert!(Checkpoint::from_json(b"{\"format\": \"bbk.session\"").is_err(), "truncated");
+    assert!(
+        Checkpoint::from_json(b"{\"format\": \"bbk.session\"").is_err(),
+        "truncated"
+    );
     assert!(Checkpoint::from_json(&serde_json::to_vec(&good).expect("json")).is_ok());
 }
 
@@ -281,25 +329,45 @@ fn unasked_evaluations_seed_the_search_and_are_not_episode_records() {
         .expect("runs");
     assert_eq!(session.optimizer().len(), 4);
     assert_eq!(session.records().len(), 3);
-    let restored = Session::from_checkpoint(session.checkpoint().expect("saves")).expect("restores");
+    let restored =
+        Session::from_checkpoint(session.checkpoint().expect("saves")).expect("restores");
     assert_eq!(restored.optimizer().len(), 4);
     // Without trajectories the behaviour kernel cannot use it.
     let mut other = Session::new(behaviour_spec(6)).expect("valid");
-    assert!(other.tell(&Observation { theta: &theta, value: 1.0, trajectories: None }).is_err());
+    assert!(
+        other
+            .tell(&Observation {
+                theta: &theta,
+                value: 1.0,
+                trajectories: None
+            })
+            .is_err()
+    );
 }
 
 #[test]
 fn the_spec_round_trips_and_names_its_choices() {
     let spec = behaviour_spec(0);
     let json = serde_json::to_string(&spec).expect("json");
-    for expected in [r#""name":"behavior""#, r#""estimator":"paper""#, r#""fitted":{"initial":1.0}"#, r#""variant":"direct-l""#] {
+    for expected in [
+        r#""name":"behavior""#,
+        r#""estimator":"paper""#,
+        r#""fitted":{"initial":1.0}"#,
+        r#""variant":"direct-l""#,
+    ] {
         assert!(json.contains(expected), "{expected} in {json}");
     }
-    assert_eq!(serde_json::from_str::<SearchSpec>(&json).expect("parses"), spec);
+    assert_eq!(
+        serde_json::from_str::<SearchSpec>(&json).expect("parses"),
+        spec
+    );
     let mut no_policy = spec.clone();
     no_policy.policy = None;
     assert!(no_policy.build().is_err());
     let mut wrong_box = spec;
     wrong_box.bounds.push((0.0, 1.0));
-    assert!(matches!(wrong_box.build(), Err(Error::DimensionMismatch { .. })));
+    assert!(matches!(
+        wrong_box.build(),
+        Err(Error::DimensionMismatch { .. })
+    ));
 }

@@ -35,9 +35,10 @@
 use faer::{Mat, Side};
 use rand::{Rng, RngExt};
 
-use super::{EpisodeMethod, ExecutedEpisode, ParameterEpisodes};
+use super::{EpisodeMethod, ParameterEpisodes};
 use crate::search::SearchError;
 use crate::seeding::Pcg64;
+use bbk_core::session::EpisodeRecord;
 
 /// Relative floor of C's eigenvalues (see the module documentation).
 pub const EIGENVALUE_FLOOR: f64 = 1e-14;
@@ -425,7 +426,7 @@ impl EpisodeMethod for CmaEsMethod {
         domain: &str,
         episodes: usize,
         seed: u64,
-        sink: &mut dyn FnMut(&ExecutedEpisode),
+        sink: &mut dyn FnMut(&EpisodeRecord),
     ) -> Result<(), SearchError> {
         let settings = self.settings.clone().unwrap_or_default();
         let fraction = settings.sigma0_fraction;

@@ -37,10 +37,11 @@ use faer::linalg::solvers::Solve;
 use faer::{Accum, Mat, MatRef, Par};
 use rand::RngExt;
 
-use super::{EpisodeMethod, ExecutedEpisode, reset_seed};
+use super::{EpisodeMethod, executed, reset_seed};
 use crate::domains::cartpole::FEATURE_SCALES as CARTPOLE_SCALES;
 use crate::search::{SearchError, search_domain};
 use crate::seeding::Pcg64;
+use bbk_core::session::{Episode, EpisodeRecord};
 
 /// Most grid points per observation coordinate.
 pub const MAX_GRID_POINTS: usize = 32;
@@ -712,7 +713,7 @@ impl EpisodeMethod for Lspi {
         domain: &str,
         episodes: usize,
         seed: u64,
-        sink: &mut dyn FnMut(&ExecutedEpisode),
+        sink: &mut dyn FnMut(&EpisodeRecord),
     ) -> Result<(), SearchError> {
         let mut env = search_domain(domain)?;
         let settings = match &self.settings {
@@ -732,6 +733,7 @@ impl EpisodeMethod for Lspi {
         let mut rng = Pcg64::from_seed(seed);
         let mut state = vec![0.0; state_dim];
         let mut next = vec![0.0; state_dim];
+        let mut best = f64::NEG_INFINITY;
         for index in 0..episodes {
             let epsilon = settings.epsilon_at(index);
             let observation = env.reset(Some(reset_seed(seed, index)))?;
@@ -755,12 +757,17 @@ impl EpisodeMethod for Lspi {
                 episode_return += step.reward;
                 length += 1;
                 if step.done() {
-                    sink(&ExecutedEpisode {
-                        episode: index + 1,
-                        episode_return,
-                        length,
-                        terminated: step.terminated,
-                    });
+                    sink(&executed(
+                        index,
+                        &[],
+                        Episode {
+                            episode_return,
+                            length,
+                            terminated: step.terminated,
+                            truncated: !step.terminated,
+                        },
+                        &mut best,
+                    ));
                     break;
                 }
                 std::mem::swap(&mut state, &mut next);

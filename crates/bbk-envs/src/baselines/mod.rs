@@ -2,7 +2,8 @@
 //! compared with Bayesian optimisation's: the paper's baselines and what a user would try instead of BO.
 //!
 //! Every method implements [`EpisodeMethod`]: it runs a given number of episodes on a domain with all
-//! randomness drawn from one seed, and reports each episode it *executed* ([`ExecutedEpisode`]) in order.
+//! randomness drawn from one seed, and reports each episode it *executed* (an [`EpisodeRecord`], the
+//! record type of the search session, with the θ it ran when it is a policy-search method) in order.
 //! The paper's x-axis is episodes, and the y-axis the return of the episode actually run (exploration
 //! included), which is what the experiment runner aggregates.
 //!
@@ -12,7 +13,7 @@
 //! figures, in `docs/baselines_policy_search.md`.
 //!
 //! Start states: episode i (zero-based) of every method is reset with
-//! [`episode_seed`]`(seed, i)`, as [`run_search`] does, so that for one seed all methods face the
+//! [`episode_seed`]`(seed, i)`, as the search session does, so that for one seed all methods face the
 //! same sequence of start states.
 
 pub mod cma_es;
@@ -24,19 +25,30 @@ pub mod tiles;
 
 pub use registry::{method, method_names};
 
-use crate::search::{KernelChoice, SearchConfig, SearchError, episode_seed, run_search};
+use bbk_core::session::{Episode, EpisodeRecord, Flow, KernelSpec};
 
-/// One episode a method executed.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ExecutedEpisode {
-    /// Episodes run so far, this one included (1..=N).
-    pub episode: usize,
-    /// This episode's undiscounted return.
-    pub episode_return: f64,
-    /// This episode's number of steps.
-    pub length: usize,
-    /// The episode ended by the task (goal or failure) rather than the time limit.
-    pub terminated: bool,
+use crate::search::{DomainSearch, SearchError, episode_seed};
+
+/// The record of episode `index` (zero-based) of a method that runs one policy per episode, with
+/// `best` the running best return (updated here): the [`EpisodeRecord`] every method reports.
+pub(crate) fn executed(
+    index: usize,
+    theta: &[f64],
+    episode: Episode,
+    best: &mut f64,
+) -> EpisodeRecord {
+    *best = best.max(episode.episode_return);
+    EpisodeRecord {
+        episode: index + 1,
+        evaluation: index,
+        theta: theta.to_vec(),
+        episode_return: episode.episode_return,
+        length: episode.length,
+        terminated: episode.terminated,
+        truncated: episode.truncated,
+        best_return: *best,
+        seconds: 0.0,
+    }
 }
 
 /// A learning method that runs episodes on a domain.
@@ -56,22 +68,22 @@ pub trait EpisodeMethod: Send + Sync {
         domain: &str,
         episodes: usize,
         seed: u64,
-        sink: &mut dyn FnMut(&ExecutedEpisode),
+        sink: &mut dyn FnMut(&EpisodeRecord),
     ) -> Result<(), SearchError>;
 }
 
-/// Bayesian optimisation as an [`EpisodeMethod`]: [`run_search`] with the given kernel and otherwise
-/// [`SearchConfig::new`]'s defaults (one episode per θ). Named after its kernel (`behavior`, `se`,
-/// `matern`).
+/// Bayesian optimisation as an [`EpisodeMethod`]: a [`DomainSearch`] with the given kernel and
+/// otherwise the session's defaults (one episode per θ), through the one search session. Named after
+/// its kernel (`behavior`, `se`, `matern`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct BayesianOptimisation {
     /// The GP's kernel.
-    pub kernel: KernelChoice,
+    pub kernel: KernelSpec,
 }
 
 impl EpisodeMethod for BayesianOptimisation {
     fn name(&self) -> &'static str {
-        self.kernel.name()
+        self.kernel.kind().name()
     }
 
     fn run(
@@ -79,58 +91,50 @@ impl EpisodeMethod for BayesianOptimisation {
         domain: &str,
         episodes: usize,
         seed: u64,
-        sink: &mut dyn FnMut(&ExecutedEpisode),
+        sink: &mut dyn FnMut(&EpisodeRecord),
     ) -> Result<(), SearchError> {
-        let mut config = SearchConfig::new(domain, self.kernel.clone());
-        config.episodes = episodes;
-        config.seed = seed;
-        run_search(&config, &mut |record| {
-            sink(&ExecutedEpisode {
-                episode: record.episode,
-                episode_return: record.episode_return,
-                length: record.length,
-                terminated: record.terminated,
-            });
+        let mut search = DomainSearch::new(domain, self.kernel.clone())?;
+        search.budget.episodes = episodes;
+        search.spec.seed = seed;
+        search.run(&mut |record: &EpisodeRecord| {
+            sink(record);
+            Flow::Continue
         })?;
         Ok(())
     }
 }
 
-/// The reset seed of episode `index` (zero-based) of a run seeded with `seed`; the same as
-/// [`run_search`]'s, re-exported here for the methods.
+/// The reset seed of episode `index` (zero-based) of a run seeded with `seed`; the search session's
+/// [`episode_seed`], for the methods.
 pub fn reset_seed(seed: u64, index: usize) -> u64 {
     episode_seed(seed, index as u64)
 }
 
 /// Runs a domain's policy with given parameters θ for one episode at a time, executed
-/// deterministically as Bayesian optimisation executes it: the shared machinery of the methods that
-/// search the policy parameters directly (random search, CMA-ES).
+/// deterministically as Bayesian optimisation executes it (the session's [`DomainEvaluator`]): the
+/// shared machinery of the methods that search the policy parameters directly (random search, CMA-ES).
 pub(crate) struct ParameterEpisodes {
-    env: Box<dyn crate::domains::DomainEnv>,
-    policy: bbk_core::policy::Policy,
-    trajectory: crate::rollout::Trajectory,
+    evaluator: crate::search::DomainEvaluator,
     seed: u64,
     parameter_box: Vec<(f64, f64)>,
+    best: f64,
 }
 
 impl ParameterEpisodes {
-    /// The runner for `domain` (as [`run_search`] accepts it), with episode seeds from `seed`.
+    /// The runner for `domain`, with episode seeds from `seed`.
     pub(crate) fn new(domain: &str, episodes: usize, seed: u64) -> Result<Self, SearchError> {
-        let env = crate::search::search_domain(domain)?;
+        let parameter_box = crate::search::search_domain(domain)?.parameter_box();
         if episodes == 0 {
             return Err(SearchError::InvalidConfig {
                 setting: "episodes",
                 reason: "must be at least 1".into(),
             });
         }
-        let policy = env.policy();
-        let parameter_box = env.parameter_box();
         Ok(Self {
-            env,
-            policy,
-            trajectory: crate::rollout::Trajectory::default(),
+            evaluator: crate::search::DomainEvaluator::new(domain)?,
             seed,
             parameter_box,
+            best: f64::NEG_INFINITY,
         })
     }
 
@@ -144,21 +148,25 @@ impl ParameterEpisodes {
         &mut self,
         theta: &[f64],
         index: usize,
-    ) -> Result<ExecutedEpisode, SearchError> {
-        crate::rollout::rollout_into(
-            self.env.as_mut(),
-            &self.policy,
-            theta,
-            crate::rollout::ActionMode::Deterministic,
-            reset_seed(self.seed, index),
-            &mut self.trajectory,
-        )?;
-        Ok(ExecutedEpisode {
-            episode: index + 1,
-            episode_return: self.trajectory.episode_return(),
-            length: self.trajectory.len(),
-            terminated: self.trajectory.terminated(),
-        })
+    ) -> Result<EpisodeRecord, SearchError> {
+        use bbk_core::session::{EpisodeEvaluator, EvaluationError};
+        let episode = self
+            .evaluator
+            .run_episode(theta, reset_seed(self.seed, index), None)
+            .map_err(|e| match e {
+                EvaluationError::Fatal(e) => match e.downcast::<crate::EnvError>() {
+                    Ok(env) => SearchError::Env(*env),
+                    Err(other) => SearchError::InvalidConfig {
+                        setting: "episode",
+                        reason: other.to_string(),
+                    },
+                },
+                EvaluationError::Failed(reason) => SearchError::InvalidConfig {
+                    setting: "episode",
+                    reason,
+                },
+            })?;
+        Ok(executed(index, theta, episode, &mut self.best))
     }
 }
 
@@ -169,7 +177,7 @@ mod tests {
     #[test]
     fn bayesian_optimisation_reports_every_episode_in_order() {
         let method = BayesianOptimisation {
-            kernel: KernelChoice::behavior(),
+            kernel: bbk_core::session::KernelKind::Behavior.default_spec(),
         };
         assert_eq!(method.name(), "behavior");
         let mut seen = Vec::new();

@@ -23,7 +23,7 @@
 use rand::RngExt;
 
 use super::tiles::{Iht, TileError, tiles_into, tiles_wrap_into};
-use super::{EpisodeMethod, ExecutedEpisode, reset_seed};
+use super::{EpisodeMethod, executed, reset_seed};
 use crate::classic::acrobot::{MAX_VEL_1, MAX_VEL_2};
 use crate::classic::cartpole::{THETA_THRESHOLD, X_THRESHOLD};
 use crate::domains::arm::JOINT_LIMIT;
@@ -32,9 +32,10 @@ use crate::error::EnvError;
 use crate::registry::{DOMAIN_NAMES, GYMNASIUM_NAMES, make};
 use crate::search::SearchError;
 use crate::seeding::{Pcg64, SeedSequence, seed_to_u32_words};
+use bbk_core::session::{Episode, EpisodeRecord};
 
 /// The extra entropy word that separates Q-learning's exploration stream from other streams.
-pub const EXPLORATION_STREAM_TAG: u32 = 0x000C_1EA7;
+pub const EXPLORATION_STREAM_TAG: u32 = bbk_core::random::streams::EXPLORATION;
 
 /// Largest number of tilings accepted.
 pub const MAX_TILINGS: usize = 1024;
@@ -316,7 +317,7 @@ impl EpisodeMethod for QLearning {
         domain: &str,
         episodes: usize,
         seed: u64,
-        sink: &mut dyn FnMut(&ExecutedEpisode),
+        sink: &mut dyn FnMut(&EpisodeRecord),
     ) -> Result<(), SearchError> {
         let defaults;
         let settings = match &self.settings {
@@ -342,7 +343,7 @@ pub fn run_q_learning(
     settings: &QLearningSettings,
     episodes: usize,
     seed: u64,
-    sink: &mut dyn FnMut(&ExecutedEpisode),
+    sink: &mut dyn FnMut(&EpisodeRecord),
 ) -> Result<(), SearchError> {
     if episodes == 0 {
         return Err(SearchError::InvalidConfig {
@@ -361,6 +362,7 @@ pub fn run_q_learning(
     let mut active = Vec::with_capacity(settings.tilings);
     let mut next_active = Vec::with_capacity(settings.tilings);
     let mut values = vec![0.0; learner.actions];
+    let mut best = f64::NEG_INFINITY;
     for index in 0..episodes {
         let observation = env.reset(Some(reset_seed(seed, index)))?;
         learner.active_tiles(observation, &mut active)?;
@@ -384,12 +386,17 @@ pub fn run_q_learning(
             }
             std::mem::swap(&mut active, &mut next_active);
         };
-        sink(&ExecutedEpisode {
-            episode: index + 1,
-            episode_return,
-            length,
-            terminated,
-        });
+        sink(&executed(
+            index,
+            &[],
+            Episode {
+                episode_return,
+                length,
+                terminated,
+                truncated: !terminated,
+            },
+            &mut best,
+        ));
     }
     Ok(())
 }

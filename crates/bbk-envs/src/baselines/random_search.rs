@@ -4,9 +4,10 @@
 
 use rand::{Rng, RngExt};
 
-use super::{EpisodeMethod, ExecutedEpisode, ParameterEpisodes};
+use super::{EpisodeMethod, ParameterEpisodes};
 use crate::search::SearchError;
 use crate::seeding::Pcg64;
+use bbk_core::session::EpisodeRecord;
 
 /// Random search as an [`EpisodeMethod`] (name `random`). θ of episode `i` is the `i`-th draw of
 /// [`uniform_theta`] from `Pcg64::from_seed(seed)`.
@@ -31,7 +32,7 @@ impl EpisodeMethod for RandomSearch {
         domain: &str,
         episodes: usize,
         seed: u64,
-        sink: &mut dyn FnMut(&ExecutedEpisode),
+        sink: &mut dyn FnMut(&EpisodeRecord),
     ) -> Result<(), SearchError> {
         let mut runner = ParameterEpisodes::new(domain, episodes, seed)?;
         let bounds = runner.parameter_box().to_vec();

@@ -10,36 +10,38 @@
 //! arm of [`method`] and one entry of [`method_names`].
 
 use bbk_core::kernel::Estimator;
+use bbk_core::session::{EpisodeRecord, KernelKind, KernelSpec, Scale};
 
 use crate::baselines::cma_es::CmaEsMethod;
 use crate::baselines::lspi::Lspi;
 use crate::baselines::q_learning::QLearning;
 use crate::baselines::random_search::RandomSearch;
-use crate::baselines::{BayesianOptimisation, EpisodeMethod, ExecutedEpisode};
-use crate::search::{DEFAULT_SCALE, KernelChoice, SearchError, search_domain};
+use crate::baselines::{BayesianOptimisation, EpisodeMethod};
+use crate::search::SearchError;
 
 /// The method called `name` (one of [`method_names`]), or `None`.
 pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
+    let bo = |kind: KernelKind| -> Box<dyn EpisodeMethod> {
+        Box::new(BayesianOptimisation {
+            kernel: kind.default_spec(),
+        })
+    };
     Some(match name {
-        "behavior" => Box::new(BayesianOptimisation {
-            kernel: KernelChoice::behavior(),
-        }),
-        "se" => Box::new(FixedScaleBo {
-            kind: VectorKernel::SquaredExponential,
-        }),
-        "matern" => Box::new(FixedScaleBo {
-            kind: VectorKernel::Matern,
-        }),
+        "behavior" => bo(KernelKind::Behavior),
+        "se" => bo(KernelKind::Se),
+        "matern" => bo(KernelKind::Matern),
         "q-learning" => Box::new(QLearning { settings: None }),
         "lspi" => Box::new(Lspi { settings: None }),
         "random" => Box::new(RandomSearch),
         "cma-es" => Box::new(CmaEsMethod { settings: None }),
-        "behavior-alpha-0.1" => behavior_variant("behavior-alpha-0.1", Some(0.1), Estimator::Paper),
-        "behavior-alpha-3" => behavior_variant("behavior-alpha-3", Some(3.0), Estimator::Paper),
-        "behavior-alpha-10" => behavior_variant("behavior-alpha-10", Some(10.0), Estimator::Paper),
-        "behavior-fit-alpha" => behavior_variant("behavior-fit-alpha", None, Estimator::Paper),
-        "behavior-per-step" => behavior_variant("behavior-per-step", Some(1.0), Estimator::PerStep),
-        "behavior-exact-kl" => behavior_variant("behavior-exact-kl", Some(1.0), Estimator::ExactKl),
+        "behavior-alpha-0.1" => behavior_variant(name, Scale::Fixed(0.1), Estimator::Paper),
+        "behavior-alpha-3" => behavior_variant(name, Scale::Fixed(3.0), Estimator::Paper),
+        "behavior-alpha-10" => behavior_variant(name, Scale::Fixed(10.0), Estimator::Paper),
+        "behavior-fit-alpha" => {
+            behavior_variant(name, Scale::Fitted { initial: 1.0 }, Estimator::Paper)
+        }
+        "behavior-per-step" => behavior_variant(name, Scale::Fixed(1.0), Estimator::PerStep),
+        "behavior-exact-kl" => behavior_variant(name, Scale::Fixed(1.0), Estimator::ExactKl),
         _ => return None,
     })
 }
@@ -63,17 +65,18 @@ pub fn method_names() -> &'static [&'static str] {
     ]
 }
 
-/// The behaviour kernel with α fixed (`Some`) or fitted from 1 (`None`) and the given estimator, under
-/// its own name (the runner derives run seeds and file names from it).
-fn behavior_variant(
-    name: &'static str,
-    alpha: Option<f64>,
-    estimator: Estimator,
-) -> Box<dyn EpisodeMethod> {
+/// The behaviour kernel with the given α and estimator, under its own name (the runner derives run
+/// seeds and file names from it).
+fn behavior_variant(name: &str, alpha: Scale, estimator: Estimator) -> Box<dyn EpisodeMethod> {
+    let name = method_names()
+        .iter()
+        .find(|&&n| n == name)
+        .copied()
+        .unwrap_or("behavior");
     Box::new(Named {
         name,
         inner: BayesianOptimisation {
-            kernel: KernelChoice::Behavior { alpha, estimator },
+            kernel: KernelSpec::Behavior { alpha, estimator },
         },
     })
 }
@@ -94,65 +97,32 @@ impl<M: EpisodeMethod> EpisodeMethod for Named<M> {
         domain: &str,
         episodes: usize,
         seed: u64,
-        sink: &mut dyn FnMut(&ExecutedEpisode),
+        sink: &mut dyn FnMut(&EpisodeRecord),
     ) -> Result<(), SearchError> {
         self.inner.run(domain, episodes, seed, sink)
     }
 }
 
-/// The vector kernels of [`FixedScaleBo`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum VectorKernel {
-    SquaredExponential,
-    Matern,
-}
-
-/// Bayesian optimisation with a vector kernel whose scales are fixed at [`DEFAULT_SCALE`] in every
-/// dimension. The number of dimensions is the domain's, known only in [`EpisodeMethod::run`], so the
-/// kernel is built there.
-#[derive(Debug, Clone, Copy)]
-struct FixedScaleBo {
-    kind: VectorKernel,
-}
-
-impl FixedScaleBo {
-    fn kernel(self, dim: usize) -> KernelChoice {
-        let scales = vec![DEFAULT_SCALE; dim];
-        match self.kind {
-            VectorKernel::SquaredExponential => {
-                KernelChoice::SquaredExponential { rho: Some(scales) }
-            }
-            VectorKernel::Matern => KernelChoice::Matern {
-                length_scales: Some(scales),
-            },
-        }
-    }
-}
-
-impl EpisodeMethod for FixedScaleBo {
-    fn name(&self) -> &'static str {
-        self.kernel(0).name()
-    }
-
-    fn run(
-        &self,
-        domain: &str,
-        episodes: usize,
-        seed: u64,
-        sink: &mut dyn FnMut(&ExecutedEpisode),
-    ) -> Result<(), SearchError> {
-        let dim = search_domain(domain)?.parameter_box().len();
-        BayesianOptimisation {
-            kernel: self.kernel(dim),
-        }
-        .run(domain, episodes, seed, sink)
-    }
-}
-
 #[cfg(test)]
 mod tests {
+    use bbk_core::session::Flow;
+
     use super::*;
-    use crate::search::{SearchConfig, run_search};
+    use crate::search::DomainSearch;
+
+    fn search_returns(domain: &str, kernel: KernelSpec, episodes: usize, seed: u64) -> Vec<u64> {
+        let mut search = DomainSearch::new(domain, kernel).expect("known");
+        search.budget.episodes = episodes;
+        search.spec.seed = seed;
+        let mut returns = Vec::new();
+        search
+            .run(&mut |r: &EpisodeRecord| {
+                returns.push(r.episode_return.to_bits());
+                Flow::Continue
+            })
+            .expect("runs");
+        returns
+    }
 
     #[test]
     fn every_listed_name_builds_the_method_of_that_name() {
@@ -167,16 +137,16 @@ mod tests {
     #[test]
     fn behaviour_variants_run_the_search_they_name() {
         for (name, alpha, estimator) in [
-            ("behavior-alpha-10", Some(10.0), Estimator::Paper),
-            ("behavior-fit-alpha", None, Estimator::Paper),
-            ("behavior-per-step", Some(1.0), Estimator::PerStep),
+            ("behavior-alpha-10", Scale::Fixed(10.0), Estimator::Paper),
+            (
+                "behavior-fit-alpha",
+                Scale::Fitted { initial: 1.0 },
+                Estimator::Paper,
+            ),
+            ("behavior-per-step", Scale::Fixed(1.0), Estimator::PerStep),
         ] {
-            let mut config =
-                SearchConfig::new("cartpole", KernelChoice::Behavior { alpha, estimator });
-            config.episodes = 4;
-            config.seed = 2;
-            let mut expected = Vec::new();
-            run_search(&config, &mut |r| expected.push(r.episode_return.to_bits())).expect("runs");
+            let expected =
+                search_returns("cartpole", KernelSpec::Behavior { alpha, estimator }, 4, 2);
             let mut seen = Vec::new();
             method(name)
                 .expect("listed")
@@ -192,17 +162,14 @@ mod tests {
     fn se_is_what_bbk_cli_run_uses_by_default_fixed_unit_precisions() {
         // `bbk-cli run --kernel se` fixes ρ = 1 per dimension: the registry's `se` must run the same
         // search, episode for episode.
-        let dim = search_domain("arm").expect("arm").parameter_box().len();
-        let mut config = SearchConfig::new(
+        let expected = search_returns(
             "arm",
-            KernelChoice::SquaredExponential {
-                rho: Some(vec![1.0; dim]),
+            KernelSpec::Se {
+                rho: bbk_core::session::Scales::Fixed(1.0),
             },
+            4,
+            5,
         );
-        config.episodes = 4;
-        config.seed = 5;
-        let mut expected = Vec::new();
-        run_search(&config, &mut |r| expected.push(r.episode_return.to_bits())).expect("runs");
         let mut seen = Vec::new();
         method("se")
             .expect("se")
