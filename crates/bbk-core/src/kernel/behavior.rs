@@ -115,8 +115,9 @@ pub struct EvaluatedPolicy<'a> {
 pub struct BehaviorData {
     policy: Policy,
     estimator: Estimator,
-    /// Evaluated θ's, row-major n × p.
-    thetas: Vec<f64>,
+    /// Evaluated θ's, one row each (n × p): kept as [`Points`] so that a kernel on θ can read them
+    /// without a copy ([`super::ParameterRows`]).
+    thetas: Points,
     /// Stored steps, row-major S × k.
     features: Vec<f64>,
     actions: Vec<usize>,
@@ -149,7 +150,7 @@ impl BehaviorData {
         Self {
             policy,
             estimator,
-            thetas: Vec::new(),
+            thetas: Points::with_validated_dim(policy.num_parameters()),
             features: Vec::new(),
             actions: Vec::new(),
             lengths: Vec::new(),
@@ -192,12 +193,16 @@ impl BehaviorData {
     /// # Panics
     /// If `j >= len()`, like slice indexing.
     pub fn theta(&self, j: usize) -> &[f64] {
-        let p = self.policy.num_parameters();
-        &self.thetas[j * p..(j + 1) * p]
+        self.thetas.row(j)
     }
 
     /// All evaluated θ's, row-major n × p.
     pub fn thetas(&self) -> &[f64] {
+        self.thetas.as_flat()
+    }
+
+    /// All evaluated θ's as points of dimension p, one per evaluated policy.
+    pub fn theta_points(&self) -> &Points {
         &self.thetas
     }
 
@@ -758,14 +763,13 @@ impl Dataset for BehaviorData {
 
         // Nothing below can fail: commit.
         let old_trajectories = self.lengths.len();
-        let p = self.policy.num_parameters();
-        self.thetas.extend_from_slice(item.theta);
+        self.thetas.push_validated(item.theta);
         // Every old policy on the new steps only: O(n·T_new).
         let mut segment = Vec::new();
         for j in 0..n {
             trajectory_sums(
                 self.policy,
-                &self.thetas[j * p..(j + 1) * p],
+                self.thetas.row(j),
                 new_view,
                 item.lengths,
                 &mut segment,
@@ -832,9 +836,8 @@ impl Dataset for BehaviorData {
         }
         let steps = self.step_offsets[len];
         let trajectories = self.traj_offsets[len];
-        let p = self.policy.num_parameters();
         let k = self.policy.feature_dim();
-        self.thetas.truncate(len * p);
+        Dataset::truncate(&mut self.thetas, len);
         self.features.truncate(steps * k);
         self.actions.truncate(steps);
         self.lengths.truncate(trajectories);

@@ -17,11 +17,13 @@
 
 mod behavior;
 mod combinators;
+mod on_parameters;
 mod points;
 mod stationary;
 
 pub use behavior::{BehaviorData, BehaviorKernel, Estimator, EvaluatedPolicy, repair_psd};
 pub use combinators::{Product, Scaled, Sum};
+pub use on_parameters::{OnParameters, ParameterRows};
 pub use points::Points;
 pub use stationary::{Matern52, SquaredExponential};
 

@@ -27,6 +27,23 @@ impl Points {
         })
     }
 
+    /// An empty set of points of dimension `dim`, for owners whose dimension was validated where it came
+    /// from (a [`Policy`](crate::policy::Policy)'s parameter count is at least 1), so that their
+    /// constructors stay infallible.
+    pub(crate) fn with_validated_dim(dim: usize) -> Self {
+        Self {
+            dim,
+            data: Vec::new(),
+        }
+    }
+
+    /// Appends a point whose length and finiteness the caller has already checked, at a point where
+    /// nothing may fail any more (the commit phase of an append).
+    pub(crate) fn push_validated(&mut self, point: &[f64]) {
+        debug_assert_eq!(point.len(), self.dim);
+        self.data.extend_from_slice(point);
+    }
+
     /// Points from a row-major buffer whose length is a multiple of `dim`.
     pub fn from_flat(dim: usize, data: Vec<f64>) -> Result<Self> {
         if dim == 0 {
