@@ -135,6 +135,16 @@ pub enum Error {
         "tell without a pending ask: call ask first, or allow foreign points in the configuration"
     )]
     NothingAsked,
+
+    /// A hyper-parameter was addressed by a name the kernel does not have.
+    #[error("unknown hyper-parameter `{name}`; the kernel's hyper-parameters are: {}", .known.join(", "))]
+    UnknownHyperParameter {
+        /// The name given.
+        name: String,
+        /// Every name the kernel has, in the order of
+        /// [`Kernel::hyperparameters`](crate::kernel::Kernel::hyperparameters).
+        known: Vec<String>,
+    },
 }
 
 /// `Result` with [`Error`] as the default error type.

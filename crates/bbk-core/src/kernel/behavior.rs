@@ -1250,6 +1250,10 @@ impl Kernel for BehaviorKernel {
         out.fill(1.0);
     }
 
+    fn label(&self) -> &'static str {
+        "behavior"
+    }
+
     fn hyperparameters(&self) -> Vec<HyperParameter> {
         vec![self.alpha.clone()]
     }

@@ -1,4 +1,8 @@
-//! Kernels built from kernels: a scaled kernel, and sums and products of two kernels over the same data.
+//! Kernels built from kernels: a scaled kernel, and sums and products of two kernels over the same
+//! training data and queries (a kernel on θ reaches other data through [`super::OnParameters`]).
+//!
+//! Hyper-parameter names are composed here; the scheme is documented in the [module
+//! documentation](super#hyper-parameter-names).
 
 use faer::reborrow::ReborrowMut;
 use faer::{Mat, MatMut};
@@ -20,7 +24,7 @@ impl<K: Kernel> Scaled<K> {
         Ok(Self {
             inner,
             variance: HyperParameter::new(
-                "variance",
+                VARIANCE,
                 variance,
                 1e-5f64.min(variance),
                 1e5f64.max(variance),
@@ -38,6 +42,9 @@ impl<K: Kernel> Scaled<K> {
         &self.inner
     }
 }
+
+/// The name [`Scaled`] gives its own hyper-parameter.
+const VARIANCE: &str = "variance";
 
 /// `k₁(x, y) + k₂(x, y)`.
 #[derive(Debug, Clone)]
@@ -58,6 +65,16 @@ impl<A, B> Sum<A, B> {
     pub fn new(left: A, right: B) -> Self {
         Self { left, right }
     }
+
+    /// The first summand.
+    pub fn left(&self) -> &A {
+        &self.left
+    }
+
+    /// The second summand.
+    pub fn right(&self) -> &B {
+        &self.right
+    }
 }
 
 impl<A, B> Product<A, B> {
@@ -65,6 +82,37 @@ impl<A, B> Product<A, B> {
     pub fn new(left: A, right: B) -> Self {
         Self { left, right }
     }
+
+    /// The first factor.
+    pub fn left(&self) -> &A {
+        &self.left
+    }
+
+    /// The second factor.
+    pub fn right(&self) -> &B {
+        &self.right
+    }
+}
+
+/// Prefixes every name with `prefix.`.
+fn prefixed(prefix: &str, parameters: Vec<HyperParameter>) -> impl Iterator<Item = HyperParameter> {
+    parameters.into_iter().map(move |mut p| {
+        p.name = format!("{prefix}.{}", p.name);
+        p
+    })
+}
+
+/// The hyper-parameters of two kernels side by side, each side's names prefixed with its label, or with
+/// `left` and `right` when the labels are the same: two distinct prefixes keep names unique as long as
+/// each side's own names are.
+fn side_by_side<A: Kernel, B: Kernel>(left: &A, right: &B) -> Vec<HyperParameter> {
+    let (l, r) = match (left.label(), right.label()) {
+        (l, r) if l != r => (l, r),
+        _ => ("left", "right"),
+    };
+    prefixed(l, left.hyperparameters())
+        .chain(prefixed(r, right.hyperparameters()))
+        .collect()
 }
 
 fn index_error(count: usize, index: usize) -> Error {
@@ -106,9 +154,19 @@ impl<K: Kernel> Kernel for Scaled<K> {
         let v = self.variance();
         out.iter_mut().for_each(|o| *o *= v);
     }
+    fn label(&self) -> &'static str {
+        self.inner.label()
+    }
+    /// `variance`, then the inner kernel's names as they are, or prefixed with `inner.` if one of them
+    /// is `variance` too (a scaled scaled kernel).
     fn hyperparameters(&self) -> Vec<HyperParameter> {
         let mut all = vec![self.variance.clone()];
-        all.extend(self.inner.hyperparameters());
+        let inner = self.inner.hyperparameters();
+        if inner.iter().any(|p| p.name == VARIANCE) {
+            all.extend(prefixed("inner", inner));
+        } else {
+            all.extend(inner);
+        }
         all
     }
     fn set_log_hyperparameters(&mut self, log_values: &[f64]) -> Result<()> {
@@ -155,7 +213,7 @@ trait Combine {
 }
 
 macro_rules! binary_kernel {
-    ($ty:ident, $op:tt) => {
+    ($ty:ident, $op:tt, $label:literal) => {
         impl<A, B> Combine for $ty<A, B> {
             #[inline]
             fn combine(a: f64, b: f64) -> f64 {
@@ -206,10 +264,11 @@ macro_rules! binary_kernel {
                 self.right.query_diagonal(query, &mut other);
                 out.iter_mut().zip(&other).for_each(|(o, b)| *o = Self::combine(*o, *b));
             }
+            fn label(&self) -> &'static str {
+                $label
+            }
             fn hyperparameters(&self) -> Vec<HyperParameter> {
-                let mut all = self.left.hyperparameters();
-                all.extend(self.right.hyperparameters());
-                all
+                side_by_side(&self.left, &self.right)
             }
             fn set_log_hyperparameters(&mut self, log_values: &[f64]) -> Result<()> {
                 let split = self.left.hyperparameters().len();
@@ -240,8 +299,8 @@ macro_rules! binary_kernel {
     };
 }
 
-binary_kernel!(Sum, +);
-binary_kernel!(Product, *);
+binary_kernel!(Sum, +, "sum");
+binary_kernel!(Product, *, "product");
 
 fn combine_into<C: Combine>(mut out: MatMut<'_, f64>, other: &Mat<f64>) {
     for j in 0..out.ncols() {
@@ -279,7 +338,67 @@ mod tests {
             .into_iter()
             .map(|p| p.name)
             .collect();
-        assert_eq!(names, ["variance", "rho[0]", "rho[0]", "length_scale[0]"]);
+        assert_eq!(
+            names,
+            [
+                "se.variance",
+                "se.rho[0]",
+                "product.se.rho[0]",
+                "product.matern.length_scale[0]"
+            ]
+        );
+    }
+
+    fn names<K: Kernel>(kernel: &K) -> Vec<String> {
+        kernel
+            .hyperparameters()
+            .into_iter()
+            .map(|p| p.name)
+            .collect()
+    }
+
+    #[test]
+    fn names_stay_unique_when_labels_coincide() {
+        let se = || SquaredExponential::new(&[1.0, 2.0]).expect("valid");
+        let twice = Sum::new(se(), se());
+        assert_eq!(
+            names(&twice),
+            ["left.rho[0]", "left.rho[1]", "right.rho[0]", "right.rho[1]"]
+        );
+        let mut nested = Product::new(twice.clone(), Sum::new(se(), se()));
+        assert_eq!(names(&nested)[0], "left.left.rho[0]");
+        assert_eq!(names(&nested)[7], "right.right.rho[1]");
+        let all = names(&nested);
+        let mut unique = all.clone();
+        unique.sort();
+        unique.dedup();
+        assert_eq!(unique.len(), all.len());
+        // The name reaches the parameter it names, through both levels.
+        nested
+            .set_fixed_by_name("right.left.rho[1]", true)
+            .expect("known");
+        let fixed: Vec<bool> = nested.hyperparameters().iter().map(|p| p.fixed).collect();
+        assert_eq!(
+            fixed,
+            [false, false, false, false, false, true, false, false]
+        );
+
+        let scaled_twice = Scaled::new(Scaled::new(se(), 2.0).expect("valid"), 3.0).expect("valid");
+        assert_eq!(
+            names(&scaled_twice),
+            ["variance", "inner.variance", "inner.rho[0]", "inner.rho[1]"]
+        );
+        assert_eq!(scaled_twice.label(), "se");
+        let p = scaled_twice
+            .hyperparameter("inner.variance")
+            .expect("known");
+        assert!((p.value() - 2.0).abs() < 1e-15);
+        // A lone kernel keeps its bare names.
+        assert_eq!(names(&se()), ["rho[0]", "rho[1]"]);
+        assert_eq!(
+            names(&Scaled::new(se(), 1.0).expect("valid"))[0],
+            "variance"
+        );
     }
 
     #[test]

@@ -141,6 +141,63 @@ pub trait Kernel: Clone + Send + Sync + std::fmt::Debug {
 
     /// Sets the log-space search bounds of hyper-parameter `index`.
     fn set_log_bounds(&mut self, index: usize, lower: f64, upper: f64) -> Result<()>;
+
+    /// The kind of kernel in one word without dots (`behavior`, `se`, `matern`, `sum`, `product`): the
+    /// prefix [`Sum`] and [`Product`] give this kernel's hyper-parameter names (see the
+    /// [module documentation](self#hyper-parameter-names)). Wrappers that add no kind of their own ([`Scaled`],
+    /// [`OnParameters`]) report their inner kernel's.
+    fn label(&self) -> &'static str {
+        "kernel"
+    }
+
+    /// The position of the hyper-parameter called `name` in [`Kernel::hyperparameters`].
+    ///
+    /// Errors: [`Error::UnknownHyperParameter`](crate::Error::UnknownHyperParameter), listing the
+    /// known names, when there is none.
+    fn hyperparameter_index(&self, name: &str) -> Result<usize> {
+        let all = self.hyperparameters();
+        all.iter()
+            .position(|p| p.name == name)
+            .ok_or_else(|| crate::Error::UnknownHyperParameter {
+                name: name.to_owned(),
+                known: all.into_iter().map(|p| p.name).collect(),
+            })
+    }
+
+    /// The hyper-parameter called `name`.
+    ///
+    /// Errors: as [`Kernel::hyperparameter_index`].
+    fn hyperparameter(&self, name: &str) -> Result<HyperParameter> {
+        let index = self.hyperparameter_index(name)?;
+        Ok(self.hyperparameters().swap_remove(index))
+    }
+
+    /// [`Kernel::set_fixed`] for the hyper-parameter called `name`.
+    ///
+    /// Errors: as [`Kernel::hyperparameter_index`].
+    fn set_fixed_by_name(&mut self, name: &str, fixed: bool) -> Result<()> {
+        let index = self.hyperparameter_index(name)?;
+        self.set_fixed(index, fixed)
+    }
+
+    /// [`Kernel::set_log_bounds`] for the hyper-parameter called `name`.
+    ///
+    /// Errors: as [`Kernel::hyperparameter_index`], and those of [`Kernel::set_log_bounds`].
+    fn set_log_bounds_by_name(&mut self, name: &str, lower: f64, upper: f64) -> Result<()> {
+        let index = self.hyperparameter_index(name)?;
+        self.set_log_bounds(index, lower, upper)
+    }
+
+    /// Sets the log value of the hyper-parameter called `name`, leaving the others as they are.
+    ///
+    /// Errors: as [`Kernel::hyperparameter_index`], and those of [`Kernel::set_log_hyperparameters`]
+    /// (a log value whose exponential is not finite and positive); on error the kernel is unchanged.
+    fn set_log_value_by_name(&mut self, name: &str, log_value: f64) -> Result<()> {
+        let index = self.hyperparameter_index(name)?;
+        let mut logs: Vec<f64> = self.hyperparameters().iter().map(|p| p.log_value).collect();
+        logs[index] = log_value;
+        self.set_log_hyperparameters(&logs)
+    }
 }
 
 /// Log-space bounds must be finite and ordered.

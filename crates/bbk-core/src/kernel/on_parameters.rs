@@ -138,4 +138,7 @@ where
     fn set_log_bounds(&mut self, index: usize, lower: f64, upper: f64) -> Result<()> {
         self.inner.set_log_bounds(index, lower, upper)
     }
+    fn label(&self) -> &'static str {
+        self.inner.label()
+    }
 }

@@ -9,6 +9,8 @@ use crate::error::{Error, Result, ensure_len, ensure_positive};
 pub trait Profile: Copy + Clone + Default + Send + Sync + std::fmt::Debug + 'static {
     /// Name of the per-dimension hyper-parameter (`rho`, `length_scale`).
     const PARAMETER: &'static str;
+    /// The kernel's [`Kernel::label`] (`se`, `matern`: the spellings of the command line).
+    const LABEL: &'static str;
     /// Default search bounds of that parameter on its natural scale.
     const DEFAULT_BOUNDS: (f64, f64);
     /// The weight `w_d` of the weighted squared distance, from the parameter.
@@ -23,6 +25,7 @@ pub struct SquaredExponentialProfile;
 
 impl Profile for SquaredExponentialProfile {
     const PARAMETER: &'static str = "rho";
+    const LABEL: &'static str = "se";
     /// ρ = 1/ℓ², so these are scikit-learn's default length-scale bounds (1e-5, 1e5) expressed as precisions.
     const DEFAULT_BOUNDS: (f64, f64) = (1e-10, 1e10);
     #[inline]
@@ -41,6 +44,7 @@ pub struct Matern52Profile;
 
 impl Profile for Matern52Profile {
     const PARAMETER: &'static str = "length_scale";
+    const LABEL: &'static str = "matern";
     /// scikit-learn's default length-scale bounds.
     const DEFAULT_BOUNDS: (f64, f64) = (1e-5, 1e5);
     #[inline]
@@ -211,6 +215,10 @@ impl<P: Profile> Kernel for Stationary<P> {
 
     fn query_diagonal(&self, _query: &Points, out: &mut [f64]) {
         out.fill(P::correlation(0.0));
+    }
+
+    fn label(&self) -> &'static str {
+        P::LABEL
     }
 
     fn hyperparameters(&self) -> Vec<HyperParameter> {
