@@ -16,12 +16,14 @@
 //! [`crate::gp`] uses nothing else.
 
 mod behavior;
+mod behavior_se;
 mod combinators;
 mod on_parameters;
 mod points;
 mod stationary;
 
 pub use behavior::{BehaviorData, BehaviorKernel, Estimator, EvaluatedPolicy, repair_psd};
+pub use behavior_se::{BehaviorPlusSe, BehaviorTimesSe, SeOnBehaviorData};
 pub use combinators::{Product, Scaled, Sum};
 pub use on_parameters::{OnParameters, ParameterRows};
 pub use points::Points;
