@@ -9,11 +9,78 @@
 //! evaluated policies with their trajectories while its queries are bare parameter vectors.
 //!
 //! Kernels are correlation functions (`k(x, x) = 1` for the stationary ones); the Gaussian process holds
-//! the signal variance. [`Scaled`], [`Sum`] and [`Product`] compose kernels over the same data type.
+//! the signal variance. [`Scaled`], [`Sum`] and [`Product`] compose kernels with the same training data
+//! and query types. A kernel on parameter vectors θ (over [`Points`]) is lifted to any training data that
+//! carries a θ per input ([`ParameterRows`]: [`Points`] and [`BehaviorData`]) by [`OnParameters`], which
+//! is how the behaviour kernel and a squared exponential on θ come to share a data type:
+//! [`BehaviorTimesSe`] and [`BehaviorPlusSe`] are the two combinations.
+//!
+//! ```
+//! use bbk_core::gp::{FitOptions, GpConfig};
+//! use bbk_core::kernel::{
+//!     BehaviorData, BehaviorKernel, BehaviorTimesSe, Dataset, Estimator, EvaluatedPolicy, Kernel,
+//!     Points, SquaredExponential,
+//! };
+//! use bbk_core::policy::Policy;
+//! use rand::SeedableRng;
+//!
+//! let policy = Policy::logistic(2)?; // θ has 2 entries
+//! let mut data = BehaviorData::new(policy, Estimator::Paper);
+//! for (theta, actions) in [([0.5, -1.0], [1, 0, 1]), ([-0.5, 2.0], [1, 1, 0]), ([1.5, 0.0], [0, 0, 1])] {
+//!     data.push(EvaluatedPolicy {
+//!         theta: &theta,
+//!         features: &[1.0, 0.0, 1.0, 1.0, 1.0, -1.0], // 3 steps × 2 features
+//!         actions: &actions,
+//!         lengths: &[3],
+//!     })?;
+//! }
+//!
+//! // exp(−α·D(θi, θj)) · exp(−½ Σ_d ρ_d (θi_d − θj_d)²)
+//! let mut kernel = BehaviorTimesSe::from_parts(
+//!     BehaviorKernel::new(0.5, Estimator::Paper)?,
+//!     SquaredExponential::new(&[1.0, 1.0])?,
+//! );
+//! let names: Vec<String> = kernel.hyperparameters().into_iter().map(|p| p.name).collect();
+//! assert_eq!(names, ["behavior.alpha", "se.rho[0]", "se.rho[1]"]);
+//! kernel.set_fixed_by_name("se.rho[1]", true)?;
+//! assert!(kernel.set_fixed_by_name("rho[1]", true).is_err()); // names are full paths
+//!
+//! // α and ρ₀ are fitted together by maximum marginal likelihood; ρ₁ keeps its value.
+//! let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
+//! let fit = GpConfig::new(kernel).fit_hyperparameters(
+//!     data,
+//!     &[1.0, -0.5, 2.0],
+//!     &FitOptions::default(),
+//!     &mut rng,
+//! )?;
+//! let fitted = fit.gp.config().kernel();
+//! assert_eq!(fitted.se().precisions()[1], 1.0);
+//! let p = fit.gp.predict(&Points::from_rows(&[[0.0, 0.0]])?)?;
+//! assert!(p.mean[0].is_finite());
+//! # Ok::<(), bbk_core::Error>(())
+//! ```
 //!
 //! Hyper-parameters are exposed in log space (all are positive), with bounds, through
 //! [`Kernel::hyperparameters`] and [`Kernel::set_log_hyperparameters`]; the marginal-likelihood fit in
 //! [`crate::gp`] uses nothing else.
+//!
+//! # Hyper-parameter names
+//! Every hyper-parameter has a name, and the `*_by_name` methods of [`Kernel`] address it by that name
+//! (an unknown name is [`Error::UnknownHyperParameter`](crate::Error::UnknownHyperParameter), which
+//! lists the known ones). Names are dot-separated paths:
+//! - a single kernel names its own: `alpha` ([`BehaviorKernel`]), `rho[d]` ([`SquaredExponential`]),
+//!   `length_scale[d]` ([`Matern52`]), with d counted from 0;
+//! - [`Scaled`] adds `variance` in front of its inner kernel's names (prefixed `inner.` should one of
+//!   them be `variance` as well); [`OnParameters`] keeps its inner kernel's names;
+//! - [`Sum`] and [`Product`] prefix each side's names with that side's [`Kernel::label`] (`behavior`,
+//!   `se`, `matern`, `sum`, `product`; a wrapper reports its inner kernel's), or with `left` and `right`
+//!   when both sides have the same label. So behaviour × SE and behaviour + SE both name theirs
+//!   `behavior.alpha`, `se.rho[0]`, …; SE + SE names `left.rho[0]`, `right.rho[0]`; and
+//!   `(SE + Matérn) × behaviour` names `sum.se.rho[0]`, `sum.matern.length_scale[0]`, `behavior.alpha`.
+//!
+//! Two distinct prefixes over two sides with unique names give unique names, so every kernel built from
+//! the ones here has unique names. The GP adds `signal_variance` and `noise_variance` after the
+//! kernel's ([`crate::gp::GpConfig::hyperparameters`]).
 
 mod behavior;
 mod behavior_se;
