@@ -154,6 +154,16 @@ pub enum Error {
         /// What is wrong with it.
         reason: String,
     },
+
+    /// A hyper-parameter was addressed by a name the kernel does not have.
+    #[error("unknown hyper-parameter `{name}`; the kernel's hyper-parameters are: {}", .known.join(", "))]
+    UnknownHyperParameter {
+        /// The name given.
+        name: String,
+        /// Every name the kernel has, in the order of
+        /// [`Kernel::hyperparameters`](crate::kernel::Kernel::hyperparameters).
+        known: Vec<String>,
+    },
 }
 
 impl Error {
