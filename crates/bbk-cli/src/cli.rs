@@ -35,8 +35,9 @@ pub struct RunArgs {
     #[arg(long)]
     pub env: String,
     /// Covariance function of the GP over policies: behavior (the behaviour-based kernel exp(−α·D);
-    /// also spelt behaviour), se (squared exponential over θ; also rbf, squared-exponential) or matern
-    /// (Matérn 5/2 over θ; also matern52).
+    /// also spelt behaviour), se (squared exponential over θ; also rbf, squared-exponential), matern
+    /// (Matérn 5/2 over θ; also matern52), behavior-times-se or behavior-plus-se (the behaviour kernel
+    /// times / plus an SE over θ).
     #[arg(long, default_value = "behavior", value_parser = parse_kernel)]
     pub kernel: KernelKind,
     /// Total episode budget N.
@@ -45,7 +46,7 @@ pub struct RunArgs {
     /// Episodes E per evaluated policy (θ is scored by their mean return); must divide N.
     #[arg(long, default_value_t = 1)]
     pub episodes_per_theta: usize,
-    /// Behaviour kernel: the scale α (> 0), fixed unless --fit-alpha [default: 1, the paper's].
+    /// Behaviour kernels: the scale α (> 0), fixed unless --fit-alpha [default: 1, the paper's].
     #[arg(long, allow_hyphen_values = true)]
     pub alpha: Option<f64>,
     /// Behaviour kernel: fit α by marginal likelihood (starting from --alpha, default 1).
@@ -56,10 +57,12 @@ pub struct RunArgs {
     /// symmetric KL of the action distributions along the trajectories).
     #[arg(long, default_value = "paper", value_parser = parse_estimator)]
     pub estimator: Estimator,
-    /// se kernel: the precision ρ (> 0) of every dimension, fixed unless --fit-rho [default: 1].
+    /// se and behavior-*-se kernels: the precision ρ (> 0) of every dimension, fixed unless --fit-rho
+    /// [default: 1].
     #[arg(long, allow_hyphen_values = true)]
     pub rho: Option<f64>,
-    /// se kernel: fit the per-dimension precisions by marginal likelihood (starting from --rho).
+    /// se and behavior-*-se kernels: fit the per-dimension precisions by marginal likelihood (starting
+    /// from --rho).
     #[arg(long)]
     pub fit_rho: bool,
     /// matern kernel: the length-scale (> 0) of every dimension, fixed unless --fit-length-scale

@@ -98,11 +98,22 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
     let kind = args.kernel;
     let misplaced =
         |flags: &str, kernel: &str| UsageError(format!("{flags} apply to --kernel {kernel} only"));
-    if kind != KernelKind::Behavior && (args.alpha.is_some() || args.fit_alpha) {
-        bail!(misplaced("--alpha and --fit-alpha", "behavior"));
+    let behavioural = kind.uses_behavior();
+    let on_theta_se = matches!(
+        kind,
+        KernelKind::Se | KernelKind::BehaviorTimesSe | KernelKind::BehaviorPlusSe
+    );
+    if !behavioural && (args.alpha.is_some() || args.fit_alpha) {
+        bail!(misplaced(
+            "--alpha and --fit-alpha",
+            "behavior, behavior-times-se and behavior-plus-se"
+        ));
     }
-    if kind != KernelKind::Se && (args.rho.is_some() || args.fit_rho) {
-        bail!(misplaced("--rho and --fit-rho", "se"));
+    if !on_theta_se && (args.rho.is_some() || args.fit_rho) {
+        bail!(misplaced(
+            "--rho and --fit-rho",
+            "se, behavior-times-se and behavior-plus-se"
+        ));
     }
     if kind != KernelKind::Matern && (args.length_scale.is_some() || args.fit_length_scale) {
         bail!(misplaced("--length-scale and --fit-length-scale", "matern"));
@@ -115,18 +126,29 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
             Scales::Fixed(start)
         }
     };
-    let kernel = match kind {
-        KernelKind::Behavior => {
-            let alpha = args.alpha.unwrap_or(bbk_core::session::DEFAULT_ALPHA);
-            KernelSpec::Behavior {
-                alpha: if args.fit_alpha {
-                    Scale::Fitted { initial: alpha }
-                } else {
-                    Scale::Fixed(alpha)
-                },
-                estimator: args.estimator,
-            }
+    let alpha = {
+        let start = args.alpha.unwrap_or(bbk_core::session::DEFAULT_ALPHA);
+        if args.fit_alpha {
+            Scale::Fitted { initial: start }
+        } else {
+            Scale::Fixed(start)
         }
+    };
+    let kernel = match kind {
+        KernelKind::Behavior => KernelSpec::Behavior {
+            alpha,
+            estimator: args.estimator,
+        },
+        KernelKind::BehaviorTimesSe => KernelSpec::BehaviorTimesSe {
+            alpha,
+            estimator: args.estimator,
+            rho: scales(args.rho, args.fit_rho),
+        },
+        KernelKind::BehaviorPlusSe => KernelSpec::BehaviorPlusSe {
+            alpha,
+            estimator: args.estimator,
+            rho: scales(args.rho, args.fit_rho),
+        },
         KernelKind::Se => KernelSpec::Se {
             rho: scales(args.rho, args.fit_rho),
         },
@@ -199,15 +221,35 @@ fn scales_text(scales: &Scales) -> String {
     }
 }
 
+fn alpha_text(alpha: Scale) -> String {
+    match alpha {
+        Scale::Fixed(a) => format!("= {a} fixed"),
+        Scale::Fitted { .. } => "fitted".into(),
+    }
+}
+
 fn print_summary(search: &DomainSearch, summary: &RunSummary, threshold: f64) {
     let kernel = match &search.spec.kernel {
         KernelSpec::Behavior { alpha, estimator } => format!(
             "behavior (α {}, {} estimator)",
-            match alpha {
-                Scale::Fixed(a) => format!("= {a} fixed"),
-                Scale::Fitted { .. } => "fitted".into(),
-            },
+            alpha_text(*alpha),
             estimator_name(*estimator)
+        ),
+        KernelSpec::BehaviorTimesSe {
+            alpha,
+            estimator,
+            rho,
+        }
+        | KernelSpec::BehaviorPlusSe {
+            alpha,
+            estimator,
+            rho,
+        } => format!(
+            "{} (α {}, {} estimator; ρ {})",
+            search.spec.kernel.kind().name(),
+            alpha_text(*alpha),
+            estimator_name(*estimator),
+            scales_text(rho)
         ),
         KernelSpec::Se { rho } => format!("se (ρ {})", scales_text(rho)),
         KernelSpec::Matern { length_scales } => {

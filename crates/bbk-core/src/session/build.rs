@@ -6,11 +6,14 @@
 use crate::bo::{BayesOpt, BayesOptConfig, HyperPolicy};
 use crate::error::Result;
 use crate::gp::{FitOptions, GpConfig};
-use crate::kernel::{BehaviorData, BehaviorKernel, Kernel, Matern52, Points, SquaredExponential};
+use crate::kernel::{
+    BehaviorData, BehaviorKernel, BehaviorPlusSe, BehaviorTimesSe, Estimator, Kernel, Matern52,
+    Points, SquaredExponential,
+};
 use crate::linalg::JitterLadder;
 
 use super::optimizer::{ObservationData, Optimizer};
-use super::spec::{KernelSpec, RefitPolicy, SearchSpec};
+use super::spec::{KernelSpec, RefitPolicy, Scale, Scales, SearchSpec};
 
 impl SearchSpec {
     /// Validates the specification and builds its optimiser.
@@ -57,7 +60,36 @@ impl SearchSpec {
                 fix_all(&mut kernel, !length_scales.is_fitted())?;
                 optimizer(config, kernel, jitter, Points::new(dim)?)
             }
+            KernelSpec::BehaviorTimesSe {
+                alpha,
+                estimator,
+                rho,
+            } => {
+                let (behavior, se) = parts(*alpha, *estimator, rho, dim)?;
+                let mut kernel = BehaviorTimesSe::from_parts(behavior, se);
+                fix_combined(&mut kernel, *alpha, rho)?;
+                optimizer(config, kernel, jitter, self.behavior_data(*estimator)?)
+            }
+            KernelSpec::BehaviorPlusSe {
+                alpha,
+                estimator,
+                rho,
+            } => {
+                let (behavior, se) = parts(*alpha, *estimator, rho, dim)?;
+                let mut kernel = BehaviorPlusSe::from_parts(behavior, se);
+                fix_combined(&mut kernel, *alpha, rho)?;
+                optimizer(config, kernel, jitter, self.behavior_data(*estimator)?)
+            }
         }
+    }
+
+    /// The empty training data of the behaviour kernels (`validate` checked that there is a policy).
+    fn behavior_data(&self, estimator: Estimator) -> Result<BehaviorData> {
+        let policy = self
+            .policy
+            .ok_or(crate::Error::Empty { what: "policy" })?
+            .policy()?;
+        Ok(BehaviorData::new(policy, estimator))
     }
 
     fn hyper_policy(&self) -> Result<HyperPolicy> {
@@ -80,6 +112,32 @@ impl SearchSpec {
 fn fix_all<K: Kernel>(kernel: &mut K, fixed: bool) -> Result<()> {
     for index in 0..kernel.hyperparameters().len() {
         kernel.set_fixed(index, fixed)?;
+    }
+    Ok(())
+}
+
+/// The two halves of a combined kernel, at their initial values.
+fn parts(
+    alpha: Scale,
+    estimator: Estimator,
+    rho: &Scales,
+    dim: usize,
+) -> Result<(BehaviorKernel, SquaredExponential)> {
+    Ok((
+        BehaviorKernel::new(alpha.initial(), estimator)?,
+        SquaredExponential::new(&rho.values(dim)?)?,
+    ))
+}
+
+/// Fixes the halves of a combined kernel that the specification does not fit, by name.
+fn fix_combined<K: Kernel>(kernel: &mut K, alpha: Scale, rho: &Scales) -> Result<()> {
+    for h in kernel.hyperparameters() {
+        let fitted = if h.name.starts_with("behavior.") {
+            alpha.is_fitted()
+        } else {
+            rho.is_fitted()
+        };
+        kernel.set_fixed_by_name(&h.name, !fitted)?;
     }
     Ok(())
 }

@@ -125,6 +125,25 @@ pub enum KernelSpec {
         /// The length-scales.
         length_scales: Scales,
     },
+    /// The product `exp(−α·D) · exp(−½ Σ ρ_d (θ_d − θ'_d)²)` of the behaviour kernel and an SE on θ;
+    /// needs [`SearchSpec::policy`].
+    BehaviorTimesSe {
+        /// The behaviour kernel's scale α.
+        alpha: Scale,
+        /// How the divergence D is estimated.
+        estimator: Estimator,
+        /// The SE's precisions.
+        rho: Scales,
+    },
+    /// The sum `exp(−α·D) + exp(−½ Σ ρ_d (θ_d − θ'_d)²)`; needs [`SearchSpec::policy`].
+    BehaviorPlusSe {
+        /// The behaviour kernel's scale α.
+        alpha: Scale,
+        /// How the divergence D is estimated.
+        estimator: Estimator,
+        /// The SE's precisions.
+        rho: Scales,
+    },
 }
 
 /// The kernel families by name, with the spellings every front end accepts.
@@ -136,11 +155,21 @@ pub enum KernelKind {
     Se,
     /// [`KernelSpec::Matern`].
     Matern,
+    /// [`KernelSpec::BehaviorTimesSe`].
+    BehaviorTimesSe,
+    /// [`KernelSpec::BehaviorPlusSe`].
+    BehaviorPlusSe,
 }
 
 impl KernelKind {
     /// Every kind, in the order front ends list them.
-    pub const ALL: [Self; 3] = [Self::Behavior, Self::Se, Self::Matern];
+    pub const ALL: [Self; 5] = [
+        Self::Behavior,
+        Self::Se,
+        Self::Matern,
+        Self::BehaviorTimesSe,
+        Self::BehaviorPlusSe,
+    ];
 
     /// The canonical name: `behavior`, `se` or `matern`.
     pub fn name(self) -> &'static str {
@@ -148,6 +177,8 @@ impl KernelKind {
             Self::Behavior => "behavior",
             Self::Se => "se",
             Self::Matern => "matern",
+            Self::BehaviorTimesSe => "behavior-times-se",
+            Self::BehaviorPlusSe => "behavior-plus-se",
         }
     }
 
@@ -157,6 +188,8 @@ impl KernelKind {
             Self::Behavior => &["behaviour"],
             Self::Se => &["rbf", "squared-exponential", "squared_exponential"],
             Self::Matern => &["matern52", "matern-5/2"],
+            Self::BehaviorTimesSe => &["behaviour-times-se", "behavior*se"],
+            Self::BehaviorPlusSe => &["behaviour-plus-se", "behavior+se"],
         }
     }
 
@@ -194,8 +227,14 @@ impl KernelKind {
             })
     }
 
+    /// True for the kernels built on the behaviour kernel (they need trajectories and a policy).
+    pub fn uses_behavior(self) -> bool {
+        !matches!(self, Self::Se | Self::Matern)
+    }
+
     /// The default specification of this kind: α = 1 fixed (the paper's) with the paper's estimator,
-    /// and ρ / length-scales fixed at 1 (the paper's SE baseline).
+    /// and ρ / length-scales fixed at 1 (the paper's SE baseline); the combined kernels likewise (α = 1,
+    /// ρ = 1, both fixed; fit them with [`Scale::Fitted`] / [`Scales::Fitted`]).
     pub fn default_spec(self) -> KernelSpec {
         match self {
             Self::Behavior => KernelSpec::Behavior {
@@ -208,6 +247,16 @@ impl KernelKind {
             Self::Matern => KernelSpec::Matern {
                 length_scales: Scales::Fixed(DEFAULT_SCALE),
             },
+            Self::BehaviorTimesSe => KernelSpec::BehaviorTimesSe {
+                alpha: Scale::Fixed(DEFAULT_ALPHA),
+                estimator: Estimator::Paper,
+                rho: Scales::Fixed(DEFAULT_SCALE),
+            },
+            Self::BehaviorPlusSe => KernelSpec::BehaviorPlusSe {
+                alpha: Scale::Fixed(DEFAULT_ALPHA),
+                estimator: Estimator::Paper,
+                rho: Scales::Fixed(DEFAULT_SCALE),
+            },
         }
     }
 }
@@ -219,12 +268,14 @@ impl KernelSpec {
             Self::Behavior { .. } => KernelKind::Behavior,
             Self::Se { .. } => KernelKind::Se,
             Self::Matern { .. } => KernelKind::Matern,
+            Self::BehaviorTimesSe { .. } => KernelKind::BehaviorTimesSe,
+            Self::BehaviorPlusSe { .. } => KernelKind::BehaviorPlusSe,
         }
     }
 
     /// True when the kernel needs the trajectories of each evaluated policy.
     pub fn needs_trajectories(&self) -> bool {
-        matches!(self, Self::Behavior { .. })
+        self.kind().uses_behavior()
     }
 }
 
@@ -460,8 +511,15 @@ impl SearchSpec {
             });
         }
         match &self.kernel {
-            KernelSpec::Behavior { alpha, .. } => {
+            KernelSpec::Behavior { alpha, .. }
+            | KernelSpec::BehaviorTimesSe { alpha, .. }
+            | KernelSpec::BehaviorPlusSe { alpha, .. } => {
                 alpha.validate("alpha")?;
+                if let KernelSpec::BehaviorTimesSe { rho, .. }
+                | KernelSpec::BehaviorPlusSe { rho, .. } = &self.kernel
+                {
+                    rho.validate("rho", dim)?;
+                }
                 let Some(policy) = self.policy else {
                     return Err(Error::InvalidParameter {
                         name: "policy",

@@ -106,9 +106,30 @@ fn outcome(session: &Session, summary: &RunSummary) -> String {
 
 #[test]
 fn a_resumed_run_is_the_uninterrupted_run_bit_for_bit() {
+    let combined = |kernel: KernelSpec| {
+        let mut spec = behaviour_spec(7);
+        spec.kernel = kernel;
+        spec
+    };
     for (spec, per_theta) in [
         (behaviour_spec(3), 1),
         (behaviour_spec(4), 2),
+        (
+            combined(KernelSpec::BehaviorTimesSe {
+                alpha: Scale::Fitted { initial: 1.0 },
+                estimator: Estimator::ExactKl,
+                rho: Scales::Fitted { initial: 1.0 },
+            }),
+            1,
+        ),
+        (
+            combined(KernelSpec::BehaviorPlusSe {
+                alpha: Scale::Fixed(2.0),
+                estimator: Estimator::PerStep,
+                rho: Scales::Fitted { initial: 0.5 },
+            }),
+            1,
+        ),
         (
             {
                 let mut s = SearchSpec::new(
@@ -370,4 +391,40 @@ fn the_spec_round_trips_and_names_its_choices() {
         wrong_box.build(),
         Err(Error::DimensionMismatch { .. })
     ));
+}
+
+#[test]
+fn combined_kernels_fit_what_the_spec_frees_and_keep_what_it_fixes() {
+    let mut spec = behaviour_spec(8);
+    spec.kernel = KernelSpec::BehaviorTimesSe {
+        alpha: Scale::Fixed(2.0),
+        estimator: Estimator::Paper,
+        rho: Scales::Fitted { initial: 1.0 },
+    };
+    let mut session = Session::new(spec).expect("valid");
+    session
+        .run(Budget::episodes(6), &mut Chain::new(), &mut continue_all)
+        .expect("runs");
+    let hyper = session.optimizer().hyperparameters();
+    let value = |name: &str| {
+        hyper
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| *v)
+            .unwrap_or_else(|| panic!("{name} in {hyper:?}"))
+    };
+    assert_eq!(
+        value("behavior.alpha").to_bits(),
+        2.0f64.to_bits(),
+        "α is fixed"
+    );
+    let rho = [value("se.rho[0]"), value("se.rho[1]")];
+    assert!(
+        rho.iter().any(|r| (r - 1.0).abs() > 1e-6),
+        "ρ is fitted: {rho:?}"
+    );
+    for kind in [KernelKind::BehaviorTimesSe, KernelKind::BehaviorPlusSe] {
+        assert!(kind.default_spec().needs_trajectories());
+        assert_eq!(KernelKind::from_name(kind.name()).expect("named"), kind);
+    }
 }
