@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 
+use bbk_envs::EnvSpec;
 use clap::{Parser, Subcommand, ValueEnum};
 
 /// Sample-efficient policy search by Bayesian optimisation with a behaviour-based kernel.
@@ -28,9 +29,8 @@ pub enum Command {
 /// Arguments of `bbk-cli run`.
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
-    /// Domain: cartpole, mountain-car, acrobot or arm (the paper's), or CartPole-v1, MountainCar-v0,
-    /// Acrobot-v1 (Gymnasium's, with a logistic/softmax policy over the scaled observation).
-    #[arg(long)]
+    /// Environment: any registered id (the help text lists them, from `bbk_envs::registry`).
+    #[arg(long, help = run_env_help(), long_help = env_long_help(bbk_envs::registry::all()))]
     pub env: String,
     /// Covariance function of the GP over policies.
     #[arg(long, value_enum)]
@@ -89,8 +89,12 @@ pub struct RunArgs {
 /// Arguments of `bbk-cli experiment`.
 #[derive(Debug, clap::Args)]
 pub struct ExperimentArgs {
-    /// Domains: `all` (cartpole, mountain-car, acrobot, arm) or a comma-separated list of them.
-    #[arg(long)]
+    /// Domains: `all` or a comma-separated list of the paper's domains (listed from the registry).
+    #[arg(
+        long,
+        help = experiment_env_help(),
+        long_help = env_long_help(bbk_envs::registry::paper_domains())
+    )]
     pub env: String,
     /// Methods, comma-separated (see the error message of an unknown one for the list).
     #[arg(long)]
@@ -121,6 +125,39 @@ pub struct ExperimentArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+}
+
+fn ids(specs: impl Iterator<Item = &'static EnvSpec>) -> String {
+    specs.map(|s| s.id).collect::<Vec<_>>().join(", ")
+}
+
+/// The help texts are built from the registry at run time, so that a registered environment cannot
+/// be missing from them.
+fn run_env_help() -> String {
+    format!(
+        "Environment: {} (the paper's domains), or {} (Gymnasium's, with a logistic/softmax policy \
+         over the scaled observation)",
+        ids(bbk_envs::registry::paper_domains()),
+        ids(bbk_envs::registry::gymnasium_envs()),
+    )
+}
+
+fn experiment_env_help() -> String {
+    format!(
+        "Domains: `all` ({}) or a comma-separated list of them",
+        ids(bbk_envs::registry::paper_domains())
+    )
+}
+
+/// One line per environment: its id and description.
+fn env_long_help(specs: impl Iterator<Item = &'static EnvSpec>) -> String {
+    let specs: Vec<_> = specs.collect();
+    let width = specs.iter().map(|s| s.id.len()).max().unwrap_or(0);
+    let mut help = String::from("One of:");
+    for spec in specs {
+        help.push_str(&format!("\n  {:width$}  {}", spec.id, spec.description));
+    }
+    help
 }
 
 /// `--kernel`.

@@ -4,11 +4,11 @@
 
 use std::time::Instant;
 
-use bbk_envs::DOMAIN_NAMES;
 use bbk_envs::baselines::EpisodeMethod;
 use bbk_envs::baselines::cma_es::CmaEsMethod;
 use bbk_envs::baselines::lspi::Lspi;
 use bbk_envs::baselines::random_search::RandomSearch;
+use bbk_envs::registry;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -22,7 +22,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("| method | domain | best return | mean of last 5 | seconds per run |");
     println!("| --- | --- | ---: | ---: | ---: |");
     for method in &methods {
-        for &domain in DOMAIN_NAMES {
+        for domain in registry::domain_names() {
             let (mut best, mut last, mut seconds) = (0.0, 0.0, 0.0);
             for seed in 0..seeds {
                 let mut returns = Vec::with_capacity(episodes);

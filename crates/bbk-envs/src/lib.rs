@@ -5,7 +5,8 @@
 //! ([`classic`]: `CartPole-v1`, `MountainCar-v0`, `Acrobot-v1`, float64 states identical to
 //! Gymnasium 1.4.0's after every step, start states identical for every seed), and the four domains
 //! of Wilson, Fern & Tadepalli (2011) ([`domains`]: `cartpole`, `mountain-car`, `acrobot`, `arm`),
-//! looked up by name with [`make`] and [`make_domain`]. [`seeding`] is a numpy-exact generator
+//! looked up by name with [`make`] and [`make_domain`]; [`registry`] holds one [`EnvSpec`] per id
+//! (threshold, goal flag, time limit, constructors), from which every list of names is derived. [`seeding`] is a numpy-exact generator
 //! (SeedSequence → PCG64), which is what makes `reset(seed)` agree with Gymnasium.
 //!
 //! Each environment is a [`Dynamics`] (pure functions of state and action, every constant named with
@@ -39,6 +40,7 @@ pub mod classic;
 pub mod domains;
 pub mod env;
 pub mod error;
+pub mod observation_policy;
 pub mod registry;
 pub mod rollout;
 pub mod search;
@@ -49,7 +51,7 @@ pub use bbk_core;
 pub use domains::{DomainEnv, PolicyDomain};
 pub use env::{Dynamics, Env, Episode, Step, Transition};
 pub use error::{EnvError, Result};
-pub use registry::{DOMAIN_NAMES, GYMNASIUM_NAMES, make, make_domain, names};
+pub use registry::{EnvKind, EnvSpec, make, make_domain, names};
 pub use rollout::{ActionMode, Trajectory, rollout, rollout_into};
 pub use search::{
     EpisodeRecord, KernelChoice, SearchConfig, SearchError, SearchSummary, run_search,

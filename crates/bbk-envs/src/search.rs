@@ -59,14 +59,12 @@ use bbk_core::kernel::{
 use bbk_core::linalg::JitterLadder;
 use bbk_core::policy::Policy;
 
-use crate::classic::{Acrobot, CartPole, MountainCar};
-use crate::domains::{DomainEnv, PolicyDomain};
-use crate::env::{Dynamics, Episode, Transition};
+use crate::domains::DomainEnv;
 use crate::error::EnvError;
-use crate::registry::{DOMAIN_NAMES, GYMNASIUM_NAMES, make_domain};
+pub use crate::observation_policy::{ObservationPolicy, UNBOUNDED};
+use crate::registry;
 use crate::rollout::{ActionMode, Trajectory, rollout_into};
 use crate::seeding::{Pcg64, SeedSequence, seed_to_u32_words};
-use crate::spaces::BoxSpace;
 
 /// Default total episode budget N.
 pub const DEFAULT_EPISODES: usize = 30;
@@ -88,11 +86,6 @@ pub const DEFAULT_MAX_JITTER: f64 = 1e-4;
 
 /// The entropy word that separates the episode seeds from the optimiser's generator.
 pub const EPISODE_STREAM_TAG: u32 = 0x005E_A4C4;
-
-/// Domains whose episodes terminate when a goal is reached (so the episode length of a terminated
-/// episode is the number of steps to the goal). Cart-pole terminates on failure and the arm runs for a
-/// fixed horizon, so they have none.
-pub const GOAL_DOMAINS: &[&str] = &["mountain-car", "acrobot", "MountainCar-v0", "Acrobot-v1"];
 
 /// The covariance function of the GP over policies.
 #[derive(Debug, Clone, PartialEq)]
@@ -142,7 +135,7 @@ impl KernelChoice {
 /// [`run_search`] (or [`SearchConfig::validate`]) check them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SearchConfig {
-    /// One of [`DOMAIN_NAMES`].
+    /// One of [`registry::names`].
     pub domain: String,
     /// The GP's kernel.
     pub kernel: KernelChoice,
@@ -261,7 +254,7 @@ impl SearchConfig {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SearchError {
-    /// The domain name is not one of [`DOMAIN_NAMES`].
+    /// The domain name is not one of [`registry::names`].
     #[error("unknown environment `{name}`; supported: {supported}")]
     UnknownDomain {
         /// The name asked for.
@@ -331,7 +324,7 @@ pub struct SearchSummary {
     pub episodes: usize,
     /// Wall-clock seconds of the whole search.
     pub seconds: f64,
-    /// For [`GOAL_DOMAINS`], when every episode of the best θ reached the goal: its episode length (the
+    /// For a goal domain ([`registry::EnvSpec::goal`]), when every episode of the best θ reached the goal: its episode length (the
     /// longest of its E episodes). `None` otherwise.
     pub steps_to_goal: Option<usize>,
     /// How often the GP's covariance needed jitter or eigenvalue clipping, summed over the search (the
@@ -352,141 +345,19 @@ pub fn episode_seed(seed: u64, index: u64) -> u64 {
     SeedSequence::from_entropy_words(&words).generate_state_u64(1)[0]
 }
 
-/// Every name [`run_search`] accepts: the paper's domains, then the Gymnasium environments (with an
-/// [`ObservationPolicy`]).
-pub fn search_names() -> Vec<&'static str> {
-    DOMAIN_NAMES
-        .iter()
-        .chain(GYMNASIUM_NAMES)
-        .copied()
-        .collect()
-}
-
-/// The environment [`run_search`] runs for `name` (one of [`search_names`]), with its policy family.
+/// The environment [`run_search`] runs for `name` (one of [`registry::names`]), with its policy
+/// family: [`registry::make_search_domain`] with the error of a search.
 ///
 /// # Errors
 /// [`SearchError::UnknownDomain`] listing the supported names.
 pub fn search_domain(name: &str) -> Result<Box<dyn DomainEnv>, SearchError> {
-    Ok(match name {
-        "CartPole-v1" => Box::new(Episode::new(ObservationPolicy::new(CartPole, 475.0))),
-        "MountainCar-v0" => Box::new(Episode::new(ObservationPolicy::new(MountainCar, -110.0))),
-        "Acrobot-v1" => Box::new(Episode::new(ObservationPolicy::new(Acrobot, -100.0))),
-        _ => make_domain(name).map_err(|_| SearchError::UnknownDomain {
-            name: name.to_string(),
-            supported: search_names().join(", "),
-        })?,
+    registry::make_search_domain(name).map_err(|error| match error {
+        EnvError::UnknownEnvironment { name, known } => SearchError::UnknownDomain {
+            name,
+            supported: known,
+        },
+        other => other.into(),
     })
-}
-
-/// Observation bounds at or beyond this magnitude count as unbounded (Gymnasium writes `inf` or
-/// `float32` max) and leave the coordinate unscaled.
-pub const UNBOUNDED: f32 = 1e6;
-
-/// A Gymnasium environment with the policy family the search uses for it: logistic (two actions) or
-/// softmax (more) over the features `[x₀, …, x_{d−1}, 1]`, where each observation coordinate `x_i` is
-/// mapped from its observation-space interval to [−1, 1] when the interval is bounded (below
-/// [`UNBOUNDED`]) and used as it is otherwise (cart-pole's velocities). The dynamics, rewards and time
-/// limits are Gymnasium's; the solved threshold is Gymnasium's `reward_threshold`.
-#[derive(Debug, Clone)]
-pub struct ObservationPolicy<D: Dynamics> {
-    dynamics: D,
-    /// (centre, half-width) per coordinate; half-width 1 and centre 0 for unbounded ones.
-    scale: Vec<(f64, f64)>,
-    solved: f64,
-}
-
-impl<D: Dynamics> ObservationPolicy<D> {
-    /// Wraps `dynamics`, with `solved` the return that counts as solving it.
-    pub fn new(dynamics: D, solved: f64) -> Self {
-        let space = dynamics.observation_space();
-        let scale = space
-            .low
-            .iter()
-            .zip(&space.high)
-            .map(|(&lo, &hi)| {
-                if lo.abs() < UNBOUNDED && hi.abs() < UNBOUNDED && hi > lo {
-                    let (lo, hi) = (f64::from(lo), f64::from(hi));
-                    (0.5 * (lo + hi), 0.5 * (hi - lo))
-                } else {
-                    (0.0, 1.0)
-                }
-            })
-            .collect();
-        Self {
-            dynamics,
-            scale,
-            solved,
-        }
-    }
-}
-
-impl<D: Dynamics> Dynamics for ObservationPolicy<D> {
-    fn id(&self) -> &'static str {
-        self.dynamics.id()
-    }
-    fn state_dim(&self) -> usize {
-        self.dynamics.state_dim()
-    }
-    fn cache_dim(&self) -> usize {
-        self.dynamics.cache_dim()
-    }
-    fn fill_cache(&self, state: &mut [f64]) {
-        self.dynamics.fill_cache(state);
-    }
-    fn num_actions(&self) -> usize {
-        self.dynamics.num_actions()
-    }
-    fn observation_space(&self) -> BoxSpace {
-        self.dynamics.observation_space()
-    }
-    fn max_episode_steps(&self) -> usize {
-        self.dynamics.max_episode_steps()
-    }
-    fn initial_state(&self, rng: &mut Pcg64, state: &mut [f64]) {
-        self.dynamics.initial_state(rng, state);
-    }
-    fn step(&self, state: &[f64], action: usize, next: &mut [f64]) -> Transition {
-        self.dynamics.step(state, action, next)
-    }
-    fn observe(&self, state: &[f64], observation: &mut [f32]) {
-        self.dynamics.observe(state, observation);
-    }
-    fn step_and_observe(
-        &self,
-        state: &[f64],
-        action: usize,
-        next: &mut [f64],
-        observation: &mut [f32],
-    ) -> Transition {
-        self.dynamics
-            .step_and_observe(state, action, next, observation)
-    }
-    fn observe_initial(&self, state: &[f64], observation: &mut [f32]) {
-        self.dynamics.observe_initial(state, observation);
-    }
-}
-
-impl<D: Dynamics> PolicyDomain for ObservationPolicy<D> {
-    fn feature_dim(&self) -> usize {
-        self.scale.len() + 1
-    }
-    fn features(&self, observation: &[f32], features: &mut [f64]) {
-        for ((f, &o), &(centre, half)) in features.iter_mut().zip(observation).zip(&self.scale) {
-            *f = (f64::from(o) - centre) / half;
-        }
-        features[self.scale.len()] = 1.0;
-    }
-    fn policy(&self) -> Policy {
-        let k = self.feature_dim();
-        match self.dynamics.num_actions() {
-            2 => Policy::logistic(k),
-            a => Policy::softmax(a, k),
-        }
-        .expect("a Gymnasium environment has at least two actions and some features")
-    }
-    fn solved_threshold(&self) -> f64 {
-        self.solved
-    }
 }
 
 /// Runs Algorithm 1 with `config`, calling `observer` with every finished episode, in order.
@@ -609,7 +480,7 @@ impl Runner<'_> {
         let mut batch = Batch::default();
         // (value, evaluation index, steps to goal) of the best θ.
         let mut best: Option<(f64, usize, Vec<f64>, Option<usize>)> = None;
-        let goal_domain = GOAL_DOMAINS.contains(&self.config.domain.as_str());
+        let goal_domain = registry::spec(&self.config.domain).is_ok_and(|s| s.goal);
         for evaluation in 0..self.config.evaluations() {
             let theta = bo.ask(&mut rng)?;
             batch.features.clear();
@@ -715,7 +586,7 @@ mod tests {
 
     #[test]
     fn summary_agrees_with_the_records_on_every_domain_and_kernel() {
-        for &domain in DOMAIN_NAMES {
+        for domain in registry::domain_names() {
             for kernel in [
                 KernelChoice::behavior(),
                 KernelChoice::SquaredExponential { rho: None },
@@ -740,7 +611,7 @@ mod tests {
                     assert_eq!(r.episode, i + 1);
                     assert!(r.length >= 1);
                 }
-                if !GOAL_DOMAINS.contains(&domain) {
+                if !registry::spec(domain).expect("registered").goal {
                     assert_eq!(summary.steps_to_goal, None);
                 } else if let Some(steps) = summary.steps_to_goal {
                     assert!(first.terminated);
@@ -853,7 +724,7 @@ mod tests {
 
     #[test]
     fn gymnasium_environments_are_searched_with_an_observation_policy() {
-        for &name in GYMNASIUM_NAMES {
+        for name in registry::gymnasium_names() {
             let (records, summary) = collect(&quick(name, KernelChoice::behavior(), 3));
             assert_eq!(records.len(), 3, "{name}");
             assert!(summary.best_return.is_finite());

@@ -148,7 +148,7 @@ fn arm_greedy_controller_reaches_the_goal_and_solves_the_domain() {
 
 #[test]
 fn domains_declare_consistent_boxes() {
-    for name in bbk_envs::DOMAIN_NAMES {
+    for name in bbk_envs::registry::domain_names() {
         let domain = make_domain(name).expect("registered");
         let p = domain.policy().num_parameters();
         assert_eq!(

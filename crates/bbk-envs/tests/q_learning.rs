@@ -12,7 +12,6 @@
 //! figures in docs/baselines.md): α = 0.5/8 gives mean lengths of 200.0 over episodes 1–10 and
 //! 142.5 over episodes 101–200 (worst seed 149.0).
 
-use bbk_envs::DOMAIN_NAMES;
 use bbk_envs::baselines::EpisodeMethod;
 use bbk_envs::baselines::q_learning::{QLearning, QLearningSettings, run_q_learning};
 use bbk_envs::make;
@@ -127,7 +126,7 @@ fn measure_learning_curves() {
     }
     println!("paper domains, defaults, 10 seeds x 200 episodes: mean return (mean length)");
     println!("| domain | 1-20 | 81-100 | 181-200 | best episode |");
-    for &domain in DOMAIN_NAMES {
+    for domain in bbk_envs::registry::domain_names() {
         let mut sums = [(0.0, 0usize); 3];
         let mut best = f64::NEG_INFINITY;
         for seed in 0..10 {

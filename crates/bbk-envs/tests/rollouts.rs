@@ -2,9 +2,7 @@
 //! bad input.
 
 use bbk_core::policy::Policy;
-use bbk_envs::{
-    ActionMode, DOMAIN_NAMES, EnvError, Trajectory, make_domain, rollout, rollout_into,
-};
+use bbk_envs::{ActionMode, EnvError, Trajectory, make_domain, registry, rollout, rollout_into};
 use proptest::prelude::*;
 
 fn theta_for(name: &str, scale: f64) -> Vec<f64> {
@@ -19,7 +17,7 @@ fn theta_for(name: &str, scale: f64) -> Vec<f64> {
 
 #[test]
 fn deterministic_rollouts_are_reproducible_and_follow_the_policy() {
-    for name in DOMAIN_NAMES {
+    for name in registry::domain_names() {
         let mut env = make_domain(name).expect("registered");
         let policy = env.policy();
         let theta = theta_for(name, 2.0);
@@ -154,12 +152,12 @@ proptest! {
     /// Any θ: a typed error (wrong length, non-finite) or a complete episode, never a panic.
     #[test]
     fn hostile_parameters_never_panic(
-        domain in 0usize..4,
+        domain in 0usize..registry::domain_names().len(),
         theta in prop::collection::vec(prop_oneof![-1e300..1e300f64, Just(f64::NAN), Just(f64::INFINITY), -10.0..10.0f64], 0..8),
         stochastic in any::<bool>(),
         seed in any::<u64>(),
     ) {
-        let name = DOMAIN_NAMES[domain];
+        let name = registry::domain_names()[domain];
         let mut env = make_domain(name).expect("registered");
         let policy = env.policy();
         let mode = if stochastic { ActionMode::Stochastic } else { ActionMode::Deterministic };

@@ -8,8 +8,7 @@
 use std::sync::{Mutex, MutexGuard};
 
 use bbk_core::policy::Policy;
-use bbk_envs::domains::{PaperAcrobot, PaperArm, PaperCartPole, PaperMountainCar, PolicyDomain};
-use bbk_envs::registry::{DOMAIN_NAMES, GYMNASIUM_NAMES};
+use bbk_envs::registry::{self, EnvKind, FeaturesFn};
 use bbk_envs::{ActionMode, DomainEnv, Env};
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyAttributeError, PyRuntimeError, PyTypeError, PyValueError};
@@ -49,21 +48,8 @@ impl Inner {
     }
 }
 
-/// The policy features of an observation, for a domain (a plain function: the domains are unit
-/// structs, so `features(obs)` needs no access to the running environment).
-type FeaturesFn = fn(&[f32], &mut [f64]);
-
-fn features_fn(name: &str) -> Option<FeaturesFn> {
-    Some(match name {
-        "cartpole" => |o, f| PaperCartPole.features(o, f),
-        "mountain-car" => |o, f| PaperMountainCar.features(o, f),
-        "acrobot" => |o, f| PaperAcrobot.features(o, f),
-        "arm" => |o, f| PaperArm.features(o, f),
-        _ => return None,
-    })
-}
-
-/// What a domain adds to an environment.
+/// What a domain adds to an environment. `features` is the registry's plain function, so
+/// `features(obs)` needs no lock on the running environment.
 struct DomainInfo {
     feature_dim: usize,
     policy: Policy,
@@ -104,7 +90,7 @@ impl PyNativeEnv {
                 "{} is not one of the paper's domains ({}): it has no policy features, policy, \
                  parameter box or solved threshold",
                 self.name,
-                DOMAIN_NAMES.join(", ")
+                registry::domain_names().join(", ")
             ))
         })
     }
@@ -147,15 +133,9 @@ impl PyNativeEnv {
     }
 }
 
-/// The registered name equal to `name`; an unknown one is the library's `ValueError` listing them all.
-fn lookup(name: &str) -> PyResult<&'static str> {
-    let known = bbk_envs::registry::names();
-    known.iter().copied().find(|&k| k == name).ok_or_else(|| {
-        errors::env(bbk_envs::EnvError::UnknownEnvironment {
-            name: name.to_owned(),
-            known: known.join(", "),
-        })
-    })
+/// The row registered as `name`; an unknown one is the library's `ValueError` listing them all.
+fn lookup(name: &str) -> PyResult<&'static registry::EnvSpec> {
+    registry::spec(name).map_err(errors::env)
 }
 
 #[pymethods]
@@ -163,25 +143,21 @@ impl PyNativeEnv {
     /// The environment registered as `name`; an unknown name is a `ValueError` listing the known ones.
     #[new]
     fn new(name: &str) -> PyResult<Self> {
-        let name = lookup(name)?;
-        let (mut inner, domain) = if DOMAIN_NAMES.contains(&name) {
-            let env = bbk_envs::make_domain(name).map_err(errors::env)?;
-            let features = features_fn(name).ok_or_else(|| {
-                PyRuntimeError::new_err(format!("internal: no feature function for {name}"))
-            })?;
+        let spec = lookup(name)?;
+        let name = spec.id;
+        // Gymnasium's environments stay plain here: their Python features are `bbk._search`'s.
+        let (mut inner, domain) = if spec.kind == EnvKind::PaperDomain {
+            let env = spec.make_domain();
             let info = DomainInfo {
                 feature_dim: env.feature_dim(),
                 policy: env.policy(),
                 parameter_box: env.parameter_box(),
                 solved_threshold: env.solved_threshold(),
-                features,
+                features: spec.features,
             };
             (Inner::Domain(env), Some(info))
         } else {
-            (
-                Inner::Plain(bbk_envs::make(name).map_err(errors::env)?),
-                None,
-            )
+            (Inner::Plain(spec.make()), None)
         };
         let env = inner.env();
         let space = env.observation_space();
@@ -345,7 +321,7 @@ fn not_a_domain(name: &str) -> PyErr {
     PyValueError::new_err(format!(
         "rollout needs one of the paper's domains ({}), which define policy features; `{name}` is a \
          Gymnasium environment without them (step it from Python instead)",
-        DOMAIN_NAMES.join(", ")
+        registry::domain_names().join(", ")
     ))
 }
 
@@ -385,11 +361,11 @@ fn rollout<'py>(
         ActionMode::Stochastic
     };
     let trajectory = if let Ok(name) = env.extract::<String>() {
-        if GYMNASIUM_NAMES.contains(&name.as_str()) {
+        let spec = lookup(&name)?;
+        if spec.kind != EnvKind::PaperDomain {
             return Err(not_a_domain(&name));
         }
-        let mut domain = bbk_envs::make_domain(&name)
-            .map_err(|_| lookup(&name).err().unwrap_or_else(|| not_a_domain(&name)))?;
+        let mut domain = spec.make_domain();
         py.detach(|| bbk_envs::rollout(domain.as_mut(), &policy, &theta, mode, seed))
             .map_err(errors::env)
     } else if let Ok(native) = env.cast::<PyNativeEnv>() {

@@ -14,8 +14,8 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use bbk_envs::DOMAIN_NAMES;
 use bbk_envs::baselines::{EpisodeMethod, ExecutedEpisode, method, method_names};
+use bbk_envs::registry;
 use bbk_envs::seeding::SeedSequence;
 use rayon::prelude::*;
 use serde_json::{Value, json};
@@ -178,9 +178,12 @@ pub fn run_experiment(args: &ExperimentArgs) -> anyhow::Result<ExitCode> {
 /// The plan of `args`, or the [`UsageError`] of the first thing wrong with them.
 fn resolve(args: &ExperimentArgs) -> anyhow::Result<Plan> {
     let envs = if args.env.trim() == "all" {
-        DOMAIN_NAMES.iter().map(|s| s.to_string()).collect()
+        registry::domain_names()
+            .into_iter()
+            .map(String::from)
+            .collect()
     } else {
-        list("--env", &args.env, DOMAIN_NAMES, "all, ")?
+        list("--env", &args.env, &registry::domain_names(), "all, ")?
     };
     let methods = list("--methods", &args.methods, method_names(), "")?;
     let positive = |flag: &str, value: Option<usize>, default: usize| match value {
@@ -296,7 +299,7 @@ fn remove_results(dir: &Path) -> std::io::Result<()> {
     ignore_missing(fs::remove_dir_all(dir.join("runs")))?;
     ignore_missing(fs::remove_dir_all(dir.join(TIMINGS)))?;
     ignore_missing(fs::remove_file(dir.join("summary.csv")))?;
-    for env in DOMAIN_NAMES {
+    for env in registry::domain_names() {
         ignore_missing(fs::remove_file(dir.join(format!("{env}.svg"))))?;
     }
     Ok(())
@@ -503,7 +506,7 @@ mod tests {
     fn quick_sets_the_defaults_and_explicit_flags_win() {
         let p = plan(&["--env", "all", "--quick"]);
         assert_eq!((p.runs, p.episodes), (QUICK_RUNS, QUICK_EPISODES));
-        assert_eq!(p.envs, DOMAIN_NAMES);
+        assert_eq!(p.envs, registry::domain_names());
         let p = plan(&["--env", "arm", "--quick", "--runs", "5"]);
         assert_eq!((p.runs, p.episodes), (5, QUICK_EPISODES));
         let p = plan(&["--env", " arm , cartpole"]);

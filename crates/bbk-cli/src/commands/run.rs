@@ -17,9 +17,9 @@ use crate::progress::Progress;
 /// Runs `bbk-cli run`.
 pub fn run_search_command(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let (config, parameter_box) = resolve(args)?;
-    let threshold = bbk_envs::search::search_domain(&config.domain)
-        .map(|d| d.solved_threshold())
-        .map_err(usage)?;
+    let threshold = bbk_envs::registry::spec(&config.domain)
+        .map(|s| s.solved_threshold)
+        .map_err(|e| UsageError(e.to_string()))?;
     let mut out = match &args.out {
         Some(dir) => Some(OutDir::create(
             dir,
@@ -230,7 +230,7 @@ fn print_summary(config: &SearchConfig, summary: &SearchSummary, threshold: f64)
             "below"
         }
     );
-    if bbk_envs::search::GOAL_DOMAINS.contains(&config.domain.as_str()) {
+    if bbk_envs::registry::spec(&config.domain).is_ok_and(|s| s.goal) {
         match summary.steps_to_goal {
             Some(steps) => println!("steps to goal  {steps}"),
             None => println!("steps to goal  goal not reached"),

@@ -604,7 +604,7 @@ mod tests {
 
     #[test]
     fn cma_es_runs_every_domain_and_reports_each_episode_in_order() {
-        for &domain in crate::DOMAIN_NAMES {
+        for domain in crate::registry::domain_names() {
             let method = CmaEsMethod::default();
             assert_eq!(method.name(), "cma-es");
             let mut seen = Vec::new();

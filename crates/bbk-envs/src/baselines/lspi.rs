@@ -607,7 +607,7 @@ pub struct LspiSettings {
 }
 
 impl LspiSettings {
-    /// The defaults for one of [`crate::DOMAIN_NAMES`]: [`LspiConfig::default`], ε from 0.2 decaying
+    /// The defaults for one of [`crate::registry::domain_names`]: [`LspiConfig::default`], ε from 0.2 decaying
     /// by 0.9 per episode to 0.02, and the RBF grids (coordinates of the observation; `n` points):
     ///
     /// | domain | grid | features per action |
@@ -640,7 +640,7 @@ impl LspiSettings {
             _ => {
                 return Err(SearchError::UnknownDomain {
                     name: name.to_string(),
-                    supported: crate::DOMAIN_NAMES.join(", "),
+                    supported: crate::registry::domain_names().join(", "),
                 });
             }
         };
@@ -1116,7 +1116,7 @@ mod tests {
 
     #[test]
     fn lspi_runs_every_domain_and_reports_each_episode_in_order() {
-        for &domain in crate::DOMAIN_NAMES {
+        for domain in crate::registry::domain_names() {
             let method = Lspi::default();
             assert_eq!(method.name(), "lspi");
             let mut seen = Vec::new();

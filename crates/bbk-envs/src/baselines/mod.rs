@@ -44,7 +44,7 @@ pub trait EpisodeMethod: Send + Sync {
     /// The method's short name, as `bbk-cli experiment --methods` spells it.
     fn name(&self) -> &'static str;
 
-    /// Runs `episodes` episodes (≥ 1) on `domain` (one of [`crate::DOMAIN_NAMES`]) with all randomness
+    /// Runs `episodes` episodes (≥ 1) on `domain` (one of [`crate::registry::names`]) with all randomness
     /// drawn from `seed`, resetting episode i with [`episode_seed`]`(seed, i)`, and hands every executed
     /// episode to `sink` as soon as it ends, in order.
     ///

@@ -29,7 +29,7 @@ use crate::classic::cartpole::{THETA_THRESHOLD, X_THRESHOLD};
 use crate::domains::arm::JOINT_LIMIT;
 use crate::env::Env;
 use crate::error::EnvError;
-use crate::registry::{DOMAIN_NAMES, GYMNASIUM_NAMES, make};
+use crate::registry::{self, make};
 use crate::search::SearchError;
 use crate::seeding::{Pcg64, SeedSequence, seed_to_u32_words};
 
@@ -150,8 +150,8 @@ impl QLearningSettings {
         }
     }
 
-    /// The defaults for `name`, a paper domain ([`DOMAIN_NAMES`]) or a Gymnasium environment
-    /// ([`GYMNASIUM_NAMES`]); `docs/baselines.md` gives the reasons.
+    /// The defaults for `name`, a paper domain or a Gymnasium environment ([`registry::names`]);
+    /// `docs/baselines.md` gives the reasons.
     ///
     /// * `mountain-car`, `MountainCar-v0`: [`QLearningSettings::sutton_barto_mountain_car`].
     /// * `cartpole`, `CartPole-v1`: 16 tilings over the four state variables, 6 tiles each over
@@ -288,12 +288,7 @@ fn mountain_car_box() -> ([f64; 2], [f64; 2]) {
 fn unknown(name: &str) -> SearchError {
     SearchError::UnknownDomain {
         name: name.to_string(),
-        supported: DOMAIN_NAMES
-            .iter()
-            .chain(GYMNASIUM_NAMES)
-            .copied()
-            .collect::<Vec<_>>()
-            .join(", "),
+        supported: registry::names().join(", "),
     }
 }
 
@@ -657,7 +652,7 @@ mod tests {
     fn every_paper_domain_runs_and_reports_its_episodes_in_order() {
         let method = QLearning::default();
         assert_eq!(method.name(), "q-learning");
-        for &domain in DOMAIN_NAMES {
+        for domain in registry::domain_names() {
             let mut seen = Vec::new();
             method
                 .run(domain, 3, 11, &mut |e| seen.push(e.clone()))

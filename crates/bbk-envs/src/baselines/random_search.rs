@@ -52,7 +52,7 @@ mod tests {
 
     #[test]
     fn every_episode_is_a_deterministic_rollout_of_a_uniform_theta() {
-        for &domain in crate::DOMAIN_NAMES {
+        for domain in crate::registry::domain_names() {
             let mut seen = Vec::new();
             RandomSearch
                 .run(domain, 5, 7, &mut |e| seen.push(e.clone()))
