@@ -394,3 +394,33 @@ fn gymnasium_environments_run() {
         assert_eq!(printed["episodes"], 3);
     }
 }
+
+#[test]
+fn env_help_lists_every_registered_id() {
+    let help = |args: &[&str]| {
+        let output = bbk(args);
+        assert!(output.status.success(), "{args:?}");
+        String::from_utf8(output.stdout).expect("utf-8")
+    };
+    let long = help(&["run", "--help"]);
+    let short = help(&["run", "-h"]);
+    for spec in bbk_envs::registry::all() {
+        assert!(short.contains(spec.id), "run -h does not list {}", spec.id);
+        // clap may wrap the text: compare with the whitespace collapsed.
+        let words = |text: &str| text.split_whitespace().collect::<Vec<_>>().join(" ");
+        let entry = words(&format!("{} {}", spec.id, spec.description));
+        assert!(
+            words(&long).contains(&entry),
+            "run --help does not describe {}:\n{long}",
+            spec.id
+        );
+    }
+    let experiment = help(&["experiment", "--help"]);
+    for spec in bbk_envs::registry::paper_domains() {
+        assert!(experiment.contains(spec.id), "{}", spec.id);
+    }
+    for spec in bbk_envs::registry::gymnasium_envs() {
+        // `experiment` runs the paper's domains only, and its help says so.
+        assert!(!experiment.contains(spec.id), "{}", spec.id);
+    }
+}

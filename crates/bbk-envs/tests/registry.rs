@@ -1,0 +1,289 @@
+//! The registry against the environments it builds and the documents it cites. Every test iterates
+//! over `registry::all()`, so a new row is checked without touching this file (apart from the
+//! Gymnasium thresholds, which are copied from Gymnasium, not from a document in this repository).
+
+use std::collections::HashSet;
+
+use bbk_envs::registry::{self, EnvKind, EnvSpec};
+use bbk_envs::search::{SearchError, search_domain};
+use bbk_envs::seeding::Pcg64;
+use bbk_envs::{ActionMode, EnvError, Trajectory, rollout_into};
+
+/// Gymnasium 1.x registers its classic-control environments with these `reward_threshold`s
+/// (gymnasium/envs/__init__.py).
+const GYMNASIUM_REWARD_THRESHOLDS: &[(&str, f64)] = &[
+    ("CartPole-v1", 475.0),
+    ("MountainCar-v0", -110.0),
+    ("Acrobot-v1", -100.0),
+];
+
+/// The solved threshold `docs/domains.md` states for domain `id`: the number after "solved at return
+/// ≥" in the section headed "### `id`".
+fn documented_threshold(id: &str) -> f64 {
+    let docs = include_str!("../../../docs/domains.md");
+    let heading = format!("### `{id}`");
+    let section = docs
+        .split_once(&heading)
+        .unwrap_or_else(|| panic!("docs/domains.md has no section {heading}"))
+        .1;
+    let section = section.split("\n### ").next().expect("a section");
+    let number = section
+        .split_once("solved at return ≥ ")
+        .unwrap_or_else(|| panic!("{heading} states no solved threshold"))
+        .1
+        .split([' ', '|'])
+        .next()
+        .expect("a number")
+        .replace('−', "-");
+    number
+        .parse()
+        .unwrap_or_else(|e| panic!("{heading}: `{number}`: {e}"))
+}
+
+#[test]
+fn ids_are_unique_and_listed_gymnasium_first() {
+    let ids = registry::names();
+    assert_eq!(ids.iter().collect::<HashSet<_>>().len(), ids.len());
+    let mut expected = registry::gymnasium_names();
+    expected.extend(registry::domain_names());
+    assert_eq!(ids, expected);
+    assert!(registry::gymnasium_envs().all(|s| s.kind == EnvKind::Gymnasium));
+    assert!(registry::paper_domains().all(|s| s.kind == EnvKind::PaperDomain));
+    assert_eq!(registry::all().count(), registry::REGISTRY.len());
+    for spec in registry::all() {
+        assert!(std::ptr::eq(
+            registry::spec(spec.id).expect("registered"),
+            spec
+        ));
+        assert!(!spec.description.is_empty() && !spec.description.contains('\n'));
+    }
+}
+
+#[test]
+fn every_constructor_builds_the_environment_its_row_describes() {
+    for spec in registry::all() {
+        let env = spec.make();
+        let domain = spec.make_domain();
+        let id = spec.id;
+        assert_eq!(env.id(), id);
+        assert_eq!(domain.id(), id);
+        assert_eq!(registry::make(id).expect("registered").id(), id);
+        assert_eq!(env.max_episode_steps(), spec.max_episode_steps, "{id}");
+        assert_eq!(domain.max_episode_steps(), spec.max_episode_steps, "{id}");
+        assert_eq!(
+            domain.solved_threshold().to_bits(),
+            spec.solved_threshold.to_bits(),
+            "{id}"
+        );
+        let policy = domain.policy();
+        assert_eq!(policy.feature_dim(), domain.feature_dim(), "{id}");
+        assert_eq!(
+            domain.parameter_box().len(),
+            policy.num_parameters(),
+            "{id}"
+        );
+        assert_eq!(env.action_space(), domain.action_space(), "{id}");
+        assert_eq!(env.observation_space(), domain.observation_space(), "{id}");
+        if spec.kind == EnvKind::PaperDomain {
+            assert_eq!(registry::make_domain(id).expect("a domain").id(), id);
+        }
+    }
+}
+
+/// The plain environment and the search domain are the same dynamics, and the row's feature function
+/// is the domain's feature map: both checked bit for bit along a rollout.
+#[test]
+fn plain_env_search_domain_and_feature_function_agree() {
+    for spec in registry::all() {
+        let id = spec.id;
+        let mut domain = spec.make_domain();
+        let policy = domain.policy();
+        let theta: Vec<f64> = (0..policy.num_parameters())
+            .map(|i| [0.7, -1.3, 2.1, 0.4, -0.9][i % 5])
+            .collect();
+        let mut trajectory = Trajectory::default();
+        rollout_into(
+            domain.as_mut(),
+            &policy,
+            &theta,
+            ActionMode::Deterministic,
+            5,
+            &mut trajectory,
+        )
+        .expect("rollout");
+        let mut env = spec.make();
+        let mut observation = env.reset(Some(5)).expect("reset").to_vec();
+        let k = domain.feature_dim();
+        let mut features = vec![0.0; k];
+        for (t, &action) in trajectory.actions().iter().enumerate() {
+            (spec.features)(&observation, &mut features);
+            let recorded = &trajectory.features()[t * k..(t + 1) * k];
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&features), bits(recorded), "{id} step {t}");
+            let step = env.step(action).expect("step");
+            assert_eq!(
+                step.reward.to_bits(),
+                trajectory.rewards()[t].to_bits(),
+                "{id} step {t}"
+            );
+            observation = env.observation().to_vec();
+        }
+        assert_eq!(env.elapsed_steps(), trajectory.len(), "{id}");
+    }
+}
+
+#[test]
+fn thresholds_are_the_documented_ones() {
+    for spec in registry::gymnasium_envs() {
+        let (_, documented) = GYMNASIUM_REWARD_THRESHOLDS
+            .iter()
+            .find(|(id, _)| *id == spec.id)
+            .unwrap_or_else(|| panic!("no Gymnasium reward_threshold recorded for {}", spec.id));
+        assert_eq!(
+            spec.solved_threshold.to_bits(),
+            documented.to_bits(),
+            "{}",
+            spec.id
+        );
+    }
+    for spec in registry::paper_domains() {
+        assert_eq!(
+            spec.solved_threshold.to_bits(),
+            documented_threshold(spec.id).to_bits(),
+            "{}",
+            spec.id
+        );
+    }
+    // The parse itself, against numbers read off docs/domains.md by hand.
+    assert_eq!(
+        documented_threshold("cartpole").to_bits(),
+        1000.0_f64.to_bits()
+    );
+    assert_eq!(documented_threshold("arm").to_bits(), (-10.0_f64).to_bits());
+}
+
+/// One deterministic episode: (return, length, terminated).
+type Episode = (f64, usize, bool);
+
+/// Deterministic episodes of 96 policies drawn uniformly from the parameter box, seeded.
+fn random_policy_episodes(spec: &EnvSpec) -> Vec<Episode> {
+    let mut domain = spec.make_domain();
+    let policy = domain.policy();
+    let parameter_box = domain.parameter_box();
+    let mut rng = Pcg64::from_seed(17);
+    let mut trajectory = Trajectory::default();
+    (0..96)
+        .map(|i| {
+            let theta: Vec<f64> = parameter_box
+                .iter()
+                .map(|&(lo, hi)| lo + (hi - lo) * rng.next_f64())
+                .collect();
+            rollout_into(
+                domain.as_mut(),
+                &policy,
+                &theta,
+                ActionMode::Deterministic,
+                i,
+                &mut trajectory,
+            )
+            .expect("rollout");
+            (
+                trajectory.episode_return(),
+                trajectory.len(),
+                trajectory.terminated(),
+            )
+        })
+        .collect()
+}
+
+/// A goal ends an episode for the better: where episodes terminate at a goal, a terminated episode
+/// earns more the sooner it ends, and more than any episode cut off by the time limit. Where
+/// termination is failure (cart-pole) surviving longer earns more; where nothing terminates (arm)
+/// there is no goal.
+#[test]
+fn goal_flag_agrees_with_rollouts() {
+    for spec in registry::all() {
+        let id = spec.id;
+        let episodes = random_policy_episodes(spec);
+        let (terminated, cut_off): (Vec<Episode>, Vec<Episode>) =
+            episodes.into_iter().partition(|e| e.2);
+        // Every pair of terminated episodes of different lengths: does the shorter earn more?
+        let mut sooner_is_better = Vec::new();
+        for a in &terminated {
+            for b in terminated.iter().filter(|b| a.1 < b.1) {
+                sooner_is_better.push(a.0 > b.0);
+            }
+        }
+        if spec.goal {
+            assert!(!terminated.is_empty(), "{id}: no policy reached the goal");
+            assert!(
+                !sooner_is_better.is_empty(),
+                "{id}: one length to the goal only"
+            );
+            assert!(sooner_is_better.iter().all(|&b| b), "{id}");
+            let worst_goal = terminated.iter().map(|e| e.0).fold(f64::INFINITY, f64::min);
+            assert!(
+                cut_off.iter().all(|e| e.0 < worst_goal),
+                "{id}: a truncated episode earns as much as reaching the goal"
+            );
+        } else if !terminated.is_empty() {
+            assert!(
+                !sooner_is_better.is_empty(),
+                "{id}: one length to failure only"
+            );
+            assert!(
+                !sooner_is_better.iter().all(|&b| b),
+                "{id}: terminating sooner always earns more, as at a goal"
+            );
+        }
+    }
+}
+
+#[test]
+fn unknown_names_list_every_registered_id() {
+    let all = registry::names();
+    let lists_all = |message: String, ids: &[&str]| {
+        for id in ids {
+            assert!(message.contains(id), "`{message}` does not list {id}");
+        }
+    };
+    let unknown = |e: EnvError| match &e {
+        EnvError::UnknownEnvironment { name, .. } if name == "pendulum" => e.to_string(),
+        other => panic!("{other:?}"),
+    };
+    lists_all(
+        unknown(registry::spec("pendulum").expect_err("unknown")),
+        &all,
+    );
+    lists_all(
+        unknown(registry::make("pendulum").err().expect("unknown")),
+        &all,
+    );
+    lists_all(
+        unknown(
+            registry::make_search_domain("pendulum")
+                .err()
+                .expect("unknown"),
+        ),
+        &all,
+    );
+    lists_all(
+        unknown(registry::make_domain("pendulum").err().expect("unknown")),
+        &registry::domain_names(),
+    );
+    match search_domain("pendulum").err().expect("unknown") {
+        error @ SearchError::UnknownDomain { .. } => {
+            assert!(error.is_config_error());
+            lists_all(error.to_string(), &all);
+        }
+        other => panic!("{other:?}"),
+    }
+    // A Gymnasium id is not a paper domain: make_domain refuses it and says which names it takes.
+    for id in registry::gymnasium_names() {
+        let message = registry::make_domain(id)
+            .err()
+            .expect("not a domain")
+            .to_string();
+        lists_all(message, &registry::domain_names());
+    }
+}
