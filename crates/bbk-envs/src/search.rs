@@ -39,28 +39,19 @@ pub use bbk_core::session::{
     DEFAULT_ALPHA, DEFAULT_DIRECT_BUDGET, DEFAULT_MAX_JITTER, DEFAULT_SCALE, EpisodeRecord,
 };
 
-use crate::classic::{Acrobot, CartPole, MountainCar};
-use crate::domains::{DomainEnv, PolicyDomain};
-use crate::env::{Dynamics, Episode as EnvEpisode, Transition};
+use crate::domains::DomainEnv;
 use crate::error::EnvError;
-use crate::registry::{DOMAIN_NAMES, GYMNASIUM_NAMES, make_domain};
+use crate::registry;
 use crate::rollout::{ActionMode, Trajectory, rollout_into};
-use crate::seeding::Pcg64;
-use crate::spaces::BoxSpace;
 
 /// Default total episode budget N.
 pub const DEFAULT_EPISODES: usize = 30;
-
-/// Domains whose episodes terminate when a goal is reached (so the episode length of a terminated
-/// episode is the number of steps to the goal). Cart-pole terminates on failure and the arm runs for a
-/// fixed horizon, so they have none.
-pub const GOAL_DOMAINS: &[&str] = &["mountain-car", "acrobot", "MountainCar-v0", "Acrobot-v1"];
 
 /// What went wrong in a search.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SearchError {
-    /// The domain name is not one of the registered ones.
+    /// The domain name is not one of [`registry::names`].
     #[error("unknown environment `{name}`; supported: {supported}")]
     UnknownDomain {
         /// The name asked for.
@@ -127,7 +118,7 @@ impl DomainEvaluator {
             policy: env.policy(),
             env,
             trajectory: Trajectory::default(),
-            goal: GOAL_DOMAINS.contains(&name),
+            goal: registry::spec(name).is_ok_and(|s| s.goal),
         })
     }
 
@@ -175,7 +166,7 @@ impl EpisodeEvaluator for DomainEvaluator {
 /// the budget, and the environment id.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DomainSearch {
-    /// The environment id (one of [`search_names`]).
+    /// The environment id (one of [`registry::names`]).
     pub env: String,
     /// The search specification.
     pub spec: SearchSpec,
@@ -250,141 +241,19 @@ impl DomainSearch {
     }
 }
 
-/// Every name [`run_search`] accepts: the paper's domains, then the Gymnasium environments (with an
-/// [`ObservationPolicy`]).
-pub fn search_names() -> Vec<&'static str> {
-    DOMAIN_NAMES
-        .iter()
-        .chain(GYMNASIUM_NAMES)
-        .copied()
-        .collect()
-}
-
-/// The environment [`run_search`] runs for `name` (one of [`search_names`]), with its policy family.
+/// The environment a search runs for `name` (one of [`registry::names`]), with its policy family:
+/// [`registry::make_search_domain`] with the error of a search.
 ///
 /// # Errors
 /// [`SearchError::UnknownDomain`] listing the supported names.
 pub fn search_domain(name: &str) -> Result<Box<dyn DomainEnv>, SearchError> {
-    Ok(match name {
-        "CartPole-v1" => Box::new(EnvEpisode::new(ObservationPolicy::new(CartPole, 475.0))),
-        "MountainCar-v0" => Box::new(EnvEpisode::new(ObservationPolicy::new(MountainCar, -110.0))),
-        "Acrobot-v1" => Box::new(EnvEpisode::new(ObservationPolicy::new(Acrobot, -100.0))),
-        _ => make_domain(name).map_err(|_| SearchError::UnknownDomain {
-            name: name.to_string(),
-            supported: search_names().join(", "),
-        })?,
+    registry::make_search_domain(name).map_err(|error| match error {
+        EnvError::UnknownEnvironment { name, known } => SearchError::UnknownDomain {
+            name,
+            supported: known,
+        },
+        other => other.into(),
     })
-}
-
-/// Observation bounds at or beyond this magnitude count as unbounded (Gymnasium writes `inf` or
-/// `float32` max) and leave the coordinate unscaled.
-pub const UNBOUNDED: f32 = 1e6;
-
-/// A Gymnasium environment with the policy family the search uses for it: logistic (two actions) or
-/// softmax (more) over the features `[x₀, …, x_{d−1}, 1]`, where each observation coordinate `x_i` is
-/// mapped from its observation-space interval to [−1, 1] when the interval is bounded (below
-/// [`UNBOUNDED`]) and used as it is otherwise (cart-pole's velocities). The dynamics, rewards and time
-/// limits are Gymnasium's; the solved threshold is Gymnasium's `reward_threshold`.
-#[derive(Debug, Clone)]
-pub struct ObservationPolicy<D: Dynamics> {
-    dynamics: D,
-    /// (centre, half-width) per coordinate; half-width 1 and centre 0 for unbounded ones.
-    scale: Vec<(f64, f64)>,
-    solved: f64,
-}
-
-impl<D: Dynamics> ObservationPolicy<D> {
-    /// Wraps `dynamics`, with `solved` the return that counts as solving it.
-    pub fn new(dynamics: D, solved: f64) -> Self {
-        let space = dynamics.observation_space();
-        let scale = space
-            .low
-            .iter()
-            .zip(&space.high)
-            .map(|(&lo, &hi)| {
-                if lo.abs() < UNBOUNDED && hi.abs() < UNBOUNDED && hi > lo {
-                    let (lo, hi) = (f64::from(lo), f64::from(hi));
-                    (0.5 * (lo + hi), 0.5 * (hi - lo))
-                } else {
-                    (0.0, 1.0)
-                }
-            })
-            .collect();
-        Self {
-            dynamics,
-            scale,
-            solved,
-        }
-    }
-}
-
-impl<D: Dynamics> Dynamics for ObservationPolicy<D> {
-    fn id(&self) -> &'static str {
-        self.dynamics.id()
-    }
-    fn state_dim(&self) -> usize {
-        self.dynamics.state_dim()
-    }
-    fn cache_dim(&self) -> usize {
-        self.dynamics.cache_dim()
-    }
-    fn fill_cache(&self, state: &mut [f64]) {
-        self.dynamics.fill_cache(state);
-    }
-    fn num_actions(&self) -> usize {
-        self.dynamics.num_actions()
-    }
-    fn observation_space(&self) -> BoxSpace {
-        self.dynamics.observation_space()
-    }
-    fn max_episode_steps(&self) -> usize {
-        self.dynamics.max_episode_steps()
-    }
-    fn initial_state(&self, rng: &mut Pcg64, state: &mut [f64]) {
-        self.dynamics.initial_state(rng, state);
-    }
-    fn step(&self, state: &[f64], action: usize, next: &mut [f64]) -> Transition {
-        self.dynamics.step(state, action, next)
-    }
-    fn observe(&self, state: &[f64], observation: &mut [f32]) {
-        self.dynamics.observe(state, observation);
-    }
-    fn step_and_observe(
-        &self,
-        state: &[f64],
-        action: usize,
-        next: &mut [f64],
-        observation: &mut [f32],
-    ) -> Transition {
-        self.dynamics
-            .step_and_observe(state, action, next, observation)
-    }
-    fn observe_initial(&self, state: &[f64], observation: &mut [f32]) {
-        self.dynamics.observe_initial(state, observation);
-    }
-}
-
-impl<D: Dynamics> PolicyDomain for ObservationPolicy<D> {
-    fn feature_dim(&self) -> usize {
-        self.scale.len() + 1
-    }
-    fn features(&self, observation: &[f32], features: &mut [f64]) {
-        for ((f, &o), &(centre, half)) in features.iter_mut().zip(observation).zip(&self.scale) {
-            *f = (f64::from(o) - centre) / half;
-        }
-        features[self.scale.len()] = 1.0;
-    }
-    fn policy(&self) -> Policy {
-        let k = self.feature_dim();
-        match self.dynamics.num_actions() {
-            2 => Policy::logistic(k),
-            a => Policy::softmax(a, k),
-        }
-        .expect("a Gymnasium environment has at least two actions and some features")
-    }
-    fn solved_threshold(&self) -> f64 {
-        self.solved
-    }
 }
 
 #[cfg(test)]
@@ -437,7 +306,7 @@ mod tests {
 
     #[test]
     fn summary_agrees_with_the_records_on_every_domain_and_kernel() {
-        for &domain in DOMAIN_NAMES {
+        for domain in registry::domain_names() {
             for kernel in [
                 KernelKind::Behavior.default_spec(),
                 KernelSpec::Se {
@@ -464,7 +333,7 @@ mod tests {
                     assert_eq!(r.episode, i + 1);
                     assert!(r.length >= 1);
                 }
-                if !GOAL_DOMAINS.contains(&domain) {
+                if !registry::spec(domain).expect("registered").goal {
                     assert_eq!(summary.steps_to_goal, None);
                 } else if let Some(steps) = summary.steps_to_goal {
                     assert!(first.terminated);
@@ -580,7 +449,7 @@ mod tests {
 
     #[test]
     fn gymnasium_environments_are_searched_with_an_observation_policy() {
-        for &name in GYMNASIUM_NAMES {
+        for name in registry::gymnasium_names() {
             let (records, summary) = collect(&quick(name, KernelKind::Behavior.default_spec(), 3));
             assert_eq!(records.len(), 3, "{name}");
             assert!(summary.best_return.is_finite());

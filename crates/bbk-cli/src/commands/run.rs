@@ -7,7 +7,7 @@ use bbk_core::gp::RepairStats;
 use bbk_core::session::{
     EpisodeRecord, Flow, KernelKind, KernelSpec, RunSummary, Scale, Scales, Session, estimator_name,
 };
-use bbk_envs::search::{DomainSearch, GOAL_DOMAINS, SearchError};
+use bbk_envs::search::{DomainSearch, SearchError};
 use serde_json::{Value, json};
 
 use crate::UsageError;
@@ -21,9 +21,9 @@ pub const CHECKPOINT: &str = "checkpoint.json";
 /// Runs `bbk-cli run`.
 pub fn run_search_command(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let search = resolve(args)?;
-    let threshold = bbk_envs::search::search_domain(&search.env)
-        .map(|d| d.solved_threshold())
-        .map_err(usage)?;
+    let threshold = bbk_envs::registry::spec(&search.env)
+        .map(|s| s.solved_threshold)
+        .map_err(|e| UsageError(e.to_string()))?;
     let config = config_json(&search);
     let dim = search.spec.dim();
     let (mut session, mut out) = match &args.out {
@@ -272,7 +272,7 @@ fn print_summary(search: &DomainSearch, summary: &RunSummary, threshold: f64) {
             "below"
         }
     );
-    if GOAL_DOMAINS.contains(&search.env.as_str()) {
+    if bbk_envs::registry::spec(&search.env).is_ok_and(|s| s.goal) {
         match summary.steps_to_goal {
             Some(steps) => println!("steps to goal  {steps}"),
             None => println!("steps to goal  goal not reached"),
