@@ -8,3 +8,8 @@
 
 pub use bbk_core::*;
 pub use bbk_envs as envs;
+
+/// The README's Rust code, compiled and run as a doctest so that it cannot go stale.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -490,50 +490,33 @@ fn a_run_killed_at_any_moment_resumes_to_the_uninterrupted_files() {
 fn resume_refuses_other_settings_and_damaged_checkpoints() {
     let dir = fresh_dir("resume-other");
     assert!(search("arm", "se", 2, 0, &dir).status.success());
-    let out = dir.to_str().expect("utf-8");
-    let other = bbk(&[
-        "run",
-        "--env",
-        "arm",
-        "--kernel",
-        "se",
-        "--episodes",
-        "2",
-        "--seed",
-        "1",
-        "--direct-budget",
-        "300",
-        "--out",
-        out,
-        "--json",
-        "--quiet",
-        "--resume",
-    ]);
+    let resume = |seed: &str| {
+        let out = dir.to_str().expect("utf-8");
+        bbk(&[
+            "run",
+            "--env",
+            "arm",
+            "--kernel",
+            "se",
+            "--episodes",
+            "2",
+            "--seed",
+            seed,
+            "--direct-budget",
+            "300",
+            "--out",
+            out,
+            "--json",
+            "--quiet",
+            "--resume",
+        ])
+    };
+    let other = resume("1");
     assert_eq!(other.status.code(), Some(2), "{other:?}");
     assert!(String::from_utf8_lossy(&other.stderr).contains("other settings"));
-    std::fs::write(
-        dir.join("checkpoint.json"),
-        b"{\"format\": \"bbk.session\", \"version\": 7}",
-    )
-    .expect("write");
-    let damaged = bbk(&[
-        "run",
-        "--env",
-        "arm",
-        "--kernel",
-        "se",
-        "--episodes",
-        "2",
-        "--seed",
-        "0",
-        "--direct-budget",
-        "300",
-        "--out",
-        out,
-        "--json",
-        "--quiet",
-        "--resume",
-    ]);
+    let checkpoint = br#"{"format": "bbk.session", "version": 7}"#;
+    std::fs::write(dir.join("checkpoint.json"), checkpoint).expect("write");
+    let damaged = resume("0");
     assert_eq!(damaged.status.code(), Some(2), "{damaged:?}");
     let message = String::from_utf8_lossy(&damaged.stderr);
     assert!(message.contains("version 7"), "{message}");

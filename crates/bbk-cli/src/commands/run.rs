@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use bbk_core::gp::RepairStats;
 use bbk_core::session::{
-    EpisodeRecord, Flow, KernelKind, KernelSpec, RunSummary, Scale, Scales, Session, estimator_name,
+    EpisodeRecord, Flow, KernelKind, KernelSettings, RunSummary, Scale, Scales, Session,
 };
 use bbk_envs::search::{DomainSearch, SearchError};
 use serde_json::{Value, json};
@@ -96,27 +96,30 @@ fn usage(e: SearchError) -> anyhow::Error {
 /// The search the arguments describe, validated.
 fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
     let kind = args.kernel;
-    let misplaced =
-        |flags: &str, kernel: &str| UsageError(format!("{flags} apply to --kernel {kernel} only"));
-    let behavioural = kind.uses_behavior();
-    let on_theta_se = matches!(
-        kind,
-        KernelKind::Se | KernelKind::BehaviorTimesSe | KernelKind::BehaviorPlusSe
-    );
-    if !behavioural && (args.alpha.is_some() || args.fit_alpha) {
-        bail!(misplaced(
-            "--alpha and --fit-alpha",
-            "behavior, behavior-times-se and behavior-plus-se"
-        ));
+    let (alpha, rho, length_scale) = kind.uses();
+    let refuse = |flags: &str| {
+        let takers: Vec<&str> = KernelKind::ALL
+            .iter()
+            .filter(|k| match flags {
+                "--alpha and --fit-alpha" => k.uses().0,
+                "--rho and --fit-rho" => k.uses().1,
+                _ => k.uses().2,
+            })
+            .map(|k| k.name())
+            .collect();
+        UsageError(format!(
+            "{flags} apply to --kernel {} only",
+            takers.join(", ")
+        ))
+    };
+    if !alpha && (args.alpha.is_some() || args.fit_alpha) {
+        bail!(refuse("--alpha and --fit-alpha"));
     }
-    if !on_theta_se && (args.rho.is_some() || args.fit_rho) {
-        bail!(misplaced(
-            "--rho and --fit-rho",
-            "se, behavior-times-se and behavior-plus-se"
-        ));
+    if !rho && (args.rho.is_some() || args.fit_rho) {
+        bail!(refuse("--rho and --fit-rho"));
     }
-    if kind != KernelKind::Matern && (args.length_scale.is_some() || args.fit_length_scale) {
-        bail!(misplaced("--length-scale and --fit-length-scale", "matern"));
+    if !length_scale && (args.length_scale.is_some() || args.fit_length_scale) {
+        bail!(refuse("--length-scale and --fit-length-scale"));
     }
     let scales = |value: Option<f64>, fit: bool| {
         let start = value.unwrap_or(bbk_core::session::DEFAULT_SCALE);
@@ -126,36 +129,17 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
             Scales::Fixed(start)
         }
     };
-    let alpha = {
-        let start = args.alpha.unwrap_or(bbk_core::session::DEFAULT_ALPHA);
-        if args.fit_alpha {
+    let start = args.alpha.unwrap_or(bbk_core::session::DEFAULT_ALPHA);
+    let kernel = kind.spec(&KernelSettings {
+        alpha: if args.fit_alpha {
             Scale::Fitted { initial: start }
         } else {
             Scale::Fixed(start)
-        }
-    };
-    let kernel = match kind {
-        KernelKind::Behavior => KernelSpec::Behavior {
-            alpha,
-            estimator: args.estimator,
         },
-        KernelKind::BehaviorTimesSe => KernelSpec::BehaviorTimesSe {
-            alpha,
-            estimator: args.estimator,
-            rho: scales(args.rho, args.fit_rho),
-        },
-        KernelKind::BehaviorPlusSe => KernelSpec::BehaviorPlusSe {
-            alpha,
-            estimator: args.estimator,
-            rho: scales(args.rho, args.fit_rho),
-        },
-        KernelKind::Se => KernelSpec::Se {
-            rho: scales(args.rho, args.fit_rho),
-        },
-        KernelKind::Matern => KernelSpec::Matern {
-            length_scales: scales(args.length_scale, args.fit_length_scale),
-        },
-    };
+        estimator: args.estimator,
+        rho: scales(args.rho, args.fit_rho),
+        length_scales: scales(args.length_scale, args.fit_length_scale),
+    });
     let mut search = DomainSearch::new(&args.env, kernel).map_err(usage)?;
     search.budget.episodes = args.episodes;
     search.budget.episodes_per_theta = args.episodes_per_theta;
@@ -213,49 +197,8 @@ fn gram_repairs_json(repairs: &RepairStats) -> Value {
     })
 }
 
-fn scales_text(scales: &Scales) -> String {
-    match scales {
-        Scales::Fixed(v) => format!("= {v} fixed"),
-        Scales::PerDimension(v) => format!("= {v:?} fixed"),
-        Scales::Fitted { .. } => "fitted".into(),
-    }
-}
-
-fn alpha_text(alpha: Scale) -> String {
-    match alpha {
-        Scale::Fixed(a) => format!("= {a} fixed"),
-        Scale::Fitted { .. } => "fitted".into(),
-    }
-}
-
 fn print_summary(search: &DomainSearch, summary: &RunSummary, threshold: f64) {
-    let kernel = match &search.spec.kernel {
-        KernelSpec::Behavior { alpha, estimator } => format!(
-            "behavior (α {}, {} estimator)",
-            alpha_text(*alpha),
-            estimator_name(*estimator)
-        ),
-        KernelSpec::BehaviorTimesSe {
-            alpha,
-            estimator,
-            rho,
-        }
-        | KernelSpec::BehaviorPlusSe {
-            alpha,
-            estimator,
-            rho,
-        } => format!(
-            "{} (α {}, {} estimator; ρ {})",
-            search.spec.kernel.kind().name(),
-            alpha_text(*alpha),
-            estimator_name(*estimator),
-            scales_text(rho)
-        ),
-        KernelSpec::Se { rho } => format!("se (ρ {})", scales_text(rho)),
-        KernelSpec::Matern { length_scales } => {
-            format!("matern (length-scale {})", scales_text(length_scales))
-        }
-    };
+    let kernel = search.spec.kernel.describe();
     println!("env            {}", search.env);
     println!("kernel         {kernel}");
     println!(

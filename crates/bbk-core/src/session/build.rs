@@ -64,23 +64,56 @@ impl SearchSpec {
                 alpha,
                 estimator,
                 rho,
-            } => {
-                let (behavior, se) = parts(*alpha, *estimator, rho, dim)?;
-                let mut kernel = BehaviorTimesSe::from_parts(behavior, se);
-                fix_combined(&mut kernel, *alpha, rho)?;
-                optimizer(config, kernel, jitter, self.behavior_data(*estimator)?)
-            }
+            } => self.combined(
+                config,
+                jitter,
+                BehaviorTimesSe::from_parts,
+                *alpha,
+                *estimator,
+                rho,
+            ),
             KernelSpec::BehaviorPlusSe {
                 alpha,
                 estimator,
                 rho,
-            } => {
-                let (behavior, se) = parts(*alpha, *estimator, rho, dim)?;
-                let mut kernel = BehaviorPlusSe::from_parts(behavior, se);
-                fix_combined(&mut kernel, *alpha, rho)?;
-                optimizer(config, kernel, jitter, self.behavior_data(*estimator)?)
-            }
+            } => self.combined(
+                config,
+                jitter,
+                BehaviorPlusSe::from_parts,
+                *alpha,
+                *estimator,
+                rho,
+            ),
         }
+    }
+
+    /// A behaviour kernel combined with an SE on θ by `combine`, with the halves the specification
+    /// does not fit fixed by name.
+    fn combined<K>(
+        &self,
+        config: BayesOptConfig,
+        jitter: JitterLadder,
+        combine: fn(BehaviorKernel, SquaredExponential) -> K,
+        alpha: Scale,
+        estimator: Estimator,
+        rho: &Scales,
+    ) -> Result<Box<dyn Optimizer>>
+    where
+        K: Kernel<Data = BehaviorData, Query = Points> + 'static,
+    {
+        let mut kernel = combine(
+            BehaviorKernel::new(alpha.initial(), estimator)?,
+            SquaredExponential::new(&rho.values(self.dim())?)?,
+        );
+        for h in kernel.hyperparameters() {
+            let fitted = if h.name.starts_with("behavior.") {
+                alpha.is_fitted()
+            } else {
+                rho.is_fitted()
+            };
+            kernel.set_fixed_by_name(&h.name, !fitted)?;
+        }
+        optimizer(config, kernel, jitter, self.behavior_data(estimator)?)
     }
 
     /// The empty training data of the behaviour kernels (`validate` checked that there is a policy).
@@ -112,32 +145,6 @@ impl SearchSpec {
 fn fix_all<K: Kernel>(kernel: &mut K, fixed: bool) -> Result<()> {
     for index in 0..kernel.hyperparameters().len() {
         kernel.set_fixed(index, fixed)?;
-    }
-    Ok(())
-}
-
-/// The two halves of a combined kernel, at their initial values.
-fn parts(
-    alpha: Scale,
-    estimator: Estimator,
-    rho: &Scales,
-    dim: usize,
-) -> Result<(BehaviorKernel, SquaredExponential)> {
-    Ok((
-        BehaviorKernel::new(alpha.initial(), estimator)?,
-        SquaredExponential::new(&rho.values(dim)?)?,
-    ))
-}
-
-/// Fixes the halves of a combined kernel that the specification does not fit, by name.
-fn fix_combined<K: Kernel>(kernel: &mut K, alpha: Scale, rho: &Scales) -> Result<()> {
-    for h in kernel.hyperparameters() {
-        let fitted = if h.name.starts_with("behavior.") {
-            alpha.is_fitted()
-        } else {
-            rho.is_fitted()
-        };
-        kernel.set_fixed_by_name(&h.name, !fitted)?;
     }
     Ok(())
 }

@@ -68,8 +68,8 @@ pub use optimizer::{
 };
 pub use spec::{
     DEFAULT_ALPHA, DEFAULT_DIRECT_BUDGET, DEFAULT_MAX_JITTER, DEFAULT_SCALE, InitialDesign,
-    InnerOptimizer, KernelKind, KernelSpec, PolicySpec, RefitPolicy, Scale, Scales, SearchSpec,
-    estimator_from_name, estimator_name,
+    InnerOptimizer, KernelKind, KernelSettings, KernelSpec, PolicySpec, RefitPolicy, Scale, Scales,
+    SearchSpec, estimator_from_name, estimator_name,
 };
 
 use crate::error::{Error, Result};

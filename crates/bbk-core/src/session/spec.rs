@@ -229,7 +229,7 @@ impl KernelKind {
 
     /// True for the kernels built on the behaviour kernel (they need trajectories and a policy).
     pub fn uses_behavior(self) -> bool {
-        !matches!(self, Self::Se | Self::Matern)
+        self.uses().0
     }
 
     /// The default specification of this kind: α = 1 fixed (the paper's) with the paper's estimator,
@@ -261,7 +261,130 @@ impl KernelKind {
     }
 }
 
+/// The hyper-parameter settings a front end collects (flags, keyword arguments), of which each kernel
+/// kind takes the ones it has ([`KernelKind::spec`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct KernelSettings {
+    /// α of the behaviour kernels.
+    pub alpha: Scale,
+    /// The behaviour kernels' divergence estimator.
+    pub estimator: Estimator,
+    /// The SE precisions (of `se` and of the combined kernels).
+    pub rho: Scales,
+    /// The Matérn length-scales.
+    pub length_scales: Scales,
+}
+
+impl Default for KernelSettings {
+    /// Every scale fixed at its default (α = 1, ρ = 1, length-scale 1), the paper's estimator.
+    fn default() -> Self {
+        Self {
+            alpha: Scale::Fixed(DEFAULT_ALPHA),
+            estimator: Estimator::Paper,
+            rho: Scales::Fixed(DEFAULT_SCALE),
+            length_scales: Scales::Fixed(DEFAULT_SCALE),
+        }
+    }
+}
+
+impl KernelKind {
+    /// Which of [`KernelSettings`]' fields this kind uses: (α and the estimator, ρ, length-scales). A
+    /// front end refuses a setting the chosen kind does not use.
+    pub fn uses(self) -> (bool, bool, bool) {
+        match self {
+            Self::Behavior => (true, false, false),
+            Self::Se => (false, true, false),
+            Self::Matern => (false, false, true),
+            Self::BehaviorTimesSe | Self::BehaviorPlusSe => (true, true, false),
+        }
+    }
+
+    /// The specification of this kind with `settings` (the fields it does not use are ignored; see
+    /// [`KernelKind::uses`]).
+    ///
+    /// ```
+    /// use bbk_core::session::{KernelKind, KernelSettings, KernelSpec, Scales};
+    /// let settings = KernelSettings { rho: Scales::Fitted { initial: 1.0 }, ..Default::default() };
+    /// assert_eq!(KernelKind::Se.spec(&settings), KernelSpec::Se { rho: Scales::Fitted { initial: 1.0 } });
+    /// assert_eq!(KernelKind::Behavior.spec(&KernelSettings::default()), KernelKind::Behavior.default_spec());
+    /// ```
+    pub fn spec(self, settings: &KernelSettings) -> KernelSpec {
+        let KernelSettings {
+            alpha,
+            estimator,
+            rho,
+            length_scales,
+        } = settings.clone();
+        match self {
+            Self::Behavior => KernelSpec::Behavior { alpha, estimator },
+            Self::Se => KernelSpec::Se { rho },
+            Self::Matern => KernelSpec::Matern { length_scales },
+            Self::BehaviorTimesSe => KernelSpec::BehaviorTimesSe {
+                alpha,
+                estimator,
+                rho,
+            },
+            Self::BehaviorPlusSe => KernelSpec::BehaviorPlusSe {
+                alpha,
+                estimator,
+                rho,
+            },
+        }
+    }
+}
+
+fn scale_text(scale: Scale) -> String {
+    match scale {
+        Scale::Fixed(v) => format!("= {v} fixed"),
+        Scale::Fitted { initial } => format!("fitted from {initial}"),
+    }
+}
+
+fn scales_text(scales: &Scales) -> String {
+    match scales {
+        Scales::Fixed(v) => format!("= {v} fixed"),
+        Scales::PerDimension(v) => format!("= {v:?} fixed"),
+        Scales::Fitted { initial } => format!("fitted from {initial}"),
+    }
+}
+
 impl KernelSpec {
+    /// A one-line description for people, e.g. `behavior (α = 1 fixed, paper estimator)`.
+    ///
+    /// ```
+    /// use bbk_core::session::KernelKind;
+    /// assert_eq!(KernelKind::Se.default_spec().describe(), "se (ρ = 1 fixed)");
+    /// ```
+    pub fn describe(&self) -> String {
+        let name = self.kind().name();
+        match self {
+            Self::Behavior { alpha, estimator } => format!(
+                "{name} (α {}, {} estimator)",
+                scale_text(*alpha),
+                estimator_name(*estimator)
+            ),
+            Self::Se { rho } => format!("{name} (ρ {})", scales_text(rho)),
+            Self::Matern { length_scales } => {
+                format!("{name} (length-scale {})", scales_text(length_scales))
+            }
+            Self::BehaviorTimesSe {
+                alpha,
+                estimator,
+                rho,
+            }
+            | Self::BehaviorPlusSe {
+                alpha,
+                estimator,
+                rho,
+            } => format!(
+                "{name} (α {}, {} estimator; ρ {})",
+                scale_text(*alpha),
+                estimator_name(*estimator),
+                scales_text(rho)
+            ),
+        }
+    }
+
     /// The family.
     pub fn kind(&self) -> KernelKind {
         match self {
