@@ -259,7 +259,8 @@ fn damaged_checkpoints_are_errors_that_name_the_problem() {
             .expect("saves"),
     )
     .expect("json");
-    let cases: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>)> = vec![
+    type Damage = Box<dyn Fn(&mut serde_json::Value)>;
+    let cases: Vec<(&str, Damage)> = vec![
         ("version", Box::new(|v| v["version"] = 99.into())),
         ("format", Box::new(|v| v["format"] = "bbk.BayesOpt".into())),
         (
