@@ -837,7 +837,8 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// The next point to evaluate: uniform in the box while fewer than
     /// [`BayesOptConfig::initial_points`] observations are held, afterwards the maximiser of the
     /// acquisition function found by DIRECT (after a refit of the hyper-parameters when one is due).
-    /// The point becomes the pending one that [`BayesOpt::tell`] expects; asking again replaces it.
+    /// The point joins the pending set that [`BayesOpt::tell`] accepts (in any order); asking again adds
+    /// another.
     ///
     /// **No repeats.** The point is never a duplicate of an evaluated one (see
     /// [`BayesOpt::duplicate_of`]): spending an episode there again teaches the GP almost nothing, and for
@@ -858,7 +859,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// let mut optimiser = BayesOpt::for_points(config, GpConfig::new(Matern52::new(&[0.3]).unwrap())).unwrap();
     /// let theta = optimiser.ask(&mut rand_pcg::Pcg64::seed_from_u64(0)).unwrap();
     /// assert!((2.0..3.0).contains(&theta[0]));
-    /// assert_eq!(optimiser.pending(), Some(&theta[..]));
+    /// assert_eq!(optimiser.pending(), &[theta.clone()][..]);
     /// ```
     ///
     /// # Errors
@@ -1505,7 +1506,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         self.values.is_empty()
     }
 
-    /// The point returned by the last [`BayesOpt::ask`] and not yet told.
+    /// The points returned by [`BayesOpt::ask`] and not yet told (nor reported failed), oldest first.
     ///
     /// ```
     /// # use bbk_core::bo::{BayesOpt, BayesOptConfig};
@@ -1513,7 +1514,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// # use bbk_core::kernel::Matern52;
     /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
     /// let optimiser = BayesOpt::for_points(config, GpConfig::new(Matern52::new(&[0.3]).unwrap())).unwrap();
-    /// assert_eq!(optimiser.pending(), None);
+    /// assert!(optimiser.pending().is_empty());
     /// ```
     pub fn pending(&self) -> &[Vec<f64>] {
         &self.pending
