@@ -5,7 +5,9 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64;
 
 use super::*;
+use crate::direct::DirectVariant;
 use crate::direct::test_functions::{self, TestFunction};
+use crate::gp::FitOptions;
 use crate::kernel::{Matern52, SquaredExponential};
 
 fn matern(dim: usize) -> GpConfig<Matern52> {

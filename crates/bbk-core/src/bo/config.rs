@@ -1,0 +1,420 @@
+//! The validated settings of a [`BayesOpt`](super::BayesOpt) and its hyper-parameter policy.
+
+#[cfg(doc)]
+use super::BayesOpt;
+use crate::acquisition::Acquisition;
+use crate::direct::{DirectOptions, DirectVariant};
+use crate::error::{Error, Result};
+use crate::gp::FitOptions;
+
+/// Default [`BayesOptConfig::duplicate_tolerance`]: a candidate within this distance of an evaluated
+/// point, per coordinate and relative to the width of the box (the ∞-norm in the unit cube), counts as
+/// that point. It is far above the rounding of DIRECT's mapping from the unit cube (~1e-16) and far
+/// below any spacing at which two policies would behave differently.
+pub const DEFAULT_DUPLICATE_TOLERANCE: f64 = 1e-9;
+
+/// Largest accepted [`BayesOptConfig::duplicate_tolerance`]: beyond it a few evaluated points would
+/// exclude a noticeable share of the box, and the uniform fallback could run out of draws.
+pub const MAX_DUPLICATE_TOLERANCE: f64 = 1e-2;
+
+/// When the GP's hyper-parameters are chosen by maximum marginal likelihood (ML-II).
+///
+/// ```
+/// use bbk_core::bo::HyperPolicy;
+/// use bbk_core::gp::FitOptions;
+///
+/// # fn main() -> bbk_core::Result<()> {
+/// let every_fifth = HyperPolicy::refit_every(5, FitOptions::default().with_starts(3)?)?;
+/// assert!(HyperPolicy::refit_every(0, FitOptions::default()).is_err());
+/// assert_ne!(every_fifth, HyperPolicy::Fixed);
+/// # Ok(())
+/// # }
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum HyperPolicy {
+    /// Keep the hyper-parameters of the [`GpConfig`] the optimiser was built with.
+    Fixed,
+    /// Refit by ML-II before a model-based `ask` once at least two observations are held and at least
+    /// `every` observations were added since the last refit (the first model-based `ask` with two or
+    /// more observations always refits). Each search starts from the previous fit's values.
+    Refit {
+        /// Observations between refits (≥ 1; 1 refits before every model-based ask).
+        every: usize,
+        /// Settings of the marginal-likelihood search.
+        options: FitOptions,
+    },
+}
+
+impl HyperPolicy {
+    /// Refit every `every` (≥ 1) observations with `options`.
+    ///
+    /// ```
+    /// # use bbk_core::bo::HyperPolicy;
+    /// # use bbk_core::gp::FitOptions;
+    /// let policy = HyperPolicy::refit_every(1, FitOptions::default()).unwrap();
+    /// assert_eq!(policy, HyperPolicy::default());
+    /// ```
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] when `every` is 0.
+    pub fn refit_every(every: usize, options: FitOptions) -> Result<Self> {
+        let policy = Self::Refit { every, options };
+        policy.validate()?;
+        Ok(policy)
+    }
+
+    pub(super) fn validate(&self) -> Result<()> {
+        match self {
+            Self::Refit { every: 0, .. } => Err(Error::InvalidParameter {
+                name: "every",
+                value: 0.0,
+                reason: "must be at least 1",
+            }),
+            _ => Ok(()),
+        }
+    }
+}
+
+impl Default for HyperPolicy {
+    /// Refit before every model-based ask with [`FitOptions::default`].
+    ///
+    /// ```
+    /// # use bbk_core::bo::HyperPolicy;
+    /// assert!(matches!(HyperPolicy::default(), HyperPolicy::Refit { every: 1, .. }));
+    /// ```
+    fn default() -> Self {
+        Self::Refit {
+            every: 1,
+            options: FitOptions::default(),
+        }
+    }
+}
+
+/// Validated settings of a [`BayesOpt`]. Build with [`BayesOptConfig::new`] and the setters, which
+/// check their argument and return an error when it is out of range.
+///
+/// Defaults: 1 initial random point (as in the paper), log-EI with ξ = 0, DIRECT-L with 2000 evaluations
+/// per ask, [`HyperPolicy::default`], and tells restricted to the last asked point.
+///
+/// ```
+/// use bbk_core::acquisition::Acquisition;
+/// use bbk_core::bo::{BayesOptConfig, HyperPolicy};
+/// use bbk_core::direct::DirectVariant;
+///
+/// # fn main() -> bbk_core::Result<()> {
+/// let config = BayesOptConfig::new(vec![(-1.0, 1.0); 4])?
+///     .initial_points(5)?
+///     .acquisition(Acquisition::upper_confidence_bound(4.0)?)?
+///     .inner_variant(DirectVariant::Original)
+///     .inner_budget(500)?
+///     .hyperparameters(HyperPolicy::Fixed)?
+///     .allow_foreign_points(true);
+/// assert_eq!(config.dim(), 4);
+/// assert_eq!(config.get_inner_optimizer().get_max_evaluations(), 500);
+/// assert!(BayesOptConfig::new(vec![(1.0, 0.0)]).is_err());
+/// # Ok(())
+/// # }
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct BayesOptConfig {
+    pub(super) bounds: Vec<(f64, f64)>,
+    pub(super) initial_points: usize,
+    pub(super) acquisition: Acquisition,
+    pub(super) inner: DirectOptions,
+    pub(super) hyper: HyperPolicy,
+    pub(super) allow_foreign_points: bool,
+    pub(super) duplicate_tolerance: f64,
+}
+
+impl BayesOptConfig {
+    /// Default settings on the parameter box `bounds` (one `(lower, upper)` per dimension).
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// # use bbk_core::Error;
+    /// assert!(BayesOptConfig::new(vec![(0.0, 1.0), (-2.0, 2.0)]).is_ok());
+    /// assert_eq!(BayesOptConfig::new(vec![]), Err(Error::Empty { what: "parameter box" }));
+    /// assert!(matches!(
+    ///     BayesOptConfig::new(vec![(0.0, 1.0), (0.0, f64::INFINITY)]),
+    ///     Err(Error::InvalidBounds { dim: 1, .. })
+    /// ));
+    /// ```
+    ///
+    /// # Errors
+    /// [`Error::Empty`] for an empty box, [`Error::InvalidBounds`] for a dimension whose bounds are not
+    /// finite with `lower < upper` and a finite width.
+    pub fn new(bounds: Vec<(f64, f64)>) -> Result<Self> {
+        if bounds.is_empty() {
+            return Err(Error::Empty {
+                what: "parameter box",
+            });
+        }
+        for (dim, &(lower, upper)) in bounds.iter().enumerate() {
+            if !(lower.is_finite()
+                && upper.is_finite()
+                && lower < upper
+                && (upper - lower).is_finite())
+            {
+                return Err(Error::InvalidBounds { dim, lower, upper });
+            }
+        }
+        Ok(Self {
+            bounds,
+            initial_points: 1,
+            acquisition: Acquisition::LogExpectedImprovement { xi: 0.0 },
+            inner: DirectOptions::default(),
+            hyper: HyperPolicy::default(),
+            allow_foreign_points: false,
+            duplicate_tolerance: DEFAULT_DUPLICATE_TOLERANCE,
+        })
+    }
+
+    /// Number of uniform random points (≥ 1, default 1) before the acquisition function is used. Told
+    /// foreign points count towards it.
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
+    /// assert!(config.clone().initial_points(0).is_err());
+    /// assert_eq!(config.initial_points(3).unwrap().get_initial_points(), 3);
+    /// ```
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for 0.
+    pub fn initial_points(mut self, initial_points: usize) -> Result<Self> {
+        if initial_points == 0 {
+            return Err(Error::InvalidParameter {
+                name: "initial_points",
+                value: 0.0,
+                reason: "must be at least 1",
+            });
+        }
+        self.initial_points = initial_points;
+        Ok(self)
+    }
+
+    /// The acquisition function maximised over the box (default log-EI with ξ = 0; prefer it to
+    /// [`Acquisition::ExpectedImprovement`], whose flat zero regions stall DIRECT).
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// # use bbk_core::acquisition::Acquisition;
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
+    /// assert!(config.clone().acquisition(Acquisition::ExpectedImprovement { xi: -1.0 }).is_err());
+    /// assert!(config.acquisition(Acquisition::probability_of_improvement(0.01).unwrap()).is_ok());
+    /// ```
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for a hand-built variant with a negative or non-finite parameter.
+    pub fn acquisition(mut self, acquisition: Acquisition) -> Result<Self> {
+        // An empty batch runs exactly the parameter check.
+        acquisition.evaluate_batch(&[], &[], 0.0, &mut [])?;
+        self.acquisition = acquisition;
+        Ok(self)
+    }
+
+    /// All options of the inner DIRECT run (already validated by [`DirectOptions`]' setters).
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// # use bbk_core::direct::DirectOptions;
+    /// let inner = DirectOptions::default().max_iterations(50).unwrap();
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().inner_optimizer(inner.clone());
+    /// assert_eq!(config.get_inner_optimizer(), &inner);
+    /// ```
+    #[must_use]
+    pub fn inner_optimizer(mut self, options: DirectOptions) -> Self {
+        self.inner = options;
+        self
+    }
+
+    /// DIRECT or DIRECT-L (default [`DirectVariant::LocallyBiased`]) for the inner optimisation.
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// # use bbk_core::direct::DirectVariant;
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().inner_variant(DirectVariant::Original);
+    /// assert_eq!(config.get_inner_optimizer().get_variant(), DirectVariant::Original);
+    /// ```
+    #[must_use]
+    pub fn inner_variant(mut self, variant: DirectVariant) -> Self {
+        self.inner = self.inner.variant(variant);
+        self
+    }
+
+    /// Acquisition evaluations per ask (≥ 1, default 2000).
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
+    /// assert!(config.clone().inner_budget(0).is_err());
+    /// assert_eq!(config.inner_budget(300).unwrap().get_inner_optimizer().get_max_evaluations(), 300);
+    /// ```
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for 0.
+    pub fn inner_budget(mut self, evaluations: usize) -> Result<Self> {
+        self.inner = self.inner.max_evaluations(evaluations)?;
+        Ok(self)
+    }
+
+    /// The hyper-parameter policy (default [`HyperPolicy::default`]).
+    ///
+    /// ```
+    /// # use bbk_core::bo::{BayesOptConfig, HyperPolicy};
+    /// # use bbk_core::gp::FitOptions;
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
+    /// let bad = HyperPolicy::Refit { every: 0, options: FitOptions::default() };
+    /// assert!(config.clone().hyperparameters(bad).is_err());
+    /// assert!(config.hyperparameters(HyperPolicy::Fixed).is_ok());
+    /// ```
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for [`HyperPolicy::Refit`] with `every == 0`.
+    pub fn hyperparameters(mut self, policy: HyperPolicy) -> Result<Self> {
+        policy.validate()?;
+        self.hyper = policy;
+        Ok(self)
+    }
+
+    /// Whether [`BayesOpt::tell`] accepts points other than the last asked one (default `false`: a
+    /// different θ, or a tell without a pending ask, is an error, which catches mixed-up evaluations).
+    /// Allow them to seed the optimiser with earlier evaluations or to evaluate points of your own.
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().allow_foreign_points(true);
+    /// assert!(config.get_allow_foreign_points());
+    /// ```
+    #[must_use]
+    pub fn allow_foreign_points(mut self, allow: bool) -> Self {
+        self.allow_foreign_points = allow;
+        self
+    }
+
+    /// How close (per coordinate, relative to the box's width) a candidate may come to an evaluated point
+    /// before [`BayesOpt::ask`] treats it as that point and will not return it (default
+    /// [`DEFAULT_DUPLICATE_TOLERANCE`]; 0 excludes exact repeats only).
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
+    /// assert!(config.clone().duplicate_tolerance(-1e-9).is_err());
+    /// assert!(config.clone().duplicate_tolerance(0.5).is_err());
+    /// assert_eq!(config.duplicate_tolerance(0.0).unwrap().get_duplicate_tolerance(), 0.0);
+    /// ```
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] unless `0 ≤ tolerance ≤` [`MAX_DUPLICATE_TOLERANCE`].
+    pub fn duplicate_tolerance(mut self, tolerance: f64) -> Result<Self> {
+        if !(0.0..=MAX_DUPLICATE_TOLERANCE).contains(&tolerance) {
+            return Err(Error::InvalidParameter {
+                name: "duplicate_tolerance",
+                value: tolerance,
+                reason: "must lie in [0, 1e-2] (bo::MAX_DUPLICATE_TOLERANCE)",
+            });
+        }
+        self.duplicate_tolerance = tolerance;
+        Ok(self)
+    }
+
+    /// The parameter box.
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// assert_eq!(BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().bounds(), &[(0.0, 1.0)]);
+    /// ```
+    pub fn bounds(&self) -> &[(f64, f64)] {
+        &self.bounds
+    }
+
+    /// Dimension of θ.
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// assert_eq!(BayesOptConfig::new(vec![(0.0, 1.0); 3]).unwrap().dim(), 3);
+    /// ```
+    pub fn dim(&self) -> usize {
+        self.bounds.len()
+    }
+
+    /// Number of initial random points.
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// assert_eq!(BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().get_initial_points(), 1);
+    /// ```
+    pub fn get_initial_points(&self) -> usize {
+        self.initial_points
+    }
+
+    /// The acquisition function.
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// # use bbk_core::acquisition::Acquisition;
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
+    /// assert_eq!(config.get_acquisition(), Acquisition::LogExpectedImprovement { xi: 0.0 });
+    /// ```
+    pub fn get_acquisition(&self) -> Acquisition {
+        self.acquisition
+    }
+
+    /// The inner DIRECT options.
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// # use bbk_core::direct::DirectOptions;
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
+    /// assert_eq!(config.get_inner_optimizer(), &DirectOptions::default());
+    /// ```
+    pub fn get_inner_optimizer(&self) -> &DirectOptions {
+        &self.inner
+    }
+
+    /// The hyper-parameter policy.
+    ///
+    /// ```
+    /// # use bbk_core::bo::{BayesOptConfig, HyperPolicy};
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
+    /// assert_eq!(config.get_hyperparameters(), &HyperPolicy::default());
+    /// ```
+    pub fn get_hyperparameters(&self) -> &HyperPolicy {
+        &self.hyper
+    }
+
+    /// Whether foreign points may be told.
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// assert!(!BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().get_allow_foreign_points());
+    /// ```
+    pub fn get_allow_foreign_points(&self) -> bool {
+        self.allow_foreign_points
+    }
+
+    /// The distance below which a candidate counts as an evaluated point.
+    ///
+    /// ```
+    /// # use bbk_core::bo::{BayesOptConfig, DEFAULT_DUPLICATE_TOLERANCE};
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
+    /// assert_eq!(config.get_duplicate_tolerance(), DEFAULT_DUPLICATE_TOLERANCE);
+    /// ```
+    pub fn get_duplicate_tolerance(&self) -> f64 {
+        self.duplicate_tolerance
+    }
+
+    /// Index of the first of `thetas` (row-major, this box's dimension) that `x` duplicates: every
+    /// coordinate within [`BayesOptConfig::duplicate_tolerance`] times the box's width.
+    pub(super) fn duplicate_in(&self, thetas: &[f64], x: &[f64]) -> Option<usize> {
+        let tolerance = self.duplicate_tolerance;
+        thetas.chunks_exact(self.dim()).position(|theta| {
+            theta
+                .iter()
+                .zip(x)
+                .zip(&self.bounds)
+                .all(|((&t, &c), &(lo, hi))| (t - c).abs() <= tolerance * (hi - lo))
+        })
+    }
+}
