@@ -756,21 +756,12 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             .set_log_hyperparameters(&state.log_hyperparameters)
             .map_err(|e| invalid(format!("hyper-parameters: {e}")))?;
         // Restored into a copy, so that a failure half-way leaves `self` fresh.
-        let mut restored = Self {
-            config: self.config.clone(),
-            gp_config: self.gp_config.clone(),
-            empty: self.empty.clone(),
-            gp: None,
-            thetas: Vec::new(),
-            values: Vec::new(),
-            best: None,
-            pending: Vec::new(),
-            failed: Vec::new(),
-            refitted_at: None,
-            retired_repairs: RepairStats::default(),
-            scratch: self.scratch.clone(),
-            observers: Vec::new(),
-        };
+        // `self` is fresh, so `new` accepts its parts again.
+        let mut restored = Self::new(
+            self.config.clone(),
+            self.gp_config.clone(),
+            self.empty.clone(),
+        )?;
         restored.restore_into_fresh(state, &config, observations)?;
         restored.observers = std::mem::take(&mut self.observers);
         *self = restored;
