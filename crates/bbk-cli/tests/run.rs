@@ -551,3 +551,41 @@ fn env_help_lists_every_registered_id() {
         assert!(!experiment.contains(spec.id), "{}", spec.id);
     }
 }
+
+#[test]
+fn the_combined_kernels_run_and_name_their_fitted_halves() {
+    for kernel in ["behavior-times-se", "behavior+se"] {
+        let dir = fresh_dir(kernel);
+        let out = dir.to_str().expect("utf-8");
+        let output = bbk(&[
+            "run",
+            "--env",
+            "arm",
+            "--kernel",
+            kernel,
+            "--fit-rho",
+            "--episodes",
+            "4",
+            "--direct-budget",
+            "200",
+            "--out",
+            out,
+            "--quiet",
+        ]);
+        assert!(output.status.success(), "{kernel}: {output:?}");
+        let text = String::from_utf8_lossy(&output.stdout);
+        assert!(
+            text.contains("α = 1 fixed") && text.contains("ρ fitted from 1"),
+            "{text}"
+        );
+        let config = read_json(&dir.join("config.json"));
+        assert_eq!(config["spec"]["kernel"]["rho"]["fitted"]["initial"], 1.0);
+    }
+    let refused = bbk(&["run", "--env", "arm", "--kernel", "matern", "--fit-rho"]);
+    assert_eq!(refused.status.code(), Some(2));
+    let message = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        message.contains("se, behavior-times-se, behavior-plus-se"),
+        "{message}"
+    );
+}
