@@ -35,10 +35,9 @@
 use faer::{Mat, Side};
 use rand::{Rng, RngExt};
 
-use super::{EpisodeMethod, ParameterEpisodes};
+use super::{EpisodeMethod, MethodResult, ParameterEpisodes, Sink};
 use crate::search::SearchError;
 use crate::seeding::Pcg64;
-use bbk_core::session::EpisodeRecord;
 
 /// Relative floor of C's eigenvalues (see the module documentation).
 pub const EIGENVALUE_FLOOR: f64 = 1e-14;
@@ -421,13 +420,7 @@ impl EpisodeMethod for CmaEsMethod {
         "cma-es"
     }
 
-    fn run(
-        &self,
-        domain: &str,
-        episodes: usize,
-        seed: u64,
-        sink: &mut dyn FnMut(&EpisodeRecord),
-    ) -> Result<(), SearchError> {
+    fn run(&self, domain: &str, episodes: usize, seed: u64, sink: Sink<'_>) -> MethodResult {
         let settings = self.settings.clone().unwrap_or_default();
         let fraction = settings.sigma0_fraction;
         if !(fraction.is_finite() && fraction > 0.0) {

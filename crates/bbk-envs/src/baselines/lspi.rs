@@ -37,11 +37,11 @@ use faer::linalg::solvers::Solve;
 use faer::{Accum, Mat, MatRef, Par};
 use rand::RngExt;
 
-use super::{EpisodeMethod, executed, reset_seed};
+use super::{EpisodeMethod, MethodResult, Sink, executed, reset_seed};
 use crate::domains::cartpole::FEATURE_SCALES as CARTPOLE_SCALES;
 use crate::search::{SearchError, search_domain};
 use crate::seeding::Pcg64;
-use bbk_core::session::{Episode, EpisodeRecord};
+use bbk_core::session::Episode;
 
 /// Most grid points per observation coordinate.
 pub const MAX_GRID_POINTS: usize = 32;
@@ -708,13 +708,7 @@ impl EpisodeMethod for Lspi {
 
     /// Exploration draws come from `Pcg64::from_seed(seed)`: first a uniform draw against ε, then,
     /// when exploring, a uniform action.
-    fn run(
-        &self,
-        domain: &str,
-        episodes: usize,
-        seed: u64,
-        sink: &mut dyn FnMut(&EpisodeRecord),
-    ) -> Result<(), SearchError> {
+    fn run(&self, domain: &str, episodes: usize, seed: u64, sink: Sink<'_>) -> MethodResult {
         let mut env = search_domain(domain)?;
         let settings = match &self.settings {
             Some(settings) => settings.clone(),

@@ -51,6 +51,12 @@ pub(crate) fn executed(
     }
 }
 
+/// Where a method hands its episodes, as soon as each ends, in order.
+pub type Sink<'a> = &'a mut dyn FnMut(&EpisodeRecord);
+
+/// What a method's run returns: nothing, or why it could not run.
+pub type MethodResult = Result<(), SearchError>;
+
 /// A learning method that runs episodes on a domain.
 pub trait EpisodeMethod: Send + Sync {
     /// The method's short name, as `bbk-cli experiment --methods` spells it.
@@ -63,13 +69,7 @@ pub trait EpisodeMethod: Send + Sync {
     /// # Errors
     /// [`SearchError::UnknownDomain`], [`SearchError::InvalidConfig`] for settings out of range, and the
     /// environment's or the optimiser's errors.
-    fn run(
-        &self,
-        domain: &str,
-        episodes: usize,
-        seed: u64,
-        sink: &mut dyn FnMut(&EpisodeRecord),
-    ) -> Result<(), SearchError>;
+    fn run(&self, domain: &str, episodes: usize, seed: u64, sink: Sink<'_>) -> MethodResult;
 }
 
 /// Bayesian optimisation as an [`EpisodeMethod`]: a [`DomainSearch`] with the given kernel and
@@ -86,13 +86,7 @@ impl EpisodeMethod for BayesianOptimisation {
         self.kernel.kind().name()
     }
 
-    fn run(
-        &self,
-        domain: &str,
-        episodes: usize,
-        seed: u64,
-        sink: &mut dyn FnMut(&EpisodeRecord),
-    ) -> Result<(), SearchError> {
+    fn run(&self, domain: &str, episodes: usize, seed: u64, sink: Sink<'_>) -> MethodResult {
         let mut search = DomainSearch::new(domain, self.kernel.clone())?;
         search.budget.episodes = episodes;
         search.spec.seed = seed;

@@ -23,7 +23,7 @@
 use rand::RngExt;
 
 use super::tiles::{Iht, TileError, tiles_into, tiles_wrap_into};
-use super::{EpisodeMethod, executed, reset_seed};
+use super::{EpisodeMethod, MethodResult, Sink, executed, reset_seed};
 use crate::classic::acrobot::{MAX_VEL_1, MAX_VEL_2};
 use crate::classic::cartpole::{THETA_THRESHOLD, X_THRESHOLD};
 use crate::domains::arm::JOINT_LIMIT;
@@ -307,13 +307,7 @@ impl EpisodeMethod for QLearning {
         "q-learning"
     }
 
-    fn run(
-        &self,
-        domain: &str,
-        episodes: usize,
-        seed: u64,
-        sink: &mut dyn FnMut(&EpisodeRecord),
-    ) -> Result<(), SearchError> {
+    fn run(&self, domain: &str, episodes: usize, seed: u64, sink: Sink<'_>) -> MethodResult {
         let defaults;
         let settings = match &self.settings {
             Some(settings) => settings,

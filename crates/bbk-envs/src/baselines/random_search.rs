@@ -4,10 +4,8 @@
 
 use rand::{Rng, RngExt};
 
-use super::{EpisodeMethod, ParameterEpisodes};
-use crate::search::SearchError;
+use super::{EpisodeMethod, MethodResult, ParameterEpisodes, Sink};
 use crate::seeding::Pcg64;
-use bbk_core::session::EpisodeRecord;
 
 /// Random search as an [`EpisodeMethod`] (name `random`). θ of episode `i` is the `i`-th draw of
 /// [`uniform_theta`] from `Pcg64::from_seed(seed)`.
@@ -27,13 +25,7 @@ impl EpisodeMethod for RandomSearch {
         "random"
     }
 
-    fn run(
-        &self,
-        domain: &str,
-        episodes: usize,
-        seed: u64,
-        sink: &mut dyn FnMut(&EpisodeRecord),
-    ) -> Result<(), SearchError> {
+    fn run(&self, domain: &str, episodes: usize, seed: u64, sink: Sink<'_>) -> MethodResult {
         let mut runner = ParameterEpisodes::new(domain, episodes, seed)?;
         let bounds = runner.parameter_box().to_vec();
         let mut rng = Pcg64::from_seed(seed);
@@ -50,6 +42,7 @@ mod tests {
     use super::*;
     use crate::baselines::reset_seed;
     use crate::rollout::{ActionMode, rollout};
+    use crate::search::SearchError;
 
     #[test]
     fn every_episode_is_a_deterministic_rollout_of_a_uniform_theta() {

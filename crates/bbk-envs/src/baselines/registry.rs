@@ -10,14 +10,13 @@
 //! arm of [`method`] and one entry of [`method_names`].
 
 use bbk_core::kernel::Estimator;
-use bbk_core::session::{EpisodeRecord, KernelKind, KernelSpec, Scale};
+use bbk_core::session::{KernelKind, KernelSpec, Scale};
 
 use crate::baselines::cma_es::CmaEsMethod;
 use crate::baselines::lspi::Lspi;
 use crate::baselines::q_learning::QLearning;
 use crate::baselines::random_search::RandomSearch;
-use crate::baselines::{BayesianOptimisation, EpisodeMethod};
-use crate::search::SearchError;
+use crate::baselines::{BayesianOptimisation, EpisodeMethod, MethodResult, Sink};
 
 /// The method called `name` (one of [`method_names`]), or `None`.
 pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
@@ -92,20 +91,16 @@ impl<M: EpisodeMethod> EpisodeMethod for Named<M> {
         self.name
     }
 
-    fn run(
-        &self,
-        domain: &str,
-        episodes: usize,
-        seed: u64,
-        sink: &mut dyn FnMut(&EpisodeRecord),
-    ) -> Result<(), SearchError> {
+    fn run(&self, domain: &str, episodes: usize, seed: u64, sink: Sink<'_>) -> MethodResult {
         self.inner.run(domain, episodes, seed, sink)
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use bbk_core::session::Flow;
+    use bbk_core::session::{EpisodeRecord, Flow};
+
+    use crate::search::SearchError;
 
     use super::*;
     use crate::search::DomainSearch;
