@@ -1,5 +1,7 @@
 use super::*;
 use crate::gp::GpConfig;
+use crate::kernel::{Dataset, Points};
+use crate::policy::Policy;
 use faer::{Mat, Side};
 use proptest::prelude::*;
 use rand::SeedableRng;
