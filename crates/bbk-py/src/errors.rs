@@ -6,8 +6,9 @@
 //! (`step` before `reset`, after the episode ended) are `RuntimeError`. The message is always the
 //! library's, which names the argument, index and value.
 
+use bbk_core::session::CheckpointIoError;
 use pyo3::create_exception;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 create_exception!(
@@ -22,11 +23,25 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     Ok(())
 }
 
-/// A `bbk-core` error as a Python exception.
+/// A `bbk-core` error as a Python exception: `ValueError` for bad input
+/// ([`bbk_core::Error::is_input_error`]), `bbk.NumericalError` for a numerical failure.
 pub(crate) fn core(error: bbk_core::Error) -> PyErr {
-    use bbk_core::Error as E;
+    if error.is_input_error() {
+        PyValueError::new_err(error.to_string())
+    } else {
+        NumericalError::new_err(error.to_string())
+    }
+}
+
+/// A checkpoint that could not be read or written: `OSError` for the operating system's refusals
+/// (missing file, permissions, not a regular file), `ValueError` for content that is not a valid
+/// checkpoint (or one too large to be one).
+pub(crate) fn checkpoint(error: CheckpointIoError) -> PyErr {
     match error {
-        E::NotPositiveDefinite { .. } | E::FitFailed { .. } => {
+        CheckpointIoError::Io { .. } | CheckpointIoError::NotRegularFile { .. } => {
+            PyOSError::new_err(error.to_string())
+        }
+        CheckpointIoError::Invalid { ref source, .. } if !source.is_input_error() => {
             NumericalError::new_err(error.to_string())
         }
         _ => PyValueError::new_err(error.to_string()),

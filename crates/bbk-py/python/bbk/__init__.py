@@ -7,9 +7,10 @@ The engine is Rust (the ``bbk`` workspace); this package is its Python face:
 * ``bbk.Policy`` -- the logistic, softmax and factored-logistic policies;
 * ``bbk.GaussianProcess`` and ``bbk.direct_minimize`` -- the model and the optimiser underneath;
 * ``bbk.BayesOpt`` -- ask/tell Bayesian optimisation over policy parameters, with the behaviour kernel
-  of Wilson, Fern & Tadepalli (2011) or a squared-exponential / Matern kernel, whose state can be saved
-  and loaded;
-* ``bbk.policy_search`` -- the whole loop over any Gymnasium-style environment.
+  of Wilson, Fern & Tadepalli (2011) or a squared-exponential / Matern kernel: the search session of
+  ``bbk-cli run``, whose checkpoint can be saved and loaded;
+* ``bbk.policy_search`` -- the session's episode loop over any Gymnasium-style environment, returning a
+  plain-data ``SearchResult`` that can ``act`` and ``evaluate``.
 
 Arrays go in and come out as numpy ``float64`` arrays. Bad input raises ``ValueError`` or
 ``TypeError`` naming the argument; a numerical failure with valid input raises
@@ -26,7 +27,7 @@ from ._bbk import DirectResult, GaussianProcess, direct_minimize
 
 # Bayesian optimisation:
 from ._bbk import BayesOpt, episode_seed
-from ._search import EpisodeRecord, ObservationFeatures, SearchResult, policy_search
+from ._search import DomainFeatures, EpisodeRecord, ObservationFeatures, SearchResult, policy_search
 
 __all__ = [
     "__version__",
@@ -41,5 +42,6 @@ __all__ = [
     "policy_search",
     "EpisodeRecord",
     "ObservationFeatures",
+    "DomainFeatures",
     "SearchResult",
 ]

@@ -19,6 +19,8 @@ __all__ = [
     "NumericalError",
     "Policy",
     "__version__",
+    "_policy_search",
+    "_run_episodes",
     "direct_minimize",
     "episode_seed",
     "names",
@@ -187,15 +189,15 @@ def episode_seed(seed: int, index: int) -> int: ...
 class BayesOpt:
     def __new__(
         cls,
-        policy: Policy,
-        bounds: _ArrayLike,
+        policy: Policy | None = None,
+        bounds: _ArrayLike | None = None,
         *,
         kernel: str = "behavior",
         alpha: float | str | None = None,
-        estimator: str = "paper",
+        estimator: str | None = None,
         rho: _ArrayLike | float | str | None = None,
         length_scale: _ArrayLike | float | str | None = None,
-        seed: int = 0,
+        seed: int | None = 0,
         initial_points: int = 1,
         direct: str = "direct-l",
         direct_budget: int = 2000,
@@ -210,6 +212,7 @@ class BayesOpt:
         actions: _ArrayLike | None = None,
         lengths: _ArrayLike | None = None,
     ) -> None: ...
+    def tell_failure(self, theta: _ArrayLike) -> None: ...
     def best(self) -> tuple[_FloatArray, float] | None: ...
     @property
     def history(self) -> list[tuple[_FloatArray, float]]: ...
@@ -218,9 +221,11 @@ class BayesOpt:
     @property
     def values(self) -> _FloatArray: ...
     @property
-    def pending(self) -> _FloatArray | None: ...
+    def pending(self) -> list[_FloatArray]: ...
     @property
-    def policy(self) -> Policy: ...
+    def failures(self) -> list[_FloatArray]: ...
+    @property
+    def policy(self) -> Policy | None: ...
     @property
     def bounds(self) -> _FloatArray: ...
     @property
@@ -228,10 +233,31 @@ class BayesOpt:
     @property
     def seed(self) -> int: ...
     @property
-    def hyperparameters(self) -> list[tuple[str, float]] | None: ...
+    def hyperparameters(self) -> list[tuple[str, float]]: ...
     @property
     def restored_exactly(self) -> bool: ...
     def __len__(self) -> int: ...
     def save(self, path: str | os.PathLike[str]) -> None: ...
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> BayesOpt: ...
+
+# ---- the session's episode loop over a Python environment (private; bbk.policy_search) -----------
+
+def _policy_search(
+    optimizer: BayesOpt,
+    env: Any,
+    features: Callable[[Any], Any],
+    episodes: int,
+    *,
+    episodes_per_theta: int = 1,
+    callback: Callable[..., Any] | None = None,
+    checkpoint: str | os.PathLike[str] | None = None,
+    any_seed: bool = False,
+) -> dict[str, Any]: ...
+def _run_episodes(
+    env: Any,
+    policy: Policy,
+    theta: _ArrayLike,
+    features: Callable[[Any], Any],
+    seeds: list[int],
+) -> list[tuple[float, int, bool, bool]]: ...

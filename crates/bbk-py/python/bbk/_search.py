@@ -1,15 +1,22 @@
 """``bbk.policy_search``: Algorithm 1 of Wilson, Fern & Tadepalli (2011) over any Gymnasium-style
-environment, including one written in Python."""
+environment, including one written in Python.
+
+The loop is the search session of ``bbk_core::session`` (the one ``bbk-cli run`` runs), driven from
+Rust by ``bbk._bbk._policy_search``: this module only turns the arguments into a ``BayesOpt`` (whose
+settings the session uses) and packages the result as plain data."""
 
 from __future__ import annotations
 
 import os
+import pickle
+import secrets
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence, SupportsFloat
 
 import numpy as np
 import numpy.typing as npt
 
+from . import _bbk
 from ._bbk import BayesOpt, Policy, episode_seed
 
 #: Observation bounds at or beyond this magnitude count as unbounded (Gymnasium writes ``inf`` or the
@@ -21,11 +28,12 @@ DEFAULT_PARAMETER_BOUND = 5.0
 
 
 class GymEnv(Protocol):
-    """What ``policy_search`` needs of an environment: Gymnasium's ``reset`` and ``step``."""
+    """What ``policy_search`` needs of an environment: Gymnasium's ``reset`` and ``step`` (the reward
+    is anything ``float()`` accepts, Gymnasium's ``SupportsFloat``)."""
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]: ...
 
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]: ...
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]: ...
 
 
 class ObservationFeatures:
@@ -60,37 +68,109 @@ class ObservationFeatures:
         out[-1] = 1.0
         return out
 
+    def __repr__(self) -> str:
+        return f"ObservationFeatures(dim={self.dim})"
+
+
+class DomainFeatures:
+    """The policy features of one of the paper's domains (``bbk.envs.BbkEnv.features``), as a
+    picklable callable: ``DomainFeatures("cartpole")(obs)``. ``policy_search`` uses it for a bbk
+    domain, also one seen through ``gymnasium.make("bbk/<name>")``."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self._native = _bbk.NativeEnv(name)
+        if not self._native.is_domain:
+            raise ValueError(f"{name} is not one of the paper's domains; it has no policy features")
+
+    def __call__(self, observation: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        return self._native.features(observation)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (DomainFeatures, (self.name,))
+
+    def __repr__(self) -> str:
+        return f"DomainFeatures({self.name!r})"
+
 
 @dataclass(frozen=True)
 class EpisodeRecord:
     """One finished episode of ``policy_search``, handed to the callback."""
 
-    #: 1-based episode number.
+    #: 1-based episode number (counted over the whole search, resumed episodes included).
     episode: int
+    #: 0-based index of the evaluated θ the episode belongs to.
+    evaluation: int
     theta: npt.NDArray[np.float64]
     episode_return: float
     length: int
     terminated: bool
     truncated: bool
-    #: The best return so far, this episode included.
+    #: The best mean return of the θ's evaluated so far, this episode's θ included.
     best_return: float
 
 
 @dataclass
 class SearchResult:
-    """What ``policy_search`` found."""
+    """What ``policy_search`` found: plain data (picklable), and the means to use the policy found
+    (``act``, ``evaluate``)."""
 
     best_theta: npt.NDArray[np.float64]
     best_return: float
-    #: 1-based episode at which ``best_return`` was first reached.
+    #: 1-based episode at which the best θ finished its evaluation (the first of equal returns).
     best_episode: int
     #: The return of every episode, in order (resumed ones included).
     returns: npt.NDArray[np.float64]
-    optimizer: BayesOpt
-    records: list[EpisodeRecord] = field(default_factory=list)
+    #: Every episode, in order (resumed ones included).
+    records: list[EpisodeRecord]
+    #: The seed the search ran with (the drawn one for ``seed=None``): pass it to repeat the run.
+    seed: int
+    #: The policy family, and the feature map from an observation to its features.
+    policy: Policy
+    features: Callable[[Any], npt.ArrayLike] | None
+    #: The canonical kernel name ("behavior", "se", "matern") and the parameter box.
+    kernel: str
+    bounds: npt.NDArray[np.float64]
+    #: The GP's hyper-parameters at the end, by name.
+    hyperparameters: list[tuple[str, float]] = field(default_factory=list)
+    #: Episodes restored from the checkpoint rather than run by this call.
+    resumed_episodes: int = 0
+    #: True when the callback stopped the search before the budget was spent.
+    stopped: bool = False
+    #: Wall-clock seconds of the search (summed over resumed processes).
+    seconds: float = 0.0
 
+    def act(self, observation: Any) -> int:
+        """The action the best policy takes at ``observation``: the feature map, then the policy's
+        most probable action (as the search executed it)."""
+        return self.policy.act(self.best_theta, self._features()(observation))
 
-_KERNEL_ALIASES = {"behaviour": "behavior", "squared_exponential": "se", "matern52": "matern"}
+    def evaluate(self, env: GymEnv, episodes: int = 10, seed: int | None = None) -> npt.NDArray[np.float64]:
+        """The returns of ``episodes`` episodes of the best policy on ``env`` (deterministic actions),
+        episode ``i`` reset with ``bbk.episode_seed(seed, i)``; ``seed=None`` draws one."""
+        if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+            raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+        if seed is None:
+            seed = secrets.randbits(64)
+        seeds = [int(episode_seed(seed, i)) for i in range(int(episodes))]
+        runs = _bbk._run_episodes(env, self.policy, self.best_theta, self._features(), seeds)
+        return np.array([run[0] for run in runs])
+
+    def _features(self) -> Callable[[Any], npt.ArrayLike]:
+        if self.features is None:
+            raise ValueError(
+                "features: this result was unpickled without its feature map (it could not be "
+                "pickled, e.g. a lambda); set result.features to the map the search used"
+            )
+        return self.features
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        try:
+            pickle.dumps(self.features)
+        except Exception:  # a lambda or a closure: the data travels without it
+            state["features"] = None
+        return state
 
 
 def _discrete_actions(env: Any) -> int:
@@ -102,76 +182,91 @@ def _discrete_actions(env: Any) -> int:
     return int(n)
 
 
+def _bbk_domain(env: Any) -> Any:
+    """The ``bbk.envs.BbkEnv`` of one of the paper's domains under ``env`` (through Gymnasium's
+    wrappers), or None."""
+    from .envs import BbkEnv
+
+    base = getattr(env, "unwrapped", env)
+    if isinstance(base, BbkEnv) and base.is_domain:
+        return base
+    return None
+
+
 def policy_search(
     env: GymEnv,
     policy: Policy | None = None,
     *,
     episodes: int = 30,
     kernel: str = "behavior",
-    seed: int = 0,
+    seed: int | None = 0,
     features: Callable[[Any], npt.ArrayLike] | None = None,
     bounds: npt.ArrayLike | None = None,
-    callback: Callable[[EpisodeRecord], bool | None] | None = None,
+    callback: Callable[[EpisodeRecord], Any] | None = None,
     checkpoint: str | os.PathLike[str] | None = None,
+    episodes_per_theta: int = 1,
     **options: Any,
 ) -> SearchResult:
-    """Searches policy parameters θ by Bayesian optimisation, one episode per θ.
+    """Searches policy parameters θ by Bayesian optimisation, ``episodes_per_theta`` episodes per θ.
 
-    Each episode: ask the optimiser for θ, reset ``env`` with ``seed=bbk.episode_seed(seed, i)`` (i from
-    0), run the deterministic policy (the most probable action in every state, as in the paper) until
-    ``terminated`` or ``truncated``, and tell the optimiser the return and the trajectory.
+    Each evaluation: ask the optimiser for θ, reset ``env`` with ``seed=bbk.episode_seed(seed, i)`` (i
+    counts episodes from 0), run the deterministic policy (the most probable action in every state, as
+    in the paper) until ``terminated`` or ``truncated``, and tell the optimiser the mean return and the
+    trajectories. The loop is the Rust session of ``bbk-cli run``; the environment is stepped from it.
 
     Args:
         env: any environment with Gymnasium's ``reset(seed=...)`` and ``step(action)`` (Gymnasium's own,
-            ``bbk.envs.make(...)``, or a Python class of yours). Its time limit ends the episodes.
-        policy: the policy family; default logistic for two actions, softmax for more, over
-            ``features``.
-        episodes: number of episodes (= evaluated policies).
-        kernel: "behavior" (default), "se" or "matern"; further ``BayesOpt`` settings (``alpha``,
-            ``estimator``, ``rho``, ``length_scale``, ``initial_points``, ``direct``,
-            ``direct_budget``, ``max_jitter``) go in ``options``.
-        seed: all randomness flows from it (the optimiser and the episode resets).
-        features: observation -> 1-D policy features; default ``ObservationFeatures`` of
-            ``env.observation_space``.
-        bounds: the parameter box, shape (num_parameters, 2); default [-5, 5] per parameter.
-        callback: called with an ``EpisodeRecord`` after every episode; returning ``False`` stops the
-            search after that episode.
-        checkpoint: a file path. The optimiser is saved there (atomically) after every episode, and a
-            search started with an existing checkpoint resumes from it, so an interrupted experiment
-            loses no evaluated episode.
+            ``bbk.envs.make(...)``, ``gymnasium.make("bbk/...")``, or a Python class of yours). Its time
+            limit ends the episodes. One of the paper's domains (also through ``gymnasium.make``) brings
+            its own features, policy and parameter box: the paper's search.
+        policy: the policy family; default the domain's, else logistic for two actions, softmax for
+            more, over ``features``.
+        episodes: number of episodes.
+        kernel: "behavior" (default), "se" or "matern" (with the aliases of ``BayesOpt``); further
+            ``BayesOpt`` settings (``alpha``, ``estimator``, ``rho``, ``length_scale``,
+            ``initial_points``, ``direct``, ``direct_budget``, ``max_jitter``) go in ``options``.
+        seed: all randomness flows from it (the optimiser and the episode resets); ``None`` draws one,
+            recorded in ``result.seed``.
+        features: observation -> 1-D policy features; default the domain's, else
+            ``ObservationFeatures`` of ``env.observation_space``.
+        bounds: the parameter box, shape (num_parameters, 2); default the domain's, else [-5, 5] per
+            parameter.
+        callback: called with an ``EpisodeRecord`` after every episode; a true result (``True``, as in
+            scikit-optimize) stops the search after that θ's evaluation. ``None`` and ``False`` go on.
+        checkpoint: a file path. The session is saved there (atomically, the format of
+            ``BayesOpt.save``) after every evaluation, and a search started with an existing checkpoint
+            resumes from it (it must hold a search with the same settings).
+        episodes_per_theta: episodes per evaluated θ (``episodes`` must be a multiple of it).
 
     Returns:
-        a ``SearchResult`` with the best θ and return, every episode's return and the optimiser.
+        a ``SearchResult``: plain data with the best θ and return, every episode, the seed, and
+        ``act`` / ``evaluate`` to use the policy found.
 
-    With a bbk environment's Gymnasium twin (``gymnasium.make("CartPole-v1")``) and the default
-    settings this is the search ``bbk-cli run --env CartPole-v1`` does, episode for episode.
+    An exception raised by ``env``, ``features`` or ``callback`` stops the search and propagates
+    unchanged (with a checkpoint, every finished evaluation is saved).
     """
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    for name, count in (("episodes", episodes), ("episodes_per_theta", episodes_per_theta)):
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+            raise ValueError(f"{name} must be a positive integer, got {count!r}")
     if callback is not None and not callable(callback):
         raise TypeError("callback must be callable")
+    any_seed = seed is None
+    if seed is None:
+        seed = secrets.randbits(64)
+    domain = _bbk_domain(env)
     featurize: Callable[[Any], npt.ArrayLike]
-    if features is None:
-        featurize = ObservationFeatures(getattr(env, "observation_space", None))
-    elif callable(features):
+    if features is not None:
+        if not callable(features):
+            raise TypeError("features must be a callable observation -> feature vector")
         featurize = features
+    elif domain is not None:
+        featurize = DomainFeatures(domain.name)
     else:
-        raise TypeError("features must be a callable observation -> feature vector")
-
-    if checkpoint is not None and os.path.exists(checkpoint):
-        optimizer = BayesOpt.load(checkpoint)
-        if policy is not None and optimizer.policy != policy:
-            raise ValueError(
-                f"checkpoint {os.fspath(checkpoint)!r} holds a search over {optimizer.policy!r}, not {policy!r}"
-            )
-        if optimizer.kernel != _KERNEL_ALIASES.get(kernel, kernel) or optimizer.seed != seed:
-            raise ValueError(
-                f"checkpoint {os.fspath(checkpoint)!r} holds a search with kernel={optimizer.kernel!r}, "
-                f"seed={optimizer.seed}; asked for kernel={kernel!r}, seed={seed}"
-            )
-        policy = optimizer.policy
-    else:
-        if policy is None:
+        featurize = ObservationFeatures(getattr(env, "observation_space", None))
+    if policy is None:
+        if domain is not None and features is None:
+            policy = domain.policy()
+        else:
             if isinstance(featurize, ObservationFeatures):
                 k = featurize.dim
             else:
@@ -179,63 +274,50 @@ def policy_search(
                 k = np.asarray(featurize(observation)).size
             actions = _discrete_actions(env)
             policy = Policy.logistic(k) if actions == 2 else Policy.softmax(actions, k)
-        if bounds is None:
+    if bounds is None:
+        if domain is not None and policy == domain.policy():
+            bounds = domain.parameter_box
+        else:
             bounds = [(-DEFAULT_PARAMETER_BOUND, DEFAULT_PARAMETER_BOUND)] * policy.num_parameters
-        optimizer = BayesOpt(policy, bounds, kernel=kernel, seed=seed, **options)
+    template = BayesOpt(policy, bounds, kernel=kernel, seed=seed, **options)
 
-    returns = [float(v) for v in optimizer.values]
-    records: list[EpisodeRecord] = []
-    best = optimizer.best()
-    best_return = best[1] if best is not None else -np.inf
-    best_episode = int(np.argmax(returns)) + 1 if returns else 0
-    for index in range(len(returns), episodes):
-        theta = optimizer.ask()
-        observation, _ = env.reset(seed=int(episode_seed(seed, index)))
-        steps: list[npt.NDArray[np.float64]] = []
-        taken: list[int] = []
-        total = 0.0
-        while True:
-            x = np.asarray(featurize(observation), dtype=np.float64)
-            if x.shape != (policy.num_features,):
-                raise ValueError(
-                    f"features: the feature map gave shape {x.shape} for an observation, but the "
-                    f"policy takes {policy.num_features} features"
-                )
-            action = policy.act(theta, x)
-            steps.append(x)
-            taken.append(action)
-            observation, reward, terminated, truncated, _ = env.step(action)
-            total += float(reward)
-            if terminated or truncated:
-                break
-        optimizer.tell(theta, total, features=np.stack(steps), actions=np.asarray(taken))
-        if checkpoint is not None:
-            optimizer.save(checkpoint)
-        returns.append(total)
-        if total > best_return:
-            best_return, best_episode = total, index + 1
-        record = EpisodeRecord(
-            episode=index + 1,
-            theta=theta,
-            episode_return=total,
-            length=len(taken),
-            terminated=bool(terminated),
-            truncated=bool(truncated),
-            best_return=best_return,
-        )
-        records.append(record)
-        if callback is not None and callback(record) is False:
-            break
-    best = optimizer.best()
-    assert best is not None  # at least one episode ran or was resumed
+    def on_episode(*fields: Any) -> bool:
+        assert callback is not None
+        return bool(callback(EpisodeRecord(*fields)))
+
+    outcome = _bbk._policy_search(
+        template,
+        env,
+        featurize,
+        int(episodes),
+        episodes_per_theta=int(episodes_per_theta),
+        callback=None if callback is None else on_episode,
+        checkpoint=None if checkpoint is None else os.fspath(checkpoint),
+        any_seed=any_seed,
+    )
+    records = [EpisodeRecord(*fields) for fields in outcome["records"]]
     return SearchResult(
-        best_theta=best[0],
-        best_return=best[1],
-        best_episode=best_episode,
-        returns=np.asarray(returns),
-        optimizer=optimizer,
+        best_theta=outcome["best_theta"],
+        best_return=outcome["best_return"],
+        best_episode=outcome["best_episode"],
+        returns=np.array([r.episode_return for r in records]),
         records=records,
+        seed=outcome["seed"],
+        policy=policy,
+        features=featurize,
+        kernel=template.kernel,
+        bounds=template.bounds,
+        hyperparameters=outcome["hyperparameters"],
+        resumed_episodes=outcome["resumed_episodes"],
+        stopped=outcome["stopped"],
+        seconds=outcome["seconds"],
     )
 
 
-__all__: Sequence[str] = ["policy_search", "ObservationFeatures", "EpisodeRecord", "SearchResult"]
+__all__: Sequence[str] = [
+    "policy_search",
+    "DomainFeatures",
+    "ObservationFeatures",
+    "EpisodeRecord",
+    "SearchResult",
+]

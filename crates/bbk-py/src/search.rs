@@ -1,0 +1,372 @@
+//! `bbk._bbk._policy_search` and `bbk._bbk._run_episodes`: the session's episode loop
+//! ([`Session::run`]) over an environment written in Python.
+//!
+//! [`PyEnvEvaluator`] is the one place that steps a Python environment: `env.reset(seed=...)`, the
+//! observation through the Python feature map, the deterministic action of the policy computed in Rust,
+//! `env.step(action)`. The loop runs with the GIL released (the optimiser's asks and refits are Rust);
+//! the evaluator and the callback re-attach for the Python calls. A Python exception raised by the
+//! environment, the feature map or the callback stops the loop and is re-raised unchanged.
+//! `bbk.policy_search` (`python/bbk/_search.py`) handles the arguments and packages the result.
+
+use std::path::PathBuf;
+
+use bbk_core::policy::Policy;
+use bbk_core::session::{
+    Budget, Episode, EpisodeEvaluator, EpisodeObserver, EpisodeRecord, EvaluationError, Flow,
+    RunError, SearchSpec, Session, StepLog,
+};
+use numpy::PyArray1;
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+
+use crate::bo::{PyBayesOpt, load_session};
+use crate::convert;
+use crate::errors;
+use crate::policy::PyPolicy;
+
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(policy_search, m)?)?;
+    m.add_function(wrap_pyfunction!(run_episodes, m)?)?;
+    Ok(())
+}
+
+/// The evaluator's stand-in for a Python exception inside the loop: the exception itself is kept in
+/// [`PyEnvEvaluator::error`] and re-raised when the loop has stopped.
+#[derive(Debug)]
+struct PythonRaised;
+
+impl std::fmt::Display for PythonRaised {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("a Python exception was raised")
+    }
+}
+
+impl std::error::Error for PythonRaised {}
+
+/// Runs episodes of a Gymnasium-style environment written in Python with a policy acting in Rust.
+pub(crate) struct PyEnvEvaluator {
+    env: Py<PyAny>,
+    features: Py<PyAny>,
+    policy: Policy,
+    /// The Python exception that stopped the loop.
+    error: Option<PyErr>,
+}
+
+impl PyEnvEvaluator {
+    fn new(env: Py<PyAny>, features: Py<PyAny>, policy: Policy) -> Self {
+        Self {
+            env,
+            features,
+            policy,
+            error: None,
+        }
+    }
+
+    /// One episode: reset with `seed`, then the deterministic policy until `terminated` or
+    /// `truncated`; the features and actions of every step appended to `steps`.
+    fn episode(
+        &self,
+        py: Python<'_>,
+        theta: &[f64],
+        seed: u64,
+        mut steps: Option<&mut StepLog>,
+    ) -> PyResult<Episode> {
+        let env = self.env.bind(py);
+        let features = self.features.bind(py);
+        let k = self.policy.feature_dim();
+        let kwargs = PyDict::new(py);
+        kwargs.set_item("seed", seed)?;
+        let reset = env.call_method("reset", (), Some(&kwargs))?;
+        let mut observation = tuple_item(&reset, 2, 0, "env.reset()", "(observation, info)")?;
+        let mut episode_return = 0.0;
+        let mut length = 0;
+        loop {
+            let x = features.call1((observation,))?;
+            let x = convert::vector("features", &x, Some(k)).map_err(|e| {
+                PyValueError::new_err(format!(
+                    "the feature map gave an invalid vector for the policy's {k} features: {e}"
+                ))
+            })?;
+            let action = self
+                .policy
+                .act_deterministic(theta, &x)
+                .map_err(errors::core)?;
+            if let Some(log) = steps.as_deref_mut() {
+                log.features.extend_from_slice(&x);
+                log.actions.push(action);
+            }
+            let step = env.call_method1("step", (action,))?;
+            let what = "(observation, reward, terminated, truncated, info)";
+            let reward = tuple_item(&step, 5, 1, "env.step()", what)?;
+            episode_return += reward.extract::<f64>().map_err(|_| {
+                PyTypeError::new_err(format!(
+                    "env.step(): the reward must be a real number, got {}",
+                    type_name(&reward)
+                ))
+            })?;
+            length += 1;
+            let terminated = tuple_item(&step, 5, 2, "env.step()", what)?.is_truthy()?;
+            let truncated = tuple_item(&step, 5, 3, "env.step()", what)?.is_truthy()?;
+            if terminated || truncated {
+                return Ok(Episode {
+                    episode_return,
+                    length,
+                    terminated,
+                    truncated,
+                });
+            }
+            observation = tuple_item(&step, 5, 0, "env.step()", what)?;
+        }
+    }
+}
+
+fn type_name(obj: &Bound<'_, PyAny>) -> String {
+    obj.get_type()
+        .name()
+        .map_or_else(|_| "an object".to_owned(), |n| n.to_string())
+}
+
+/// Item `index` of the `len`-tuple a Gymnasium call returned.
+fn tuple_item<'py>(
+    value: &Bound<'py, PyAny>,
+    len: usize,
+    index: usize,
+    call: &str,
+    what: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let tuple = value
+        .cast::<PyTuple>()
+        .ok()
+        .filter(|t| t.len() == len)
+        .ok_or_else(|| {
+            PyTypeError::new_err(format!(
+                "{call} must return a {len}-tuple {what} (Gymnasium's API), got {}",
+                type_name(value)
+            ))
+        })?;
+    tuple.get_item(index)
+}
+
+impl EpisodeEvaluator for PyEnvEvaluator {
+    fn run_episode(
+        &mut self,
+        theta: &[f64],
+        reset_seed: u64,
+        steps: Option<&mut StepLog>,
+    ) -> Result<Episode, EvaluationError> {
+        Python::attach(|py| self.episode(py, theta, reset_seed, steps)).map_err(|e| {
+            self.error = Some(e);
+            EvaluationError::Fatal(Box::new(PythonRaised))
+        })
+    }
+}
+
+/// Hands every episode record to a Python callable; a true result stops the search.
+struct PyCallbackObserver {
+    callback: Option<Py<PyAny>>,
+    error: Option<PyErr>,
+}
+
+impl EpisodeObserver for PyCallbackObserver {
+    fn episode(&mut self, record: &EpisodeRecord) -> Flow {
+        let Some(callback) = &self.callback else {
+            return Flow::Continue;
+        };
+        if self.error.is_some() {
+            return Flow::Stop;
+        }
+        let outcome = Python::attach(|py| -> PyResult<bool> {
+            callback
+                .bind(py)
+                .call1(record_tuple(py, record)?)?
+                .is_truthy()
+        });
+        match outcome {
+            Ok(true) => Flow::Stop,
+            Ok(false) => Flow::Continue,
+            Err(e) => {
+                self.error = Some(e);
+                Flow::Stop
+            }
+        }
+    }
+}
+
+/// A record as the tuple `bbk.EpisodeRecord(*fields)` takes: (episode, evaluation, θ, return,
+/// length, terminated, truncated, best_return).
+fn record_tuple<'py>(py: Python<'py>, r: &EpisodeRecord) -> PyResult<Bound<'py, PyTuple>> {
+    (
+        r.episode,
+        r.evaluation,
+        PyArray1::from_slice(py, &r.theta),
+        r.episode_return,
+        r.length,
+        r.terminated,
+        r.truncated,
+        r.best_return,
+    )
+        .into_pyobject(py)
+}
+
+/// The settings in which two specifications differ, by `bbk.BayesOpt`'s argument names.
+fn differences(a: &SearchSpec, b: &SearchSpec) -> Vec<&'static str> {
+    let mut out = Vec::new();
+    if a.bounds != b.bounds {
+        out.push("bounds");
+    }
+    if a.policy != b.policy {
+        out.push("policy");
+    }
+    if a.kernel.kind() != b.kernel.kind() {
+        out.push("kernel");
+    } else if a.kernel != b.kernel {
+        out.push("the kernel's alpha, estimator, rho or length_scale");
+    }
+    if a.acquisition != b.acquisition {
+        out.push("acquisition");
+    }
+    if a.inner != b.inner {
+        out.push("direct or direct_budget");
+    }
+    if a.initial_design != b.initial_design {
+        out.push("initial_points");
+    }
+    if a.refit != b.refit {
+        out.push("refit");
+    }
+    if a.max_jitter.to_bits() != b.max_jitter.to_bits() {
+        out.push("max_jitter");
+    }
+    if a.seed != b.seed {
+        out.push("seed");
+    }
+    out
+}
+
+/// The session of a search with `spec`: restored from `checkpoint` when that file exists (it must hold
+/// a search with the same settings; with `any_seed` its seed is taken whatever it is), fresh otherwise.
+fn session_for(
+    py: Python<'_>,
+    mut spec: SearchSpec,
+    checkpoint: Option<&PathBuf>,
+    any_seed: bool,
+) -> PyResult<Session> {
+    let Some(path) = checkpoint else {
+        return Session::new(spec).map_err(errors::core);
+    };
+    if std::fs::symlink_metadata(path).is_err() {
+        return Ok(Session::new(spec)
+            .map_err(errors::core)?
+            .checkpoint_to(path));
+    }
+    let (session, _) = py.detach(|| load_session(path))?;
+    if any_seed {
+        spec.seed = session.spec().seed;
+    }
+    let differ = differences(session.spec(), &spec);
+    if !differ.is_empty() {
+        let saved = session.spec();
+        return Err(PyValueError::new_err(format!(
+            "checkpoint {}: it holds a search with other settings ({}): kernel={:?}, seed={}; this call \
+             asked for kernel={:?}, seed={}. Use another file, or the settings it was started with",
+            path.display(),
+            differ.join(", "),
+            saved.kernel.kind().name(),
+            saved.seed,
+            spec.kernel.kind().name(),
+            spec.seed,
+        )));
+    }
+    Ok(session.checkpoint_to(path))
+}
+
+/// Runs the search that `optimizer` (a fresh ``bbk.BayesOpt``, whose settings are used) specifies over
+/// the Python environment `env`, for `episodes` episodes, `episodes_per_theta` per θ. `features` maps an
+/// observation to the policy's features. `callback(*record)` is called after every episode; a true
+/// result stops the search. With `checkpoint` the session is saved there after every evaluation and a
+/// search whose file exists resumes from it. Returns a dict of plain data; `bbk.policy_search` wraps it.
+#[pyfunction(name = "_policy_search")]
+#[pyo3(signature = (optimizer, env, features, episodes, *, episodes_per_theta = 1, callback = None, checkpoint = None, any_seed = false))]
+#[allow(clippy::too_many_arguments)]
+fn policy_search<'py>(
+    py: Python<'py>,
+    optimizer: PyRef<'py, PyBayesOpt>,
+    env: Bound<'py, PyAny>,
+    features: Bound<'py, PyAny>,
+    episodes: usize,
+    episodes_per_theta: usize,
+    callback: Option<Bound<'py, PyAny>>,
+    checkpoint: Option<PathBuf>,
+    any_seed: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let spec = optimizer.spec();
+    drop(optimizer);
+    let policy = spec
+        .policy
+        .ok_or_else(|| PyValueError::new_err("policy: policy_search needs the policy family"))?
+        .policy()
+        .map_err(errors::core)?;
+    let budget = Budget {
+        episodes,
+        episodes_per_theta,
+    };
+    budget.validate().map_err(errors::core)?;
+    let mut session = session_for(py, spec, checkpoint.as_ref(), any_seed)?;
+    let resumed = session.records().len();
+    let mut evaluator = PyEnvEvaluator::new(env.unbind(), features.unbind(), policy);
+    let mut observer = PyCallbackObserver {
+        callback: callback.map(Bound::unbind),
+        error: None,
+    };
+    let outcome = py.detach(|| session.run(budget, &mut evaluator, &mut observer));
+    if let Some(error) = evaluator.error.take().or_else(|| observer.error.take()) {
+        return Err(error);
+    }
+    let summary = outcome.map_err(|e| match e {
+        RunError::Core(e) => errors::core(e),
+        RunError::Checkpoint(e) => errors::checkpoint(e),
+        other => PyRuntimeError::new_err(other.to_string()),
+    })?;
+    let records: Vec<Bound<'py, PyTuple>> = session
+        .records()
+        .iter()
+        .map(|r| record_tuple(py, r))
+        .collect::<PyResult<_>>()?;
+    let out = PyDict::new(py);
+    out.set_item("best_theta", PyArray1::from_slice(py, &summary.best_theta))?;
+    out.set_item("best_return", summary.best_return)?;
+    out.set_item("best_episode", summary.best_episode)?;
+    out.set_item("episodes", summary.episodes)?;
+    out.set_item("seconds", summary.seconds)?;
+    out.set_item("stopped", summary.stopped)?;
+    out.set_item("resumed_episodes", resumed)?;
+    out.set_item("seed", session.spec().seed)?;
+    out.set_item("records", records)?;
+    out.set_item("hyperparameters", session.optimizer().hyperparameters())?;
+    Ok(out)
+}
+
+/// Runs the deterministic `policy` with parameters `theta` for one episode of the Python environment
+/// `env` per seed in `seeds` (reset with it), the observations through `features`; returns
+/// `(episode_return, length, terminated, truncated)` per episode. `SearchResult.evaluate` uses it.
+#[pyfunction(name = "_run_episodes")]
+fn run_episodes(
+    py: Python<'_>,
+    env: Bound<'_, PyAny>,
+    policy: &PyPolicy,
+    theta: &Bound<'_, PyAny>,
+    features: Bound<'_, PyAny>,
+    seeds: Vec<u64>,
+) -> PyResult<Vec<(f64, usize, bool, bool)>> {
+    let policy = policy.inner;
+    let theta = convert::vector("theta", theta, Some(policy.num_parameters()))?;
+    let evaluator = PyEnvEvaluator::new(env.unbind(), features.unbind(), policy);
+    seeds
+        .into_iter()
+        .map(|seed| {
+            let e = evaluator.episode(py, &theta, seed, None)?;
+            Ok((e.episode_return, e.length, e.terminated, e.truncated))
+        })
+        .collect()
+}

@@ -1,0 +1,232 @@
+//! `bbk.BayesOpt`'s keyword arguments as a [`SearchSpec`]: the one translation from Python's settings
+//! to the session's specification (`bbk.policy_search` builds a `BayesOpt` and runs its spec).
+//!
+//! Every argument is checked here so that the error names it: an unknown kernel or estimator, a scale
+//! that is not a positive number, per-dimension array or `"fit"`, an argument that does not belong to
+//! the chosen kernel, a box that does not fit the policy. What the specification checks itself
+//! (`initial_points`, `direct_budget`, `max_jitter`) comes back from [`SearchSpec::validate`] with the
+//! setting's name in the message.
+
+use bbk_core::direct::DirectVariant;
+use bbk_core::policy::Policy;
+use bbk_core::session::{
+    DEFAULT_ALPHA, DEFAULT_SCALE, KernelKind, KernelSpec, PolicySpec, Scale, Scales, SearchSpec,
+    estimator_from_name,
+};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+
+use crate::convert;
+use crate::errors;
+
+/// The settings of `bbk.BayesOpt(...)`, as Python passed them.
+pub(crate) struct Arguments<'a, 'py> {
+    pub(crate) policy: Option<Policy>,
+    pub(crate) bounds: Option<&'a Bound<'py, PyAny>>,
+    pub(crate) kernel: &'a str,
+    pub(crate) alpha: Option<&'a Bound<'py, PyAny>>,
+    pub(crate) estimator: Option<&'a str>,
+    pub(crate) rho: Option<&'a Bound<'py, PyAny>>,
+    pub(crate) length_scale: Option<&'a Bound<'py, PyAny>>,
+    pub(crate) seed: Option<u64>,
+    pub(crate) initial_points: usize,
+    pub(crate) direct: &'a str,
+    pub(crate) direct_budget: usize,
+    pub(crate) max_jitter: f64,
+}
+
+/// A seed from the operating system's entropy (Python's `secrets.randbits(64)`), for `seed=None`.
+pub(crate) fn draw_seed(py: Python<'_>) -> PyResult<u64> {
+    py.import("secrets")?
+        .call_method1("randbits", (64,))?
+        .extract()
+}
+
+/// The canonical name of a kernel kind as `BayesOpt.kernel` reports it.
+pub(crate) fn kernel_name(spec: &KernelSpec) -> &'static str {
+    spec.kind().name()
+}
+
+impl Arguments<'_, '_> {
+    /// The specification, checked.
+    pub(crate) fn spec(&self, py: Python<'_>) -> PyResult<SearchSpec> {
+        let kind = KernelKind::from_name(self.kernel)
+            .map_err(|e| PyValueError::new_err(format!("kernel: {e}")))?;
+        self.check_misplaced(kind)?;
+        let bounds = match self.bounds {
+            Some(b) => convert::bounds("bounds", b)?,
+            None => {
+                return Err(PyTypeError::new_err(
+                    "bounds: required, the parameter box as [(lo, hi), ...] (one row per parameter)",
+                ));
+            }
+        };
+        let dim = bounds.len();
+        if let Some(policy) = self.policy
+            && policy.num_parameters() != dim
+        {
+            return Err(PyValueError::new_err(format!(
+                "bounds: expected one (lo, hi) row per policy parameter ({}), got {dim}",
+                policy.num_parameters()
+            )));
+        }
+        let kernel = match kind {
+            KernelKind::Behavior => {
+                if self.policy.is_none() {
+                    return Err(PyValueError::new_err(
+                        "policy: the behaviour kernel needs the policy family (its log-probabilities \
+                         define the divergence between policies); pass policy=bbk.Policy..., or use \
+                         kernel=\"se\" or \"matern\", which work on θ alone",
+                    ));
+                }
+                let estimator = match self.estimator {
+                    None => bbk_core::kernel::Estimator::Paper,
+                    Some(name) => estimator_from_name(name)
+                        .map_err(|e| PyValueError::new_err(format!("estimator: {e}")))?,
+                };
+                KernelSpec::Behavior {
+                    alpha: scalar_scale(self.alpha)?,
+                    estimator,
+                }
+            }
+            KernelKind::Se => KernelSpec::Se {
+                rho: scales(py, "rho", self.rho, dim)?,
+            },
+            KernelKind::Matern => KernelSpec::Matern {
+                length_scales: scales(py, "length_scale", self.length_scale, dim)?,
+            },
+        };
+        let mut spec = SearchSpec::new(bounds, kernel);
+        spec.policy = self.policy.map(PolicySpec::of);
+        spec.seed = match self.seed {
+            Some(seed) => seed,
+            None => draw_seed(py)?,
+        };
+        spec.initial_design = bbk_core::session::InitialDesign::Uniform {
+            points: self.initial_points,
+        };
+        spec.inner.variant = match self.direct {
+            "direct-l" | "direct_l" => DirectVariant::LocallyBiased,
+            "direct" => DirectVariant::Original,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "direct: unknown variant {other:?}; known: \"direct-l\", \"direct\""
+                )));
+            }
+        };
+        spec.inner.budget = self.direct_budget;
+        spec.max_jitter = self.max_jitter;
+        spec.validate().map_err(errors::core)?;
+        Ok(spec)
+    }
+
+    /// An argument given for a kernel it does not belong to is a `ValueError` naming it.
+    fn check_misplaced(&self, kind: KernelKind) -> PyResult<()> {
+        let belongs = [
+            ("alpha", self.alpha.is_some(), KernelKind::Behavior),
+            ("estimator", self.estimator.is_some(), KernelKind::Behavior),
+            ("rho", self.rho.is_some(), KernelKind::Se),
+            (
+                "length_scale",
+                self.length_scale.is_some(),
+                KernelKind::Matern,
+            ),
+        ];
+        for (name, given, owner) in belongs {
+            if given && owner != kind {
+                let takes = match kind {
+                    KernelKind::Behavior => "alpha and estimator",
+                    KernelKind::Se => "rho (precisions)",
+                    KernelKind::Matern => "length_scale",
+                };
+                return Err(PyValueError::new_err(format!(
+                    "{name} applies to kernel={:?} only; kernel={:?} takes {takes}",
+                    owner.name(),
+                    kind.name()
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// True for `"fit"`, false for anything that is not a string; another string is a `ValueError`.
+fn is_fit(value: &Bound<'_, PyAny>, name: &str) -> PyResult<bool> {
+    match value.extract::<String>() {
+        Ok(text) if text == "fit" => Ok(true),
+        Ok(text) => Err(PyValueError::new_err(format!(
+            "{name} must be a number > 0 or \"fit\", got {text:?}"
+        ))),
+        Err(_) => Ok(false),
+    }
+}
+
+/// α: a number > 0 (kept fixed), `"fit"` (fitted by ML-II from the paper's 1) or `None` (the paper's
+/// 1, fixed).
+fn scalar_scale(value: Option<&Bound<'_, PyAny>>) -> PyResult<Scale> {
+    let Some(value) = value else {
+        return Ok(Scale::Fixed(DEFAULT_ALPHA));
+    };
+    if is_fit(value, "alpha")? {
+        return Ok(Scale::Fitted {
+            initial: DEFAULT_ALPHA,
+        });
+    }
+    let alpha: f64 = value
+        .extract()
+        .map_err(|_| PyTypeError::new_err("alpha must be a number > 0 or \"fit\""))?;
+    positive("alpha", alpha)?;
+    Ok(Scale::Fixed(alpha))
+}
+
+/// ρ or the length-scales: a number > 0 (every dimension), an array of `dim` numbers > 0, `"fit"` (per
+/// dimension, from 1) or `None` (1 in every dimension, fixed).
+fn scales(
+    py: Python<'_>,
+    name: &str,
+    value: Option<&Bound<'_, PyAny>>,
+    dim: usize,
+) -> PyResult<Scales> {
+    let Some(value) = value else {
+        return Ok(Scales::Fixed(DEFAULT_SCALE));
+    };
+    if is_fit(value, name)? {
+        return Ok(Scales::Fitted {
+            initial: DEFAULT_SCALE,
+        });
+    }
+    let ndim: usize = py
+        .import("numpy")?
+        .call_method1("ndim", (value,))?
+        .extract()?;
+    if ndim == 0 {
+        let v: f64 = value.extract().map_err(|_| {
+            PyTypeError::new_err(format!(
+                "{name} must be a number > 0, an array of them or \"fit\""
+            ))
+        })?;
+        positive(name, v)?;
+        return Ok(Scales::Fixed(v));
+    }
+    let values = convert::vector(name, value, None)?;
+    if values.len() != dim {
+        return Err(PyValueError::new_err(format!(
+            "{name}: expected one value per parameter ({dim}), got {}",
+            values.len()
+        )));
+    }
+    for &v in &values {
+        positive(name, v)?;
+    }
+    Ok(Scales::PerDimension(values))
+}
+
+fn positive(name: &str, value: f64) -> PyResult<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(PyValueError::new_err(format!(
+            "{name} must be finite and > 0, got {value}"
+        )))
+    }
+}
