@@ -39,7 +39,6 @@ def test_python_loop_over_gymnasium_cartpole_is_the_rust_search(tmp_path: Path, 
     result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=10, kernel=kernel, seed=3)
     assert list(result.returns) == returns
     assert np.array_equal(np.stack([r.theta for r in result.records]), thetas)
-    assert np.array_equal(result.optimizer.thetas, thetas)
 
 
 def test_short_gymnasium_cartpole_example_reaches_500() -> None:
@@ -115,7 +114,7 @@ def test_save_and_load_continue_exactly(tmp_path: Path, kernel: str) -> None:
     restored = bbk.BayesOpt.load(path)
     assert restored.restored_exactly
     assert len(restored) == 5
-    assert np.array_equal(restored.pending, pending)
+    assert len(restored.pending) == 1 and np.array_equal(restored.pending[0], pending)
     assert np.array_equal(restored.thetas, first.thetas)
     # Tell the pending θ, then continue: the θ's are those of the uninterrupted run, bit for bit.
     x = np.column_stack([np.sin(np.arange(20) + k) for k in range(3)])
@@ -125,9 +124,9 @@ def test_save_and_load_continue_exactly(tmp_path: Path, kernel: str) -> None:
     quadratic_run(restored, 3)
     assert np.array_equal(restored.thetas, whole.thetas)
     assert np.array_equal(restored.values, whole.values)
-    # The file is plain JSON with every observation.
+    # The file is the session's checkpoint (bbk-cli run's format), plain JSON with every observation.
     state = json.loads(path.read_text())
-    assert state["format"] == "bbk.BayesOpt" and len(state["observations"]) == 5
+    assert state["format"] == "bbk.session" and len(state["observations"]) == 5
 
 
 def test_load_rejects_damaged_files(tmp_path: Path) -> None:
@@ -135,11 +134,30 @@ def test_load_rejects_damaged_files(tmp_path: Path) -> None:
         bbk.BayesOpt.load(tmp_path / "missing.json")
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
-    with pytest.raises(ValueError, match="not a saved bbk.BayesOpt state"):
+    with pytest.raises(ValueError, match="not a bbk checkpoint"):
         bbk.BayesOpt.load(bad)
     bad.write_text(json.dumps({"format": "other", "version": 1}))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="format"):
         bbk.BayesOpt.load(bad)
+    # A checkpoint whose θ was moved outside the box, or whose version is unknown, is refused by name.
+    bo = fresh("se")
+    for _ in range(3):
+        theta = bo.ask()
+        bo.tell(theta, float(theta.sum()))
+    good = tmp_path / "good.json"
+    bo.save(good)
+    state = json.loads(good.read_text())
+    state["observations"][1]["theta"][0] = 7.5
+    bad.write_text(json.dumps(state))
+    with pytest.raises(ValueError, match="theta"):
+        bbk.BayesOpt.load(bad)
+    state = json.loads(good.read_text())
+    state["version"] = 99
+    bad.write_text(json.dumps(state))
+    with pytest.raises(ValueError, match="version 99"):
+        bbk.BayesOpt.load(bad)
+    with pytest.raises(OSError):
+        bbk.BayesOpt.load(tmp_path)  # a directory
 
 
 def test_checkpoint_resumes_an_interrupted_search(tmp_path: Path) -> None:
@@ -147,12 +165,17 @@ def test_checkpoint_resumes_an_interrupted_search(tmp_path: Path) -> None:
     whole = bbk.policy_search(env, episodes=8, seed=2)
     path = tmp_path / "run.json"
     interrupted = bbk.policy_search(env, episodes=8, seed=2, checkpoint=path,
-                                    callback=lambda record: record.episode < 3)
-    assert len(interrupted.returns) == 3
+                                    callback=lambda record: record.episode >= 3)
+    assert len(interrupted.returns) == 3 and interrupted.stopped
     resumed = bbk.policy_search(env, episodes=8, seed=2, checkpoint=path)
+    assert resumed.resumed_episodes == 3 and not resumed.stopped
     assert list(resumed.returns) == list(whole.returns)
-    assert np.array_equal(resumed.optimizer.thetas, whole.optimizer.thetas)
-    assert [r.episode for r in resumed.records] == list(range(4, 9))
+    assert np.array_equal(np.stack([r.theta for r in resumed.records]),
+                          np.stack([r.theta for r in whole.records]))
+    assert [r.episode for r in resumed.records] == list(range(1, 9))
+    # The checkpoint is the session's: BayesOpt loads it with every evaluation.
+    restored = bbk.BayesOpt.load(path)
+    assert len(restored) == 8 and list(restored.values) == list(whole.returns)
     with pytest.raises(ValueError, match="seed"):
         bbk.policy_search(env, episodes=9, seed=5, checkpoint=path)
 
@@ -247,11 +270,17 @@ GOOD_A = np.array([0, 1, 1])
         (dict(bounds=[(0, np.nan), (0, 1)]), ValueError, "non-finite"),
         (dict(bounds=[]), ValueError, "bounds"),
         (dict(bounds="abc"), TypeError, "bounds"),
-        (dict(kernel="rbf"), ValueError, "known"),
+        (dict(kernel="linear"), ValueError, "known"),
         (dict(alpha=0.0), ValueError, "alpha"),
         (dict(alpha=float("nan")), ValueError, "alpha"),
         (dict(estimator="mystery"), ValueError, "estimator"),
+        (dict(alpha="fitted"), ValueError, "alpha"),
+        (dict(alpha=[1.0, 2.0]), TypeError, "alpha"),
         (dict(rho=1.0), ValueError, "rho"),
+        (dict(length_scale=1.0), ValueError, "length_scale"),
+        (dict(kernel="se", alpha=1.0), ValueError, "alpha"),
+        (dict(kernel="se", estimator="paper"), ValueError, "estimator"),
+        (dict(kernel="matern", rho="fit"), ValueError, "rho"),
         (dict(kernel="se", rho=[1.0, -1.0]), ValueError, "rho"),
         (dict(kernel="se", rho=[1.0, 1.0, 1.0]), ValueError, "rho"),
         (dict(kernel="se", length_scale=1.0), ValueError, "length_scale"),
@@ -271,11 +300,9 @@ def test_bad_settings_raise(kwargs: dict, error: type, message: str) -> None:
 
 def test_bad_tells_raise_and_change_nothing() -> None:
     bo = fresh()
-    with pytest.raises(ValueError, match="ask"):
-        bo.tell([0.0, 0.0], 1.0, features=GOOD_X, actions=GOOD_A)
     theta = bo.ask()
     cases = [
-        (dict(theta=theta + 0.1), ValueError, "last ask"),
+        (dict(theta=np.array([1.5, 0.0])), ValueError, "theta"),  # outside the box
         (dict(theta=theta[:1]), ValueError, "length"),
         (dict(theta=np.array([theta[0], np.nan])), ValueError, "non-finite"),
         (dict(theta=np.array(["a", "b"])), TypeError, "theta"),
@@ -300,14 +327,12 @@ def test_bad_tells_raise_and_change_nothing() -> None:
         args.update(change)
         with pytest.raises(error, match=message):
             bo.tell(**args)
-        assert len(bo) == 0 and np.array_equal(bo.pending, theta), change
+        assert len(bo) == 0 and len(bo.pending) == 1 and np.array_equal(bo.pending[0], theta), change
     # Non-contiguous and integer-typed arrays are read, not refused.
     wide = np.ones((3, 4))[:, ::2]
     assert not wide.flags.c_contiguous
     bo.tell(list(theta), 1, features=wide, actions=GOOD_A.astype(np.int32))
-    assert len(bo) == 1 and bo.pending is None
-    with pytest.raises(ValueError, match="ask"):
-        bo.tell(theta, 1.0, features=GOOD_X, actions=GOOD_A)  # told once already
+    assert len(bo) == 1 and bo.pending == []
 
 
 def test_vector_kernels_do_not_need_trajectories() -> None:
@@ -329,3 +354,127 @@ def test_policy_search_rejects_bad_arguments() -> None:
         bbk.policy_search(object(), episodes=1)
     with pytest.raises(ValueError, match="features"):
         bbk.policy_search(env, bbk.Policy.logistic(3), episodes=1)  # 5 features from the env
+
+
+# ---- the session underneath: kernels by name, optional policy, unasked tells, failures, checkpoints --
+
+
+@pytest.mark.parametrize(
+    "name, canonical",
+    [("behavior", "behavior"), ("behaviour", "behavior"), ("Behaviour", "behavior"),
+     ("se", "se"), ("rbf", "se"), ("squared-exponential", "se"), ("squared_exponential", "se"),
+     ("matern", "matern"), ("matern52", "matern"), ("matern-5/2", "matern")],
+)
+def test_kernel_names_are_the_clis(name: str, canonical: str) -> None:
+    # bbk-cli run --kernel accepts the same spellings (bbk_core::session::KernelKind::from_name).
+    bo = bbk.BayesOpt(bbk.Policy.logistic(2), [(-1, 1)] * 2, kernel=name)
+    assert bo.kernel == canonical
+
+
+def test_policy_is_needed_by_the_behaviour_kernel_only() -> None:
+    bo = bbk.BayesOpt(bounds=[(-1, 1)] * 3, kernel="se")
+    assert bo.policy is None
+    theta = bo.ask()
+    bo.tell(theta, 1.0)
+    assert len(bo) == 1
+    with pytest.raises(ValueError, match="policy"):
+        bbk.BayesOpt(bounds=[(-1, 1)] * 3)
+    with pytest.raises(TypeError, match="bounds"):
+        bbk.BayesOpt(bbk.Policy.logistic(3), kernel="se")
+
+
+def test_scales_take_a_number_an_array_or_fit() -> None:
+    box = [(-1, 1)] * 2
+    per_dimension = bbk.BayesOpt(bounds=box, kernel="se", rho=[0.5, 4.0])
+    values = [v for name, v in per_dimension.hyperparameters if name not in ("signal_variance", "noise_variance")]
+    assert np.allclose(values, [0.5, 4.0], rtol=1e-14, atol=0)
+    matern = bbk.BayesOpt(bounds=box, kernel="matern", length_scale=0.25)
+    values = [v for name, v in matern.hyperparameters if name not in ("signal_variance", "noise_variance")]
+    assert np.allclose(values, [0.25, 0.25], rtol=1e-14, atol=0)
+    # "fit": ML-II moves the precisions away from 1 on a function that varies along one axis only.
+    fitted = bbk.BayesOpt(bounds=box, kernel="se", rho="fit", seed=3)
+    for _ in range(12):
+        theta = fitted.ask()
+        fitted.tell(theta, float(np.sin(3 * theta[0])))
+    values = [v for name, v in fitted.hyperparameters if name not in ("signal_variance", "noise_variance")]
+    assert len(values) == 2 and not np.allclose(values, [1.0, 1.0], rtol=1e-3)
+    fixed = bbk.BayesOpt(bounds=box, kernel="se", seed=3)
+    for _ in range(12):
+        theta = fixed.ask()
+        fixed.tell(theta, float(np.sin(3 * theta[0])))
+    values = [v for name, v in fixed.hyperparameters if name not in ("signal_variance", "noise_variance")]
+    assert values == [1.0, 1.0]
+
+
+def test_unasked_evaluations_seed_the_search() -> None:
+    # Existing evaluations (not asked) are told first, as with skopt's and Optuna's ask/tell; the best
+    # of them is the optimum of the quadratic, so the search's best is it.
+    c = np.array([0.3, -0.55])
+    bo = bbk.BayesOpt(bounds=[(-1, 1)] * 2, kernel="se", seed=1)
+    rng = np.random.default_rng(0)
+    for theta in [rng.uniform(-1, 1, 2) for _ in range(4)] + [c]:
+        bo.tell(theta, -float(np.sum((theta - c) ** 2)))
+    assert len(bo) == 5 and bo.pending == []
+    for _ in range(3):
+        theta = bo.ask()
+        bo.tell(theta, -float(np.sum((theta - c) ** 2)))
+    best = bo.best()
+    assert best is not None and np.array_equal(best[0], c) and best[1] == 0.0
+    # The behaviour kernel takes unasked θ's too, with their trajectories.
+    behaviour = fresh()
+    behaviour.tell([0.5, -0.5], 2.0, features=GOOD_X, actions=GOOD_A)
+    with pytest.raises(ValueError, match="trajectories"):
+        behaviour.tell([0.1, 0.1], 1.0)
+    assert len(behaviour) == 1
+
+
+def test_pending_holds_every_ask_and_failures_leave_it() -> None:
+    bo = fresh("se")
+    first, second = bo.ask(), bo.ask()
+    assert len(bo.pending) == 2 and not np.array_equal(first, second)
+    assert np.array_equal(bo.pending[0], first) and np.array_equal(bo.pending[1], second)
+    bo.tell_failure(first)  # the robot faulted on the first
+    assert len(bo.pending) == 1 and np.array_equal(bo.pending[0], second)
+    assert len(bo.failures) == 1 and np.array_equal(bo.failures[0], first) and len(bo) == 0
+    bo.tell(second, 1.0)
+    assert bo.pending == [] and len(bo) == 1
+    with pytest.raises(ValueError, match="theta"):
+        bo.tell_failure([3.0, 0.0])
+
+
+def test_seed_none_draws_a_seed_and_records_it() -> None:
+    a = bbk.BayesOpt(bounds=[(-1, 1)] * 2, kernel="se", seed=None)
+    b = bbk.BayesOpt(bounds=[(-1, 1)] * 2, kernel="se", seed=None)
+    assert a.seed != b.seed  # 64 random bits each
+    again = bbk.BayesOpt(bounds=[(-1, 1)] * 2, kernel="se", seed=a.seed)
+    assert np.array_equal(a.ask(), again.ask())
+
+
+def test_load_restores_directly_without_replaying_the_asks(tmp_path: Path) -> None:
+    # 30 model-based asks with a large DIRECT budget take seconds; a replay would repeat them, a direct
+    # restore costs one factorisation.
+    bo = bbk.BayesOpt(bbk.Policy.logistic(3), [(-2, 2)] * 3, seed=4, direct_budget=5000)
+    start = time.perf_counter()
+    quadratic_run(bo, 30)
+    asking = time.perf_counter() - start
+    path = tmp_path / "state.json"
+    bo.save(path)
+    start = time.perf_counter()
+    restored = bbk.BayesOpt.load(path)
+    loading = time.perf_counter() - start
+    assert loading < asking / 10, (loading, asking)
+    assert np.array_equal(restored.ask(), bo.ask())
+    assert restored.hyperparameters == bo.hyperparameters
+
+
+def test_restored_exactly_is_false_for_another_versions_checkpoint(tmp_path: Path) -> None:
+    bo = fresh("se")
+    quadratic_run(bo, 3)
+    path = tmp_path / "state.json"
+    bo.save(path)
+    assert bbk.BayesOpt.load(path).restored_exactly
+    state = json.loads(path.read_text())
+    state["bbk_version"] = "0.0.1"
+    path.write_text(json.dumps(state))
+    other = bbk.BayesOpt.load(path)
+    assert not other.restored_exactly and len(other) == 3

@@ -1,0 +1,237 @@
+"""bbk.policy_search through the session: stopping, seeds, plain-data results, using the policy found,
+a bbk domain through Gymnasium against bbk-cli, exceptions, and the packaging and typing of the
+front end."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import csv
+import multiprocessing
+import pickle
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bbk
+from conftest import WORKSPACE, run_cli
+
+gymnasium = pytest.importorskip("gymnasium")
+
+
+def cartpole() -> object:
+    return gymnasium.make("CartPole-v1")
+
+
+def test_a_callback_returning_true_stops_the_search() -> None:
+    # scikit-optimize's convention: a true result stops.
+    result = bbk.policy_search(cartpole(), episodes=8, seed=0, callback=lambda r: r.episode == 3)
+    assert len(result.returns) == 3 and result.stopped
+    assert [r.episode for r in result.records] == [1, 2, 3]
+
+
+def test_a_callback_returning_false_or_none_goes_on() -> None:
+    seen: list[int] = []
+    result = bbk.policy_search(cartpole(), episodes=4, seed=0,
+                               callback=lambda r: seen.append(r.episode) or False)
+    assert len(result.returns) == 4 and not result.stopped and seen == [1, 2, 3, 4]
+
+
+def test_seed_none_draws_a_seed_that_repeats_the_run() -> None:
+    first = bbk.policy_search(cartpole(), episodes=4, kernel="se", seed=None)
+    second = bbk.policy_search(cartpole(), episodes=4, kernel="se", seed=None)
+    assert isinstance(first.seed, int) and first.seed != second.seed
+    again = bbk.policy_search(cartpole(), episodes=4, kernel="se", seed=first.seed)
+    assert list(again.returns) == list(first.returns)
+    assert np.array_equal(again.best_theta, first.best_theta)
+
+
+def search_seed(seed: int) -> bbk.SearchResult:
+    return bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=5, seed=seed)
+
+
+def test_results_are_plain_data_that_pickle_and_cross_processes() -> None:
+    local = [search_seed(seed) for seed in (0, 1)]
+    copy = pickle.loads(pickle.dumps(local[0]))
+    assert list(copy.returns) == list(local[0].returns)
+    assert np.array_equal(copy.best_theta, local[0].best_theta)
+    assert copy.policy == local[0].policy and copy.seed == 0
+    assert not any(isinstance(v, bbk.BayesOpt) for v in vars(copy).values())
+    # "spawn": a worker forked from this process after bbk's thread pool ran hangs (the pool's threads
+    # do not survive fork), as with any multithreaded library; Python 3.14 stops forking by default.
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=context) as pool:
+        remote = list(pool.map(search_seed, (0, 1)))
+    for r, l in zip(remote, local):
+        assert list(r.returns) == list(l.returns)
+        assert np.array_equal(r.best_theta, l.best_theta)
+    # A feature map that cannot be pickled (a lambda) is left behind, with a clear error on use.
+    chain = bbk.policy_search(PythonChain(), bbk.Policy.logistic(2), episodes=3, seed=0,
+                              features=lambda obs: np.array([obs[0], 1.0]))
+    unpickled = pickle.loads(pickle.dumps(chain))
+    assert unpickled.features is None and list(unpickled.returns) == list(chain.returns)
+    with pytest.raises(ValueError, match="feature map"):
+        unpickled.act(np.array([0.0]))
+
+
+def test_act_replays_the_best_episode() -> None:
+    # Stepping the environment by hand with result.act from the reset seed of the best θ's episode
+    # must give back the return the search recorded for it (deterministic policy and environment).
+    result = bbk.policy_search(cartpole(), episodes=6, seed=0)
+    env = gymnasium.make("CartPole-v1")
+    observation, _ = env.reset(seed=int(bbk.episode_seed(0, result.best_episode - 1)))
+    total = 0.0
+    while True:
+        observation, reward, terminated, truncated, _ = env.step(result.act(observation))
+        total += float(reward)
+        if terminated or truncated:
+            break
+    assert total == result.best_return
+    returns = result.evaluate(env, episodes=3, seed=0)
+    assert returns.shape == (3,)
+    # Episode 1 of the search was reset with episode_seed(0, 0): the same start state as evaluation
+    # episode 0 with seed 0, so where the best θ is the first one the returns agree.
+    if result.best_episode == 1:
+        assert returns[0] == result.best_return
+    with pytest.raises(ValueError, match="episodes"):
+        result.evaluate(env, episodes=0)
+
+
+def test_gymnasium_bbk_cartpole_is_the_papers_search(tmp_path: Path) -> None:
+    # Two paths: bbk-cli runs the paper's cart-pole entirely in Rust (DomainSearch, DomainEvaluator);
+    # here Gymnasium's make wraps bbk's environment and the session steps it from Python with the
+    # domain's own features, policy and box. They agree bit for bit only if the domain is recognised.
+    out = tmp_path / "cli"
+    done = run_cli("run", "--env", "cartpole", "--episodes", "6", "--seed", "5", "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(open(out / "episodes.csv")))
+    p = sum(1 for key in rows[0] if key.startswith("theta_"))
+    thetas = np.array([[float(r[f"theta_{i}"]) for i in range(p)] for r in rows])
+    result = bbk.policy_search(gymnasium.make("bbk/cartpole"), episodes=6, seed=5)
+    assert list(result.returns) == [float(r["return"]) for r in rows]
+    assert np.array_equal(np.stack([r.theta for r in result.records]), thetas)
+    domain = bbk.envs.make("cartpole")
+    assert result.policy == domain.policy()
+    assert np.array_equal(result.bounds, domain.parameter_box)
+
+
+class PythonChain:
+    """Walk right along a chain of 8 cells; reward 1 on reaching the end, at most 20 steps."""
+
+    def __init__(self, fail_at_step: int | None = None) -> None:
+        self.position = 0
+        self.steps = 0
+        self.fail_at_step = fail_at_step
+        self.action_space = gymnasium.spaces.Discrete(2)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        rng = np.random.default_rng(seed)
+        self.position = int(rng.integers(0, 3))
+        self.steps = 0
+        return np.array([self.position / 7.0]), {}
+
+    def step(self, action: int) -> tuple[np.ndarray, np.float32, bool, bool, dict]:
+        self.steps += 1
+        if self.fail_at_step is not None and self.steps == self.fail_at_step:
+            raise RobotFault("the gripper jammed")
+        self.position = max(0, self.position + (1 if action == 1 else -1))
+        done = self.position >= 7
+        # A numpy scalar reward, as many environments return (SupportsFloat).
+        return np.array([self.position / 7.0]), np.float32(done), done, self.steps >= 20 and not done, {}
+
+
+class RobotFault(Exception):
+    pass
+
+
+def features(obs: np.ndarray) -> np.ndarray:
+    return np.array([obs[0], 1.0])
+
+
+def test_exceptions_from_the_environment_and_the_callback_propagate_unchanged(tmp_path: Path) -> None:
+    with pytest.raises(RobotFault, match="gripper") as raised:
+        bbk.policy_search(PythonChain(fail_at_step=3), bbk.Policy.logistic(2), episodes=4,
+                          features=features)
+    assert type(raised.value) is RobotFault
+
+    class Enough(Exception):
+        pass
+
+    def callback(record: bbk.EpisodeRecord) -> None:
+        if record.episode == 2:
+            raise Enough("stop here")
+
+    path = tmp_path / "run.json"
+    with pytest.raises(Enough):
+        bbk.policy_search(PythonChain(), bbk.Policy.logistic(2), episodes=5, features=features,
+                          callback=callback, checkpoint=path)
+    # The evaluations finished before the exception are saved.
+    assert len(bbk.BayesOpt.load(path)) == 2
+
+    def bad_features(obs: np.ndarray) -> np.ndarray:
+        raise KeyError("no such sensor")
+
+    with pytest.raises(KeyError, match="sensor"):
+        bbk.policy_search(PythonChain(), bbk.Policy.logistic(2), episodes=2, features=bad_features)
+
+
+def test_bad_environments_are_type_errors_naming_the_call() -> None:
+    class NoTuple(PythonChain):
+        def reset(self, *, seed: int | None = None, options: dict | None = None):  # type: ignore[override]
+            return np.zeros(1)
+
+    with pytest.raises(TypeError, match="reset"):
+        bbk.policy_search(NoTuple(), bbk.Policy.logistic(2), episodes=1, features=features)
+
+    class TextReward(PythonChain):
+        def step(self, action: int):  # type: ignore[override]
+            observation, _, terminated, truncated, info = super().step(action)
+            return observation, "one", terminated, truncated, info
+
+    with pytest.raises(TypeError, match="reward"):
+        bbk.policy_search(TextReward(), bbk.Policy.logistic(2), episodes=1, features=features)
+
+
+def test_a_checkpoint_with_a_drawn_seed_resumes_with_seed_none(tmp_path: Path) -> None:
+    path = tmp_path / "run.json"
+    first = bbk.policy_search(cartpole(), episodes=3, kernel="se", seed=None, checkpoint=path)
+    resumed = bbk.policy_search(cartpole(), episodes=5, kernel="se", seed=None, checkpoint=path)
+    assert resumed.seed == first.seed and resumed.resumed_episodes == 3
+    whole = bbk.policy_search(cartpole(), episodes=5, kernel="se", seed=first.seed)
+    assert list(resumed.returns) == list(whole.returns)
+    with pytest.raises(ValueError, match="kernel"):
+        bbk.policy_search(cartpole(), episodes=6, kernel="behavior", seed=None, checkpoint=path)
+
+
+# ---- packaging and typing of the front end -------------------------------------------------------
+
+
+def test_the_test_extra_installs_the_reference_libraries() -> None:
+    import tomllib
+
+    project = tomllib.loads((WORKSPACE / "crates" / "bbk-py" / "pyproject.toml").read_text())
+    test = [re.split(r"[<>=!~ \[]", requirement)[0].lower()
+            for requirement in project["project"]["optional-dependencies"]["test"]]
+    for name in ["scipy", "scikit-learn", "gymnasium", "pytest", "mypy"]:
+        assert name in test, (name, test)
+
+
+def python_blocks(markdown: str) -> list[str]:
+    return re.findall(r"^```python\n(.*?)^```", markdown, flags=re.S | re.M)
+
+
+def test_the_readmes_python_examples_type_check(tmp_path: Path) -> None:
+    pytest.importorskip("mypy")
+    blocks = python_blocks((WORKSPACE / "README.md").read_text())
+    assert blocks, "the README has no Python example"
+    files = []
+    for i, block in enumerate(blocks):
+        path = tmp_path / f"readme_{i}.py"
+        path.write_text(block)
+        files.append(str(path))
+    done = subprocess.run([sys.executable, "-m", "mypy", "--no-incremental", *files],
+                          capture_output=True, text=True, cwd=tmp_path, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
