@@ -10,8 +10,8 @@
 use bbk_core::direct::DirectVariant;
 use bbk_core::policy::Policy;
 use bbk_core::session::{
-    DEFAULT_ALPHA, DEFAULT_SCALE, KernelKind, KernelSpec, PolicySpec, Scale, Scales, SearchSpec,
-    estimator_from_name,
+    DEFAULT_ALPHA, DEFAULT_SCALE, KernelKind, KernelSettings, KernelSpec, PolicySpec, Scale,
+    Scales, SearchSpec, estimator_from_name,
 };
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -70,32 +70,34 @@ impl Arguments<'_, '_> {
                 policy.num_parameters()
             )));
         }
-        let kernel = match kind {
-            KernelKind::Behavior => {
-                if self.policy.is_none() {
-                    return Err(PyValueError::new_err(
-                        "policy: the behaviour kernel needs the policy family (its log-probabilities \
-                         define the divergence between policies); pass policy=bbk.Policy..., or use \
-                         kernel=\"se\" or \"matern\", which work on θ alone",
-                    ));
-                }
-                let estimator = match self.estimator {
-                    None => bbk_core::kernel::Estimator::Paper,
-                    Some(name) => estimator_from_name(name)
-                        .map_err(|e| PyValueError::new_err(format!("estimator: {e}")))?,
-                };
-                KernelSpec::Behavior {
-                    alpha: scalar_scale(self.alpha)?,
-                    estimator,
-                }
-            }
-            KernelKind::Se => KernelSpec::Se {
-                rho: scales(py, "rho", self.rho, dim)?,
+        if kind.uses_behavior() && self.policy.is_none() {
+            return Err(PyValueError::new_err(format!(
+                "policy: the {} kernel needs the policy family (its log-probabilities define the \
+                 divergence between policies); pass policy=bbk.Policy..., or use kernel=\"se\" or \
+                 \"matern\", which work on θ alone",
+                kind.name()
+            )));
+        }
+        let (_, uses_rho, uses_length_scale) = kind.uses();
+        let settings = KernelSettings {
+            alpha: scalar_scale(self.alpha)?,
+            estimator: match self.estimator {
+                None => bbk_core::kernel::Estimator::Paper,
+                Some(name) => estimator_from_name(name)
+                    .map_err(|e| PyValueError::new_err(format!("estimator: {e}")))?,
             },
-            KernelKind::Matern => KernelSpec::Matern {
-                length_scales: scales(py, "length_scale", self.length_scale, dim)?,
+            rho: if uses_rho {
+                scales(py, "rho", self.rho, dim)?
+            } else {
+                Scales::Fixed(DEFAULT_SCALE)
+            },
+            length_scales: if uses_length_scale {
+                scales(py, "length_scale", self.length_scale, dim)?
+            } else {
+                Scales::Fixed(DEFAULT_SCALE)
             },
         };
+        let kernel = kind.spec(&settings);
         let mut spec = SearchSpec::new(bounds, kernel);
         spec.policy = self.policy.map(PolicySpec::of);
         spec.seed = match self.seed {
@@ -120,28 +122,33 @@ impl Arguments<'_, '_> {
         Ok(spec)
     }
 
-    /// An argument given for a kernel it does not belong to is a `ValueError` naming it.
+    /// An argument given for a kernel it does not belong to is a `ValueError` naming it and the
+    /// kernels that take it.
     fn check_misplaced(&self, kind: KernelKind) -> PyResult<()> {
-        let belongs = [
-            ("alpha", self.alpha.is_some(), KernelKind::Behavior),
-            ("estimator", self.estimator.is_some(), KernelKind::Behavior),
-            ("rho", self.rho.is_some(), KernelKind::Se),
-            (
-                "length_scale",
-                self.length_scale.is_some(),
-                KernelKind::Matern,
-            ),
+        let (alpha, rho, length_scale) = kind.uses();
+        let arguments = [
+            ("alpha", self.alpha.is_some(), alpha, 0),
+            ("estimator", self.estimator.is_some(), alpha, 0),
+            ("rho", self.rho.is_some(), rho, 1),
+            ("length_scale", self.length_scale.is_some(), length_scale, 2),
         ];
-        for (name, given, owner) in belongs {
-            if given && owner != kind {
-                let takes = match kind {
-                    KernelKind::Behavior => "alpha and estimator",
-                    KernelKind::Se => "rho (precisions)",
-                    KernelKind::Matern => "length_scale",
-                };
+        for (name, given, applies, which) in arguments {
+            if given && !applies {
+                let takers: Vec<&str> = KernelKind::ALL
+                    .iter()
+                    .filter(|k| {
+                        let uses = k.uses();
+                        [uses.0, uses.1, uses.2][which]
+                    })
+                    .map(|k| k.name())
+                    .collect();
                 return Err(PyValueError::new_err(format!(
-                    "{name} applies to kernel={:?} only; kernel={:?} takes {takes}",
-                    owner.name(),
+                    "{name} applies to kernel={} only, not to kernel={:?}",
+                    takers
+                        .iter()
+                        .map(|t| format!("{t:?}"))
+                        .collect::<Vec<_>>()
+                        .join(" / "),
                     kind.name()
                 )));
             }
