@@ -150,8 +150,8 @@ impl Session {
     /// The session's state as data.
     ///
     /// # Errors
-    /// [`Error::Empty`] never in practice; kept for observations whose trajectories the kernel did not
-    /// keep (cannot happen for the kernels of [`SearchSpec`]).
+    /// [`Error::Empty`] if the optimiser cannot return one of its own observations (an `Optimizer`
+    /// implementation whose `len` and `observation` disagree).
     pub fn checkpoint(&self) -> Result<Checkpoint> {
         let optimizer = self.optimizer.as_ref();
         let observations = (0..optimizer.len())
