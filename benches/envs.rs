@@ -15,7 +15,7 @@ fn steps_per_second(c: &mut Criterion) {
     group.throughput(Throughput::Elements(STEPS as u64));
     for name in bbk_envs::names() {
         let mut env = bbk_envs::make(name).expect("registered");
-        let n = env.action_space().n;
+        let n = env.action_space().num_discrete().expect("discrete");
         let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
         let actions: Vec<usize> = (0..STEPS).map(|_| rng.random_range(0..n)).collect();
         group.bench_with_input(BenchmarkId::from_parameter(name), &name, |b, _| {
@@ -24,7 +24,7 @@ fn steps_per_second(c: &mut Criterion) {
                 env.reset(Some(seed)).expect("reset");
                 let mut total = 0.0;
                 for &action in &actions {
-                    let step = env.step(action).expect("step");
+                    let step = env.step(action.into()).expect("step");
                     total += step.reward;
                     if step.done() {
                         seed += 1;

@@ -59,7 +59,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 value,
                 trajectories: Some(Trajectories {
                     features: &features,
-                    actions: &actions,
+                    actions: (&actions).into(),
                     lengths: &[steps],
                 }),
             })?;

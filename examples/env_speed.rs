@@ -14,7 +14,7 @@ const STEPS: usize = 10_000;
 
 fn bbk_steps_per_second(name: &str) -> f64 {
     let mut env = bbk_envs::make(name).expect("registered");
-    let n = env.action_space().n;
+    let n = env.action_space().num_discrete().expect("discrete");
     let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
     let actions: Vec<usize> = (0..STEPS).map(|_| rng.random_range(0..n)).collect();
     // Best of at least 5 repetitions after one for warm-up, repeating for at least 0.3 s: a repetition
@@ -29,7 +29,7 @@ fn bbk_steps_per_second(name: &str) -> f64 {
         env.reset(Some(seed)).expect("reset");
         let start = Instant::now();
         for &action in &actions {
-            let step = env.step(action).expect("step");
+            let step = env.step(action.into()).expect("step");
             total += step.reward;
             if step.done() {
                 seed += 1;

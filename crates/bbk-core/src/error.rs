@@ -164,6 +164,15 @@ pub enum Error {
         /// [`Kernel::hyperparameters`](crate::kernel::Kernel::hyperparameters).
         known: Vec<String>,
     },
+
+    /// Actions of one kind (discrete or continuous) were given where the other kind is needed.
+    #[error("{got} actions were given to a policy with {expected} actions")]
+    WrongActionKind {
+        /// The kind the policy acts in: "discrete" or "continuous".
+        expected: &'static str,
+        /// The kind given.
+        got: &'static str,
+    },
 }
 
 impl Error {

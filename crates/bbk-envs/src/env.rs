@@ -8,7 +8,7 @@
 
 use crate::error::{EnvError, Result};
 use crate::seeding::Pcg64;
-use crate::spaces::{BoxSpace, Discrete};
+use crate::spaces::{Action, ActionSpace, BoxSpace, Discrete};
 
 /// What one step produced, besides the observation (read it with [`Env::observation`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -29,13 +29,14 @@ impl Step {
     }
 }
 
-/// A reinforcement-learning environment with a discrete action space, in Gymnasium's semantics.
+/// A reinforcement-learning environment in Gymnasium's semantics, with a discrete or a box action
+/// space.
 pub trait Env: Send {
     /// The registered name, e.g. `"CartPole-v1"`.
     fn id(&self) -> &'static str;
 
     /// The action space.
-    fn action_space(&self) -> Discrete;
+    fn action_space(&self) -> ActionSpace;
 
     /// The observation space.
     fn observation_space(&self) -> BoxSpace;
@@ -47,8 +48,13 @@ pub trait Env: Send {
     /// `reset(seed=seed)` does; `None` continues the current generator (the first reset must be seeded).
     fn reset(&mut self, seed: Option<u64>) -> Result<&[f32]>;
 
-    /// Applies `action` and advances one step.
-    fn step(&mut self, action: usize) -> Result<Step>;
+    /// Applies `action` and advances one step. A discrete action converts from `usize`:
+    /// `env.step(1.into())`.
+    ///
+    /// Errors: [`EnvError::InvalidAction`] for an index outside a discrete space,
+    /// [`EnvError::WrongActionKind`] for an action of the other kind, [`EnvError::NotReset`] and
+    /// [`EnvError::EpisodeOver`] for a step outside an episode.
+    fn step(&mut self, action: Action<'_>) -> Result<Step>;
 
     /// The current observation (float32, as Gymnasium returns it).
     fn observation(&self) -> &[f32];
@@ -197,10 +203,10 @@ impl<D: Dynamics> Env for Episode<D> {
         self.dynamics.id()
     }
 
-    fn action_space(&self) -> Discrete {
-        Discrete {
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::Discrete(Discrete {
             n: self.dynamics.num_actions(),
-        }
+        })
     }
 
     fn observation_space(&self) -> BoxSpace {
@@ -228,13 +234,20 @@ impl<D: Dynamics> Env for Episode<D> {
         Ok(&self.observation)
     }
 
-    fn step(&mut self, action: usize) -> Result<Step> {
+    fn step(&mut self, action: Action<'_>) -> Result<Step> {
         let env = self.dynamics.id();
         match self.phase {
             Phase::NeverReset => return Err(EnvError::NotReset { env }),
             Phase::Over => return Err(EnvError::EpisodeOver { env }),
             Phase::Running => {}
         }
+        let Action::Discrete(action) = action else {
+            return Err(EnvError::WrongActionKind {
+                env,
+                expected: "discrete",
+                got: "continuous",
+            });
+        };
         let actions = self.dynamics.num_actions();
         if action >= actions {
             return Err(EnvError::InvalidAction {

@@ -24,6 +24,18 @@ pub enum EnvError {
         actions: usize,
     },
 
+    /// An action of one kind (discrete or continuous) where the environment or the method needs the
+    /// other.
+    #[error("{env}: {got} actions were given where {expected} actions are needed")]
+    WrongActionKind {
+        /// The environment.
+        env: &'static str,
+        /// The kind needed: "discrete" or "continuous".
+        expected: &'static str,
+        /// The kind given.
+        got: &'static str,
+    },
+
     /// `step` before the first `reset`.
     #[error("{env}: step called before reset")]
     NotReset {

@@ -21,7 +21,7 @@
 //! // Gymnasium semantics, Gymnasium's numbers: CartPole-v1's start state for seed 42.
 //! let mut env = make("CartPole-v1")?;
 //! env.reset(Some(42))?;
-//! let step = env.step(1)?;
+//! let step = env.step(1.into())?;
 //! assert!(step.reward == 1.0 && !step.terminated && !step.truncated);
 //!
 //! // A paper domain with its policy family, parameter box and solved threshold.

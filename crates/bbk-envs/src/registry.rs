@@ -229,7 +229,7 @@ pub fn spec(id: &str) -> Result<&'static EnvSpec> {
 /// ```
 /// let mut env = bbk_envs::make("CartPole-v1")?;
 /// env.reset(Some(42))?;
-/// let step = env.step(1)?;
+/// let step = env.step(1.into())?;
 /// assert_eq!(step.reward, 1.0);
 /// let error = bbk_envs::make("CartPole").err().expect("unknown name");
 /// assert!(error.to_string().contains("CartPole-v1, MountainCar-v0")); // the message lists what exists

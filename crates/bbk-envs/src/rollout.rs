@@ -156,7 +156,7 @@ pub fn rollout_into(
             got: policy.feature_dim(),
         });
     }
-    let actions = env.action_space().n;
+    let actions = env.action_space().require_discrete(env.id())?;
     if policy.num_actions() != actions {
         return Err(EnvError::DimensionMismatch {
             what: "policy actions vs environment",
@@ -179,7 +179,7 @@ pub fn rollout_into(
             None => policy.act_deterministic(theta, &features)?,
             Some(rng) => policy.sample(theta, &features, rng)?,
         };
-        let step = env.step(action)?;
+        let step = env.step(action.into())?;
         trajectory.features.extend_from_slice(&features);
         trajectory.actions.push(action);
         trajectory.rewards.push(step.reward);

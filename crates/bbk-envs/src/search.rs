@@ -146,8 +146,7 @@ impl EpisodeEvaluator for DomainEvaluator {
         .map_err(|e| EvaluationError::Fatal(Box::new(e)))?;
         let t = &self.trajectory;
         if let Some(log) = steps {
-            log.features.extend_from_slice(t.features());
-            log.actions.extend_from_slice(t.actions());
+            log.extend_discrete(t.features(), t.actions());
         }
         Ok(Episode {
             episode_return: t.episode_return(),

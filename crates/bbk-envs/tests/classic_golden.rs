@@ -87,7 +87,7 @@ fn replay_exact<D: Dynamics>(dynamics: D) -> usize {
             let actions = episode["actions"].as_array().expect("actions");
             for (t, action) in actions.iter().enumerate() {
                 let step = env
-                    .step(action.as_u64().expect("action") as usize)
+                    .step((action.as_u64().expect("action") as usize).into())
                     .expect("step");
                 let want_state = f64s(&episode["states"][t]);
                 assert_eq!(

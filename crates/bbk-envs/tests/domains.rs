@@ -17,7 +17,7 @@ fn run<D: Dynamics>(
     let mut steps = Vec::new();
     loop {
         let action = choose(env.observation());
-        let step = env.step(action).expect("step");
+        let step = env.step(action.into()).expect("step");
         steps.push(step);
         if step.done() {
             let total = steps.iter().map(|s| s.reward).sum();
@@ -79,7 +79,7 @@ fn acrobot_elbow_never_passes_the_stop() {
     let mut t = 0;
     while t < 500 {
         let action = usize::from((t / 3) % 2 == 0);
-        let step = env.step(action).expect("step");
+        let step = env.step(action.into()).expect("step");
         assert!(env.state()[1].abs() <= std::f64::consts::PI);
         t += 1;
         if step.done() {
@@ -110,7 +110,7 @@ fn arm_kinematics_and_limits() {
     let mut env = Episode::new(PaperArm);
     env.reset(Some(0)).expect("reset");
     for _ in 0..100 {
-        env.step(0b111).expect("step");
+        env.step(0b111.into()).expect("step");
     }
     assert!(env.state().iter().all(|q| (q - JOINT_LIMIT).abs() < 1e-12));
 }
@@ -140,7 +140,7 @@ fn arm_greedy_controller_reaches_the_goal_and_solves_the_domain() {
                 d(a).total_cmp(&d(b))
             })
             .expect("eight actions");
-        total += env.step(best).expect("step").reward;
+        total += env.step(best.into()).expect("step").reward;
     }
     let domain = make_domain("arm").expect("registered");
     assert!(total >= domain.solved_threshold(), "greedy return {total}");
@@ -158,7 +158,7 @@ fn domains_declare_consistent_boxes() {
         );
         assert_eq!(
             domain.policy().num_actions(),
-            domain.action_space().n,
+            domain.action_space().num_discrete().expect("discrete"),
             "{name}"
         );
         assert_eq!(domain.parameter_box().len(), p, "{name}");

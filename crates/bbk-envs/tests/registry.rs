@@ -120,7 +120,7 @@ fn plain_env_search_domain_and_feature_function_agree() {
             let recorded = &trajectory.features()[t * k..(t + 1) * k];
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&features), bits(recorded), "{id} step {t}");
-            let step = env.step(action).expect("step");
+            let step = env.step(action.into()).expect("step");
             assert_eq!(
                 step.reward.to_bits(),
                 trajectory.rewards()[t].to_bits(),
@@ -285,5 +285,39 @@ fn unknown_names_list_every_registered_id() {
             .expect("not a domain")
             .to_string();
         lists_all(message, &registry::domain_names());
+    }
+}
+
+#[test]
+fn every_registered_env_states_its_action_space_and_refuses_an_action_of_the_other_kind() {
+    use bbk_envs::spaces::{Action, ActionSpace};
+    for id in bbk_envs::names() {
+        let mut env = bbk_envs::make(id).expect("registered");
+        let ActionSpace::Discrete(space) = env.action_space() else {
+            panic!("{id}: every registered environment is discrete today");
+        };
+        assert_eq!(
+            env.action_space().for_policy(),
+            bbk_envs::bbk_core::policy::ActionSpace::Discrete { n: space.n },
+            "{id}"
+        );
+        env.reset(Some(0)).expect("resets");
+        let err = env
+            .step(Action::Continuous(&[0.5]))
+            .expect_err("a continuous action for a discrete env");
+        assert!(
+            matches!(
+                err,
+                EnvError::WrongActionKind {
+                    expected: "discrete",
+                    got: "continuous",
+                    ..
+                }
+            ),
+            "{id}: {err}"
+        );
+        // The refused action left the episode untouched.
+        assert_eq!(env.elapsed_steps(), 0, "{id}");
+        env.step(Action::Discrete(0)).expect("a discrete action steps");
     }
 }

@@ -177,23 +177,23 @@ proptest! {
     fn hostile_actions_are_typed_errors(name_index in 0usize..7, actions in prop::collection::vec(0usize..12, 1..300), seed in any::<u64>()) {
         let names = bbk_envs::names();
         let mut env = bbk_envs::make(names[name_index]).expect("registered");
-        let not_reset = matches!(env.step(0), Err(EnvError::NotReset { .. }));
+        let not_reset = matches!(env.step(0.into()), Err(EnvError::NotReset { .. }));
         prop_assert!(not_reset, "step before reset must be refused");
         env.reset(Some(seed)).expect("reset");
         for &a in &actions {
-            match env.step(a) {
+            match env.step(a.into()) {
                 Ok(step) => {
-                    prop_assert!(a < env.action_space().n);
+                    prop_assert!(a < env.action_space().num_discrete().expect("discrete"));
                     prop_assert!(env.state().iter().all(|v| v.is_finite()));
                     prop_assert!(step.reward.is_finite());
                     if step.done() {
-                        prop_assert!(matches!(env.step(0), Err(EnvError::EpisodeOver { .. })), "stepped past the end");
+                        prop_assert!(matches!(env.step(0.into()), Err(EnvError::EpisodeOver { .. })), "stepped past the end");
                         break;
                     }
                 }
                 Err(e) => {
                     let invalid = matches!(e, EnvError::InvalidAction { .. });
-                    prop_assert!(invalid && a >= env.action_space().n, "unexpected {:?}", e);
+                    prop_assert!(invalid && a >= env.action_space().num_discrete().expect("discrete"), "unexpected {:?}", e);
                 }
             }
         }

@@ -268,7 +268,7 @@ impl PyBayesOpt {
                 .filter(|_| needs)
                 .map(|(features, actions, lengths)| Trajectories {
                     features,
-                    actions,
+                    actions: actions.into(),
                     lengths,
                 });
         let observation = Observation {

@@ -163,7 +163,10 @@ impl PyNativeEnv {
         let space = env.observation_space();
         Ok(Self {
             name,
-            num_actions: env.action_space().n,
+            num_actions: env
+                .action_space()
+                .require_discrete(env.id())
+                .map_err(errors::env)?,
             low: space.low,
             high: space.high,
             max_episode_steps: env.max_episode_steps(),
@@ -248,7 +251,7 @@ impl PyNativeEnv {
         let action = self.action(action)?;
         let mut inner = self.lock()?;
         let env = inner.env();
-        let step = env.step(action).map_err(errors::env)?;
+        let step = env.step(action.into()).map_err(errors::env)?;
         Ok((
             PyArray1::from_slice(py, env.observation()),
             step.reward,

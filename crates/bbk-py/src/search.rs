@@ -93,8 +93,7 @@ impl PyEnvEvaluator {
                 .act_deterministic(theta, &x)
                 .map_err(errors::core)?;
             if let Some(log) = steps.as_deref_mut() {
-                log.features.extend_from_slice(&x);
-                log.actions.push(action);
+                log.push_discrete(&x, action);
             }
             let step = env.call_method1("step", (action,))?;
             let what = "(observation, reward, terminated, truncated, info)";

@@ -59,6 +59,7 @@ use rayon::prelude::*;
 
 use super::{HyperParameter, Kernel, Points, validate_log_bounds};
 use crate::error::{Error, Result, ensure_finite, ensure_len, ensure_positive};
+use crate::policy::{Policy, StepQuantity, TrajectoryPolicy};
 
 /// Moved to [`crate::linalg`]; re-exported here (and as `kernel::repair_psd`) for existing callers.
 pub use crate::linalg::repair_psd;
@@ -91,15 +92,17 @@ pub enum Estimator {
 }
 
 /// One evaluated policy handed to [`Dataset::push`] of [`BehaviorData`]: its parameters and the
-/// trajectories it produced.
+/// trajectories it produced. `A` is the family's action element ([`TrajectoryPolicy::Action`]): `usize`
+/// for discrete actions.
 #[derive(Debug, Clone, Copy)]
-pub struct EvaluatedPolicy<'a> {
-    /// The policy's parameters θ (length [`Policy::num_parameters`]).
+pub struct EvaluatedPolicy<'a, A = usize> {
+    /// The policy's parameters θ (length [`TrajectoryPolicy::num_parameters`]).
     pub theta: &'a [f64],
     /// Row-major features of every step of every trajectory, steps × k, trajectories one after another.
     pub features: &'a [f64],
-    /// The action taken at each step.
-    pub actions: &'a [usize],
+    /// The action taken at each step, one row per step
+    /// ([`ActionSpace::row_width`](crate::policy::ActionSpace::row_width) values).
+    pub actions: &'a [A],
     /// Length of each trajectory (each ≥ 1); they add up to the number of steps. At least one.
     pub lengths: &'a [usize],
 }
@@ -152,26 +155,53 @@ pub struct EvaluatedPolicy<'a> {
 /// candidate uses the one-sided importance-sampling (or ξj-only exact-KL) estimate. So for a candidate equal
 /// to evaluated θi the cross row is *not* Gram row i (only its entry i is exactly 1), and the GP's
 /// posterior mean there need not reproduce the observation at θi.
-#[derive(Debug, Clone)]
-pub struct BehaviorKernel {
+///
+/// # Policy families
+/// The kernel reads a policy only through [`TrajectoryPolicy`]; `P` is the family of its
+/// [`BehaviorData`], [`Policy`] (the discrete families) by default. [`BehaviorKernel::new`] builds the
+/// default, [`BehaviorKernel::for_family`] any other.
+#[derive(Debug)]
+pub struct BehaviorKernel<P: TrajectoryPolicy = Policy> {
     alpha: HyperParameter,
     estimator: Estimator,
+    family: std::marker::PhantomData<fn() -> P>,
 }
 
-impl BehaviorKernel {
-    /// Default search bounds of α on its natural scale.
-    pub const DEFAULT_ALPHA_BOUNDS: (f64, f64) = (1e-3, 1e3);
+impl<P: TrajectoryPolicy> Clone for BehaviorKernel<P> {
+    fn clone(&self) -> Self {
+        Self {
+            alpha: self.alpha.clone(),
+            estimator: self.estimator,
+            family: std::marker::PhantomData,
+        }
+    }
+}
 
-    /// A behaviour kernel with scale `alpha` (> 0) and the given estimator; α is searched over
-    /// [`DEFAULT_ALPHA_BOUNDS`](Self::DEFAULT_ALPHA_BOUNDS) widened to contain it.
+/// Default search bounds of α on its natural scale.
+const DEFAULT_ALPHA_BOUNDS: (f64, f64) = (1e-3, 1e3);
+
+impl BehaviorKernel<Policy> {
+    /// Default search bounds of α on its natural scale.
+    pub const DEFAULT_ALPHA_BOUNDS: (f64, f64) = DEFAULT_ALPHA_BOUNDS;
+
+    /// A behaviour kernel over [`Policy`] data with scale `alpha` (> 0) and the given estimator; α is
+    /// searched over [`DEFAULT_ALPHA_BOUNDS`](Self::DEFAULT_ALPHA_BOUNDS) widened to contain it.
     ///
     /// Errors: [`Error::InvalidParameter`] for α not finite and positive.
     pub fn new(alpha: f64, estimator: Estimator) -> Result<Self> {
+        Self::for_family(alpha, estimator)
+    }
+}
+
+impl<P: TrajectoryPolicy> BehaviorKernel<P> {
+    /// As [`BehaviorKernel::new`], over the data of any policy family `P`.
+    pub fn for_family(alpha: f64, estimator: Estimator) -> Result<Self> {
         ensure_positive("alpha", alpha)?;
-        let (lo, hi) = Self::DEFAULT_ALPHA_BOUNDS;
+        let (lo, hi) = DEFAULT_ALPHA_BOUNDS;
         Ok(Self {
             alpha: HyperParameter::new("alpha", alpha, lo.min(alpha), hi.max(alpha)),
             estimator,
+            family: std::marker::PhantomData,
         })
     }
 
@@ -195,14 +225,15 @@ impl BehaviorKernel {
     /// and each evaluated policy of `data` (≥ 0, possibly +∞, never NaN).
     ///
     /// Each candidate's log-probabilities are evaluated once over all stored steps (O(S) policy
-    /// evaluations, O(S·A) for [`Estimator::ExactKl`]), then reused for every evaluated policy.
+    /// evaluations; for [`Estimator::ExactKl`] the exact step divergences, O(S·A) for the softmax
+    /// policy), then reused for every evaluated policy.
     ///
     /// Errors: as [`Kernel::check_query`] and [`Kernel::check_data`], plus [`Error::DimensionMismatch`]
     /// when `out` is not `m × n`.
     pub fn candidate_divergences(
         &self,
         query: &Points,
-        data: &BehaviorData,
+        data: &BehaviorData<P>,
         mut out: MatMut<'_, f64>,
     ) -> Result<()> {
         self.check_data(data)?;
@@ -231,62 +262,42 @@ impl BehaviorKernel {
     fn candidate_matrix(
         &self,
         query: &Points,
-        data: &BehaviorData,
+        data: &BehaviorData<P>,
         map: impl Fn(f64) -> f64 + Sync,
     ) -> Vec<f64> {
-        let (m, n, p) = (query.len(), data.len(), data.policy.num_parameters());
+        let (m, n) = (query.len(), data.len());
         let mut rows = vec![0.0; m * n];
         if m == 0 || n == 0 {
             return rows;
         }
-        let thetas = query.as_flat();
-        match self.estimator {
-            Estimator::Paper | Estimator::PerStep => {
-                self.tiled_matrix(thetas, data, &mut rows, &map);
-            }
-            Estimator::ExactKl if data.exact_from_columns() => {
-                self.tiled_matrix(thetas, data, &mut rows, &map);
-            }
-            Estimator::ExactKl => {
-                rows.par_chunks_mut(CANDIDATE_CHUNK * n)
-                    .zip(thetas.par_chunks(CANDIDATE_CHUNK * p))
-                    .for_each_init(CandidateScratch::default, |scratch, (out, thetas)| {
-                        for (theta, row) in thetas.chunks_exact(p).zip(out.chunks_exact_mut(n)) {
-                            self.candidate_row(theta, data, scratch, |j, d| row[j] = map(d))
-                                .expect("candidates were validated; stored steps on push");
-                        }
-                    });
-            }
-        }
+        self.tiled_matrix(query.as_flat(), data, &mut rows, &map);
         rows
     }
 
-    /// The importance-sampling estimators ([`Estimator::Paper`], [`Estimator::PerStep`]), and
-    /// [`Estimator::ExactKl`] for the logistic families, for m candidates (`thetas` row-major m × p) into
-    /// `out` (m × n).
+    /// Every estimator for m candidates (`thetas` row-major m × p) into `out` (m × n).
     ///
     /// First every candidate's per-trajectory sum over every stored trajectory (of log π_θ, or of the exact
     /// step divergences to the producing policy), in tiles of
     /// [`CANDIDATE_CHUNK`] candidates × a segment of consecutive trajectories (about [`SEGMENT_STEPS`]
     /// steps): each block of [`SUM_BLOCK`] stored steps is evaluated for every candidate of the tile while
-    /// it is in L1, exactly as [`trajectory_sums`] does. Tiling over trajectories as well as candidates
+    /// it is in L1, by [`TrajectoryPolicy::trajectory_sums`] as for the cached sums. Tiling over trajectories as well as candidates
     /// keeps both cores busy when DIRECT asks for only a handful of points at a time (DIRECT-L often asks
     /// for fewer than eight). Then each (candidate, evaluated policy) pair's estimate from those sums.
     fn tiled_matrix(
         &self,
         thetas: &[f64],
-        data: &BehaviorData,
+        data: &BehaviorData<P>,
         out: &mut [f64],
         map: &(impl Fn(f64) -> f64 + Sync),
     ) {
-        let policy = data.policy;
+        let policy = &data.policy;
         let (p, n) = (policy.num_parameters(), data.len());
         let m = thetas.len() / p;
         let trajectories = data.lengths.len();
         let per_step = self.estimator == Estimator::PerStep;
         let quantity = match self.estimator {
-            Estimator::ExactKl => Quantity::ExactKl(&data.owner_logits),
-            Estimator::Paper | Estimator::PerStep => Quantity::LogProb,
+            Estimator::ExactKl => StepQuantity::ExactDivergence,
+            Estimator::Paper | Estimator::PerStep => StepQuantity::LogDensity,
         };
 
         // Segments of consecutive trajectories: (first trajectory, end trajectory, first step).
@@ -317,21 +328,18 @@ impl BehaviorKernel {
             }
         }
         let steps = data.steps();
-        tiles.into_par_iter().for_each_init(
-            || vec![0.0; SUM_BLOCK],
-            |buf, (tile, thetas, range, first_step)| {
-                pulp::Arch::new().dispatch(TrajectorySums {
-                    policy,
+        tiles
+            .into_par_iter()
+            .for_each(|(tile, thetas, range, first_step)| {
+                policy.trajectory_sums(
                     thetas,
-                    steps,
                     quantity,
+                    steps,
                     first_step,
-                    lengths: &data.lengths[range],
-                    buf,
-                    out: Sink::Strided(tile),
-                });
-            },
-        );
+                    &data.lengths[range],
+                    tile,
+                );
+            });
         // The segment of every trajectory, to find a sum.
         let mut segment_of = Vec::with_capacity(trajectories);
         for &(lo, hi, _) in &segments {
@@ -356,63 +364,39 @@ impl BehaviorKernel {
         });
     }
 
-    /// Divergences between one candidate and every evaluated policy, handed to `sink(j, D)` (the
-    /// sequential reference for the tiled estimators, used for [`Estimator::ExactKl`] with the softmax
-    /// policy).
+    /// Divergences between one candidate and every evaluated policy, handed to `sink(j, D)`: the
+    /// sequential one-candidate reference for the tiled matrix (all trajectories in one call).
+    #[cfg(test)]
     fn candidate_row(
         &self,
         theta: &[f64],
-        data: &BehaviorData,
+        data: &BehaviorData<P>,
         scratch: &mut CandidateScratch,
         mut sink: impl FnMut(usize, f64),
     ) -> Result<()> {
-        let n = data.len();
-        match self.estimator {
-            Estimator::Paper | Estimator::PerStep => {
-                let per_step = self.estimator == Estimator::PerStep;
-                trajectory_sums(
-                    data.policy,
-                    theta,
-                    data.steps(),
-                    &data.lengths,
-                    &mut scratch.sums,
+        let quantity = match self.estimator {
+            Estimator::ExactKl => StepQuantity::ExactDivergence,
+            Estimator::Paper | Estimator::PerStep => StepQuantity::LogDensity,
+        };
+        trajectory_sums(
+            &data.policy,
+            theta,
+            quantity,
+            data.steps(),
+            (0, &data.lengths),
+            &mut scratch.sums,
+        );
+        let per_step = self.estimator == Estimator::PerStep;
+        for j in 0..data.len() {
+            if self.estimator == Estimator::ExactKl {
+                let range = data.trajectories_of(j);
+                let count = range.len() as f64;
+                sink(j, range.map(|tau| scratch.sums[tau]).sum::<f64>() / count);
+            } else {
+                sink(
+                    j,
+                    importance_estimate(data, j, per_step, |tau| scratch.sums[tau]),
                 );
-                for j in 0..n {
-                    sink(
-                        j,
-                        importance_estimate(data, j, per_step, |tau| scratch.sums[tau]),
-                    );
-                }
-            }
-            Estimator::ExactKl if data.exact_from_columns() => {
-                data.trajectory_divergences(theta, 0, 0..data.lengths.len(), &mut scratch.sums);
-                for j in 0..n {
-                    let range = data.trajectories_of(j);
-                    let count = range.len() as f64;
-                    sink(j, range.map(|tau| scratch.sums[tau]).sum::<f64>() / count);
-                }
-            }
-            Estimator::ExactKl => {
-                let a = data.policy.num_actions();
-                data.all_action_log_probs(theta, &data.features, &mut scratch.logp)?;
-                for j in 0..n {
-                    let range = data.trajectories_of(j);
-                    let count = range.len() as f64;
-                    let mut t = data.step_offsets[j];
-                    let mut total = 0.0;
-                    for tau in range {
-                        let mut sum = 0.0;
-                        for _ in 0..data.lengths[tau] {
-                            sum += symmetric_kl(
-                                &scratch.logp[t * a..(t + 1) * a],
-                                &data.own[t * a..(t + 1) * a],
-                            );
-                            t += 1;
-                        }
-                        total += sum;
-                    }
-                    sink(j, total / count);
-                }
             }
         }
         Ok(())
@@ -420,14 +404,14 @@ impl BehaviorKernel {
 }
 
 /// Buffers reused across the candidates of one batch.
+#[cfg(test)]
 #[derive(Default)]
 struct CandidateScratch {
-    logp: Vec<f64>,
     sums: Vec<f64>,
 }
 
-impl Kernel for BehaviorKernel {
-    type Data = BehaviorData;
+impl<P: TrajectoryPolicy> Kernel for BehaviorKernel<P> {
+    type Data = BehaviorData<P>;
     type Query = Points;
 
     fn query_len(&self, query: &Points) -> usize {
@@ -435,7 +419,7 @@ impl Kernel for BehaviorKernel {
     }
 
     /// Errors: [`Error::InvalidParameter`] (`estimator`) when the data were built with another estimator.
-    fn check_data(&self, data: &BehaviorData) -> Result<()> {
+    fn check_data(&self, data: &BehaviorData<P>) -> Result<()> {
         if data.estimator == self.estimator {
             Ok(())
         } else {
@@ -447,7 +431,7 @@ impl Kernel for BehaviorKernel {
         }
     }
 
-    fn check_query(&self, query: &Points, data: &BehaviorData) -> Result<()> {
+    fn check_query(&self, query: &Points, data: &BehaviorData<P>) -> Result<()> {
         ensure_len(
             "candidate θ dimension vs the policy's number of parameters",
             data.policy.num_parameters(),
@@ -455,7 +439,7 @@ impl Kernel for BehaviorKernel {
         )
     }
 
-    fn gram(&self, data: &BehaviorData, mut out: MatMut<'_, f64>) {
+    fn gram(&self, data: &BehaviorData<P>, mut out: MatMut<'_, f64>) {
         for i in 0..data.len() {
             for j in 0..=i {
                 let k = self.correlation(data.divergence(i, j));
@@ -465,13 +449,13 @@ impl Kernel for BehaviorKernel {
         }
     }
 
-    fn gram_row(&self, data: &BehaviorData, i: usize, out: &mut [f64]) {
+    fn gram_row(&self, data: &BehaviorData<P>, i: usize, out: &mut [f64]) {
         for (j, o) in out.iter_mut().enumerate() {
             *o = self.correlation(data.divergence(i, j));
         }
     }
 
-    fn cross(&self, query: &Points, data: &BehaviorData, mut out: MatMut<'_, f64>) {
+    fn cross(&self, query: &Points, data: &BehaviorData<P>, mut out: MatMut<'_, f64>) {
         let alpha = self.alpha();
         let rows = self.candidate_matrix(query, data, |d| libm::exp(-alpha * d));
         let n = data.len();

@@ -59,6 +59,11 @@ impl StepColumns {
         }
     }
 
+    /// Number of steps held (0 when inactive).
+    pub(crate) fn steps(&self) -> usize {
+        self.signed.first().map_or(0, Vec::len)
+    }
+
     /// Keeps the first `steps` steps.
     pub(crate) fn truncate(&mut self, steps: usize) {
         for column in &mut self.signed {

@@ -83,6 +83,12 @@ pub use math::{log_sigmoid, log_sigmoid_fast, sigmoid};
 
 pub(crate) mod columns;
 
+mod actions;
+mod trajectory;
+
+pub use actions::{ActionElement, ActionRows, ActionSpace, Actions};
+pub use trajectory::{PolicyStepCache, StepQuantity, StoredSteps, TrajectoryPolicy};
+
 #[cfg(test)]
 mod tests;
 

@@ -15,6 +15,7 @@ use super::optimizer::{Observation, Trajectories};
 use crate::error::{Error, Result};
 use crate::gp::RepairStats;
 use crate::kernel::ClippedEstimates;
+use crate::policy::ActionRows;
 use crate::random::episode_seed;
 
 /// Consecutive failed evaluations after which [`Session::run`] gives up: a robot that fails this
@@ -89,12 +90,111 @@ pub struct Episode {
 
 /// Where an evaluator writes the steps of an episode, when the kernel needs them: the policy
 /// features of every visited state (row-major) and the action taken there, appended.
+///
+/// ```
+/// use bbk_core::policy::ActionRows;
+/// use bbk_core::session::StepLog;
+///
+/// let mut log = StepLog::default();
+/// log.push_discrete(&[1.0, 0.5], 1);
+/// log.push_discrete(&[1.0, 0.4], 0);
+/// assert_eq!(log.steps(), 2);
+/// assert_eq!(log.actions()?, ActionRows::Discrete(&[1, 0]));
+///
+/// let mut torques = StepLog::default();
+/// torques.push_continuous(&[1.0, 0.5], &[-0.3]);
+/// assert_eq!(torques.actions()?, ActionRows::Continuous { dim: 1, values: &[-0.3] });
+/// # Ok::<(), bbk_core::Error>(())
+/// ```
 #[derive(Debug, Default)]
 pub struct StepLog {
-    /// Row-major features, appended step by step.
-    pub features: Vec<f64>,
-    /// One action per step, appended.
-    pub actions: Vec<usize>,
+    features: Vec<f64>,
+    discrete: Vec<usize>,
+    continuous: Vec<f64>,
+    /// Steps logged with a continuous action, and the dimension of the first (0 before it).
+    continuous_steps: usize,
+    continuous_dim: usize,
+    /// A continuous action of another dimension than the first was logged.
+    mixed_dims: bool,
+}
+
+impl StepLog {
+    /// Logs a step: the policy features of the state and the discrete action taken there.
+    pub fn push_discrete(&mut self, features: &[f64], action: usize) {
+        self.features.extend_from_slice(features);
+        self.discrete.push(action);
+    }
+
+    /// Logs consecutive steps with discrete actions: row-major features and one action each.
+    pub fn extend_discrete(&mut self, features: &[f64], actions: &[usize]) {
+        self.features.extend_from_slice(features);
+        self.discrete.extend_from_slice(actions);
+    }
+
+    /// Logs a step with a continuous action (a row of reals).
+    pub fn push_continuous(&mut self, features: &[f64], action: &[f64]) {
+        if self.continuous_steps == 0 {
+            self.continuous_dim = action.len();
+        } else if action.len() != self.continuous_dim {
+            self.mixed_dims = true;
+        }
+        self.features.extend_from_slice(features);
+        self.continuous.extend_from_slice(action);
+        self.continuous_steps += 1;
+    }
+
+    /// Steps logged.
+    pub fn steps(&self) -> usize {
+        self.discrete.len() + self.continuous_steps
+    }
+
+    /// The logged features, row-major.
+    pub fn features(&self) -> &[f64] {
+        &self.features
+    }
+
+    /// The logged actions, one row per step.
+    ///
+    /// Errors: [`Error::WrongActionKind`] when discrete and continuous actions were both logged;
+    /// [`Error::DimensionMismatch`] when continuous actions of different dimensions were;
+    /// [`Error::Empty`] for continuous actions with no component.
+    pub fn actions(&self) -> Result<ActionRows<'_>> {
+        if self.continuous_steps == 0 {
+            return Ok(ActionRows::Discrete(&self.discrete));
+        }
+        if !self.discrete.is_empty() {
+            return Err(Error::WrongActionKind {
+                expected: "discrete",
+                got: "continuous",
+            });
+        }
+        if self.mixed_dims {
+            return Err(Error::DimensionMismatch {
+                what: "logged continuous actions (every action needs the first one's dimension)",
+                expected: self.continuous_dim * self.continuous_steps,
+                got: self.continuous.len(),
+            });
+        }
+        if self.continuous_dim == 0 {
+            return Err(Error::Empty {
+                what: "logged continuous action",
+            });
+        }
+        Ok(ActionRows::Continuous {
+            dim: self.continuous_dim,
+            values: &self.continuous,
+        })
+    }
+
+    /// Forgets every step.
+    pub fn clear(&mut self) {
+        self.features.clear();
+        self.discrete.clear();
+        self.continuous.clear();
+        self.continuous_steps = 0;
+        self.continuous_dim = 0;
+        self.mixed_dims = false;
+    }
 }
 
 /// Why an episode produced no result.
@@ -295,22 +395,21 @@ impl Session {
             let done = self.run_records().len();
             let evaluation = done / per_theta;
             let theta = self.ask()?;
-            batch.steps.features.clear();
-            batch.steps.actions.clear();
+            batch.steps.clear();
             batch.lengths.clear();
             batch.episodes.clear();
             let mut failure = None;
             for e in 0..per_theta {
-                let before = batch.steps.actions.len();
+                let before = batch.steps.steps();
                 let seed = episode_seed(self.spec.seed, (done + e) as u64);
                 let steps = needs_steps.then_some(&mut batch.steps);
                 match evaluator.run_episode(&theta, seed, steps) {
                     Ok(episode) => {
-                        if needs_steps && batch.steps.actions.len() - before != episode.length {
+                        if needs_steps && batch.steps.steps() - before != episode.length {
                             return Err(RunError::Core(Error::DimensionMismatch {
                                 what: "steps logged by the evaluator vs the episode's length",
                                 expected: episode.length,
-                                got: batch.steps.actions.len() - before,
+                                got: batch.steps.steps() - before,
                             }));
                         }
                         batch.lengths.push(episode.length);
@@ -342,11 +441,14 @@ impl Session {
             consecutive_failures = 0;
             let value =
                 batch.episodes.iter().map(|e| e.episode_return).sum::<f64>() / per_theta as f64;
-            let trajectories = needs_steps.then_some(Trajectories {
-                features: &batch.steps.features,
-                actions: &batch.steps.actions,
-                lengths: &batch.lengths,
-            });
+            let trajectories = match needs_steps {
+                true => Some(Trajectories {
+                    features: batch.steps.features(),
+                    actions: batch.steps.actions()?,
+                    lengths: &batch.lengths,
+                }),
+                false => None,
+            };
             self.tell(&Observation {
                 theta: &theta,
                 value,

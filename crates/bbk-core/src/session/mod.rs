@@ -164,7 +164,7 @@ impl Session {
                     value: o.value,
                     trajectories: o.trajectories.map(|t| OwnedTrajectories {
                         features: t.features.to_vec(),
-                        actions: t.actions.to_vec(),
+                        actions: t.actions.to_owned_rows(),
                         lengths: t.lengths.to_vec(),
                     }),
                 })

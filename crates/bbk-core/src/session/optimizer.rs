@@ -12,16 +12,18 @@ use crate::bo::{BayesOpt, ModelState, Observer};
 use crate::error::{Error, Result};
 use crate::gp::RepairStats;
 use crate::kernel::{BehaviorData, ClippedEstimates, Dataset, EvaluatedPolicy, Kernel, Points};
+use crate::policy::{ActionElement, ActionRows, Actions, TrajectoryPolicy};
 use crate::random::Pcg64;
 
 /// The trajectories one evaluated θ produced: row-major features of every step (steps × k), the
-/// action of every step, and the length of each episode (they add up to the steps).
+/// action of every step (one row each, discrete or continuous), and the length of each episode (they
+/// add up to the steps).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Trajectories<'a> {
     /// Policy features of the state each action was chosen in, row-major.
     pub features: &'a [f64],
-    /// The action taken at each step.
-    pub actions: &'a [usize],
+    /// The action taken at each step, one row per step.
+    pub actions: ActionRows<'a>,
     /// Steps of each episode (each ≥ 1).
     pub lengths: &'a [usize],
 }
@@ -38,12 +40,12 @@ pub struct Observation<'a> {
 }
 
 /// [`Trajectories`] that own their data (a checkpoint holds these).
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OwnedTrajectories {
     /// See [`Trajectories::features`].
     pub features: Vec<f64>,
-    /// See [`Trajectories::actions`].
-    pub actions: Vec<usize>,
+    /// See [`Trajectories::actions`]; discrete actions serialise as a plain array of indices.
+    pub actions: Actions,
     /// See [`Trajectories::lengths`].
     pub lengths: Vec<usize>,
 }
@@ -53,7 +55,7 @@ impl OwnedTrajectories {
     pub fn view(&self) -> Trajectories<'_> {
         Trajectories {
             features: &self.features,
-            actions: &self.actions,
+            actions: self.actions.as_rows(),
             lengths: &self.lengths,
         }
     }
@@ -108,10 +110,10 @@ impl ObservationData for Points {
     }
 }
 
-impl ObservationData for BehaviorData {
+impl<P: TrajectoryPolicy> ObservationData for BehaviorData<P> {
     const NEEDS_TRAJECTORIES: bool = true;
 
-    fn item<'a>(observation: &Observation<'a>) -> Result<EvaluatedPolicy<'a>> {
+    fn item<'a>(observation: &Observation<'a>) -> Result<EvaluatedPolicy<'a, P::Action>> {
         let Some(t) = observation.trajectories else {
             return Err(Error::InvalidParameter {
                 name: "trajectories",
@@ -122,7 +124,7 @@ impl ObservationData for BehaviorData {
         Ok(EvaluatedPolicy {
             theta: observation.theta,
             features: t.features,
-            actions: t.actions,
+            actions: P::Action::rows_of(t.actions)?,
             lengths: t.lengths,
         })
     }
@@ -132,10 +134,14 @@ impl ObservationData for BehaviorData {
             return None;
         }
         let k = self.policy().feature_dim();
+        let width = self.policy().action_space().row_width();
         let steps = self.steps_of(j);
         Some(Trajectories {
             features: &self.features()[steps.start * k..steps.end * k],
-            actions: &self.actions()[steps],
+            actions: P::Action::as_rows(
+                &self.actions()[steps.start * width..steps.end * width],
+                width,
+            ),
             lengths: &self.lengths()[self.trajectories_of(j)],
         })
     }

@@ -43,8 +43,7 @@ impl EpisodeEvaluator for Chain {
                 .act_deterministic(theta, &features)
                 .map_err(|e| EvaluationError::Fatal(Box::new(e)))?;
             if let Some(log) = steps.as_deref_mut() {
-                log.features.extend_from_slice(&features);
-                log.actions.push(action);
+                log.push_discrete(&features, action);
             }
             let noise = 0.05 * (rng.next_f64() - 0.5);
             x = (x + if action == 1 { 0.1 } else { -0.1 } + noise).clamp(-1.0, 1.0);
@@ -340,8 +339,8 @@ fn unasked_evaluations_seed_the_search_and_are_not_episode_records() {
             theta: &theta,
             value: episode.episode_return,
             trajectories: Some(Trajectories {
-                features: &log.features,
-                actions: &log.actions,
+                features: log.features(),
+                actions: log.actions().expect("discrete actions"),
                 lengths: &[episode.length],
             }),
         })
@@ -428,4 +427,75 @@ fn combined_kernels_fit_what_the_spec_frees_and_keep_what_it_fixes() {
         assert!(kind.default_spec().needs_trajectories());
         assert_eq!(KernelKind::from_name(kind.name()).expect("named"), kind);
     }
+}
+
+#[test]
+fn actions_are_rows_of_either_kind_and_the_wrong_kind_is_an_error_not_a_panic() {
+    use crate::policy::{ActionRows, Actions};
+    // Discrete actions keep the plain-array checkpoint format; continuous ones carry their width.
+    let discrete = OwnedTrajectories {
+        features: vec![1.0, 0.0],
+        actions: Actions::Discrete(vec![1]),
+        lengths: vec![1],
+    };
+    let json = serde_json::to_string(&discrete).expect("json");
+    assert!(json.contains(r#""actions":[1]"#), "{json}");
+    let continuous = OwnedTrajectories {
+        actions: Actions::Continuous {
+            dim: 2,
+            values: vec![0.5, -0.25],
+        },
+        ..discrete.clone()
+    };
+    let json = serde_json::to_string(&continuous).expect("json");
+    assert!(json.contains(r#""actions":{"dim":2,"values":[0.5,-0.25]}"#), "{json}");
+    let back: OwnedTrajectories = serde_json::from_str(&json).expect("parses");
+    assert_eq!(back, continuous);
+
+    // A discrete-policy behaviour search told continuous actions refuses them by kind.
+    let mut session = Session::new(behaviour_spec(3)).expect("valid");
+    let err = session
+        .tell(&Observation {
+            theta: &[0.1, 0.2],
+            value: 1.0,
+            trajectories: Some(Trajectories {
+                features: &[0.3, 1.0],
+                actions: ActionRows::Continuous {
+                    dim: 1,
+                    values: &[0.7],
+                },
+                lengths: &[1],
+            }),
+        })
+        .expect_err("continuous actions for a logistic policy");
+    assert!(
+        matches!(
+            err,
+            Error::WrongActionKind {
+                expected: "discrete",
+                got: "continuous"
+            }
+        ),
+        "{err}"
+    );
+    assert_eq!(session.optimizer().len(), 0);
+
+    // A step log holds one kind, of one width.
+    let mut log = StepLog::default();
+    log.push_discrete(&[1.0], 0);
+    log.push_continuous(&[1.0], &[0.5]);
+    assert!(matches!(log.actions(), Err(Error::WrongActionKind { .. })));
+    log.clear();
+    log.push_continuous(&[1.0], &[0.5]);
+    log.push_continuous(&[1.0], &[0.5, 0.1]);
+    assert!(matches!(log.actions(), Err(Error::DimensionMismatch { .. })));
+    log.clear();
+    log.push_continuous(&[1.0], &[0.5, 0.1]);
+    assert_eq!(
+        log.actions().expect("one width"),
+        ActionRows::Continuous {
+            dim: 2,
+            values: &[0.5, 0.1]
+        }
+    );
 }

@@ -722,7 +722,7 @@ impl EpisodeMethod for Lspi {
                 reason: "must be at least 1".into(),
             });
         }
-        let actions = env.action_space().n;
+        let actions = env.action_space().require_discrete(env.id())?;
         let mut learner = LspiLearner::new(basis, actions, settings.config.clone())?;
         let mut rng = Pcg64::from_seed(seed);
         let mut state = vec![0.0; state_dim];
@@ -740,7 +740,7 @@ impl EpisodeMethod for Lspi {
                 } else {
                     learner.greedy_action(&state)
                 };
-                let step = env.step(action)?;
+                let step = env.step(action.into())?;
                 copy_observation(env.observation(), &mut next);
                 learner.push(
                     &state,

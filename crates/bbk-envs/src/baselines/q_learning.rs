@@ -343,7 +343,7 @@ pub fn run_q_learning(
     let mut learner = Learner::new(
         settings,
         env.observation_space().dim(),
-        env.action_space().n,
+        env.action_space().require_discrete(env.id())?,
     )?;
     let mut words = seed_to_u32_words(seed);
     words.push(EXPLORATION_STREAM_TAG);
@@ -359,7 +359,7 @@ pub fn run_q_learning(
         let terminated = loop {
             learner.values(&active, &mut values);
             let action = learner.choose(&values, &mut rng);
-            let step = env.step(action)?;
+            let step = env.step(action.into())?;
             episode_return += step.reward;
             length += 1;
             let target = if step.terminated {

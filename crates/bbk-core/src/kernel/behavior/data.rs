@@ -7,78 +7,88 @@ use super::estimates::*;
 use super::{Estimator, EvaluatedPolicy};
 use crate::error::{Error, Result, ensure_finite, ensure_len};
 use crate::kernel::{ClippedEstimates, Dataset, Points};
-use crate::policy::Policy;
-use crate::policy::columns::*;
+use crate::policy::{Policy, StepQuantity, StoredSteps, TrajectoryPolicy};
 
 /// The training set of the behaviour kernel: evaluated policies, all their trajectories, and the caches
 /// that make appends cheap.
 ///
-/// Memory: θ's, S stored steps (row-major features and actions, plus signed feature columns for the
-/// logistic families, c·k·S values for c binary choices), the per-trajectory log-probability sums of every
-/// evaluated policy over every stored trajectory (n × total trajectories), S × A all-action
-/// log-probabilities for [`Estimator::ExactKl`] with the softmax policy (S × c signed logits of the
-/// producing policy with a logistic family), and the n(n + 1)/2 divergences. With a fixed number of
-/// trajectories per policy the sums and divergences grow like n², the steps like n.
+/// Generic over the policy family through the narrow [`TrajectoryPolicy`] interface; [`Policy`] (the
+/// discrete families) is the default.
+///
+/// Memory: θ's, S stored steps (row-major features and action rows), the family's step cache (for
+/// [`Policy`]: signed feature columns for the logistic families, c·k·S values for c binary choices; with
+/// [`Estimator::ExactKl`] S × A all-action log-probabilities of the producing policy for the softmax, S × c
+/// signed logits for a logistic family), the per-trajectory log-probability sums of every evaluated policy
+/// over every stored trajectory (n × total trajectories), and the n(n + 1)/2 divergences. With a fixed
+/// number of trajectories per policy the sums and divergences grow like n², the steps like n.
 #[derive(Debug, Clone, PartialEq)]
-pub struct BehaviorData {
-    pub(super) policy: Policy,
+pub struct BehaviorData<P: TrajectoryPolicy = Policy> {
+    pub(super) policy: P,
     pub(super) estimator: Estimator,
     /// Evaluated θ's, one row each (n × p): kept as [`Points`] so that a kernel on θ can read them
     /// without a copy ([`super::ParameterRows`]).
     pub(super) thetas: Points,
     /// Stored steps, row-major S × k.
     pub(super) features: Vec<f64>,
-    pub(super) actions: Vec<usize>,
+    /// Stored action rows, S × [`ActionSpace::row_width`](crate::policy::ActionSpace::row_width).
+    pub(super) actions: Vec<P::Action>,
     /// Length of every stored trajectory.
     pub(super) lengths: Vec<usize>,
     /// `traj_offsets[j]..traj_offsets[j + 1]` are the trajectories of policy j (n + 1 entries).
     pub(super) traj_offsets: Vec<usize>,
     /// `step_offsets[j]..step_offsets[j + 1]` are the steps of policy j (n + 1 entries).
     pub(super) step_offsets: Vec<usize>,
-    /// The stored steps again, column by column, for the hot loop (logistic families only).
-    pub(super) columns: StepColumns,
-    /// `sums[j][τ]` = Σ over trajectory τ of log π_θj, by `trajectory_sums`.
+    /// The family's cache over the stored steps.
+    pub(super) cache: P::StepCache,
+    /// `sums[j][τ]` = Σ over trajectory τ of log π_θj, by [`trajectory_sums`].
     pub(super) sums: Vec<Vec<f64>>,
-    /// [`Estimator::ExactKl`] with the softmax policy only: `own[t·A + a] = log π_owner(a | s_t)` under
-    /// the policy that produced step t (S × A); empty otherwise.
-    pub(super) own: Vec<f64>,
-    /// [`Estimator::ExactKl`] with a logistic family only: `owner_logits[f][t]` = the signed logit of
-    /// choice f at step t under the policy that produced step t (one column per choice); empty otherwise.
-    pub(super) owner_logits: Vec<Vec<f64>>,
     /// Clipped divergence estimates, packed lower triangle: row i holds `D(i, 0..=i)`.
     pub(super) divergence: Vec<f64>,
     /// Number of clipped estimates in each row.
     pub(super) clipped: Vec<usize>,
 }
 
-impl BehaviorData {
+impl BehaviorData<Policy> {
     /// An empty training set for policies of shape `policy`, with divergences estimated by `estimator`
-    /// (the [`BehaviorKernel`] using it must have the same estimator).
+    /// (the [`BehaviorKernel`](super::BehaviorKernel) using it must have the same estimator).
     pub fn new(policy: Policy, estimator: Estimator) -> Self {
-        Self {
+        Self::for_family(policy, estimator).expect("every Policy has an exact per-state divergence")
+    }
+}
+
+impl<P: TrajectoryPolicy> BehaviorData<P> {
+    /// An empty training set for any policy family.
+    ///
+    /// Errors: [`Error::InvalidParameter`] (`estimator`) for [`Estimator::ExactKl`] with a family
+    /// without an exact per-state divergence ([`TrajectoryPolicy::has_exact_divergence`]).
+    pub fn for_family(policy: P, estimator: Estimator) -> Result<Self> {
+        let exact = estimator == Estimator::ExactKl;
+        if exact && !policy.has_exact_divergence() {
+            return Err(Error::InvalidParameter {
+                name: "estimator",
+                value: estimator as u8 as f64,
+                reason: "the exact-KL estimator needs a policy family with an exact per-state divergence",
+            });
+        }
+        Ok(Self {
+            thetas: Points::with_validated_dim(policy.num_parameters()),
+            cache: policy.new_step_cache(exact),
             policy,
             estimator,
-            thetas: Points::with_validated_dim(policy.num_parameters()),
             features: Vec::new(),
             actions: Vec::new(),
             lengths: Vec::new(),
             traj_offsets: vec![0],
             step_offsets: vec![0],
-            columns: StepColumns::new(policy),
             sums: Vec::new(),
-            own: Vec::new(),
-            owner_logits: match (estimator, policy.binary_factors()) {
-                (Estimator::ExactKl, Some(choices)) => vec![Vec::new(); choices],
-                _ => Vec::new(),
-            },
             divergence: Vec::new(),
             clipped: Vec::new(),
-        }
+        })
     }
 
-    /// The policy shape.
-    pub fn policy(&self) -> Policy {
-        self.policy
+    /// The policy family.
+    pub fn policy(&self) -> &P {
+        &self.policy
     }
 
     /// The estimator the cached divergences were computed with.
@@ -119,8 +129,8 @@ impl BehaviorData {
         &self.features
     }
 
-    /// All stored actions (S).
-    pub fn actions(&self) -> &[usize] {
+    /// All stored action rows, S × [`ActionSpace::row_width`](crate::policy::ActionSpace::row_width).
+    pub fn actions(&self) -> &[P::Action] {
         &self.actions
     }
 
@@ -131,7 +141,7 @@ impl BehaviorData {
 
     /// Number of stored steps S.
     pub fn num_steps(&self) -> usize {
-        self.actions.len()
+        self.step_offsets[self.step_offsets.len() - 1]
     }
 
     /// Indices (into [`lengths`](Self::lengths)) of the trajectories of policy j.
@@ -159,18 +169,12 @@ impl BehaviorData {
         &self.sums[j]
     }
 
-    /// Whether the exact KL is computed from the column store and the owners' logits (a logistic family)
-    /// rather than from all-action log-probabilities (the softmax policy).
-    pub(super) fn exact_from_columns(&self) -> bool {
-        !self.owner_logits.is_empty()
-    }
-
-    /// The stored steps, for the per-block sums.
-    pub(super) fn steps(&self) -> StepsView<'_> {
-        StepsView {
+    /// The stored steps, for the per-trajectory sums.
+    pub(super) fn steps(&self) -> StoredSteps<'_, P> {
+        StoredSteps {
             features: &self.features,
             actions: &self.actions,
-            columns: &self.columns,
+            cache: &self.cache,
         }
     }
 
@@ -216,8 +220,8 @@ impl BehaviorData {
     }
 
     /// Validates a new policy; returns its number of steps.
-    pub(super) fn validate(&self, item: &EvaluatedPolicy<'_>) -> Result<usize> {
-        let policy = self.policy;
+    pub(super) fn validate(&self, item: &EvaluatedPolicy<'_, P::Action>) -> Result<usize> {
+        let policy = &self.policy;
         ensure_len(
             "policy parameters θ",
             policy.num_parameters(),
@@ -234,20 +238,12 @@ impl BehaviorData {
         }
         let steps = item.features.len() / k;
         ensure_len(
-            "trajectory actions (one per step)",
-            steps,
+            "trajectory actions (one row per step)",
+            steps * policy.action_space().row_width(),
             item.actions.len(),
         )?;
         ensure_finite("trajectory features", item.features)?;
-        let a = policy.num_actions();
-        if let Some(index) = item.actions.iter().position(|&x| x >= a) {
-            return Err(Error::OutOfDomain {
-                what: "trajectory actions",
-                index,
-                value: item.actions[index] as f64,
-                reason: "an action must be below the policy's number of actions",
-            });
-        }
+        policy.check_actions(item.actions)?;
         if item.lengths.is_empty() {
             return Err(Error::Empty {
                 what: "trajectories of an evaluated policy",
@@ -263,49 +259,6 @@ impl BehaviorData {
         }
         crate::policy::check_lengths(item.lengths, steps)?;
         Ok(steps)
-    }
-
-    /// All-action log-probabilities of θ at stored or new steps, row-major steps × A.
-    pub(super) fn all_action_log_probs(
-        &self,
-        theta: &[f64],
-        features: &[f64],
-        out: &mut Vec<f64>,
-    ) -> Result<()> {
-        let k = self.policy.feature_dim();
-        let a = self.policy.num_actions();
-        out.clear();
-        for x in features.chunks_exact(k) {
-            for action in 0..a {
-                out.push(self.policy.log_prob(theta, x, action)?);
-            }
-        }
-        Ok(())
-    }
-
-    /// Per-trajectory sums of the exact step divergences between θ and the producing policies over the
-    /// stored trajectories `trajectories` (starting at stored step `first_step`) into `out`; logistic
-    /// families with [`Estimator::ExactKl`] only. Sequential; computed block by block exactly as the
-    /// candidates' tiles are, so both give the same bits.
-    pub(super) fn trajectory_divergences(
-        &self,
-        theta: &[f64],
-        first_step: usize,
-        trajectories: Range<usize>,
-        out: &mut Vec<f64>,
-    ) {
-        debug_assert!(self.exact_from_columns());
-        out.clear();
-        pulp::Arch::new().dispatch(TrajectorySums {
-            policy: self.policy,
-            thetas: theta,
-            steps: self.steps(),
-            quantity: Quantity::ExactKl(&self.owner_logits),
-            first_step,
-            lengths: &self.lengths[trajectories],
-            buf: &mut [0.0; SUM_BLOCK],
-            out: Sink::Append(out),
-        });
     }
 
     /// Monte Carlo estimate between evaluated i and j (from the per-trajectory sums).
@@ -327,61 +280,29 @@ impl BehaviorData {
         half(i, j) + half(j, i)
     }
 
-    /// Exact-KL estimate between evaluated i and j.
+    /// Exact-KL estimate between evaluated i and j: half the sum of the means, over each policy's
+    /// trajectories, of the per-trajectory sums of the step divergences to the other policy.
     pub(super) fn exact_pair(&self, i: usize, j: usize) -> f64 {
-        if self.exact_from_columns() {
-            // Mean over the trajectories of `owner` of the per-trajectory sums of the step divergences
-            // between `partner` and `owner`.
-            let mut sums = Vec::new();
-            let mut half = |owner: usize, partner: usize| {
-                let range = self.trajectories_of(owner);
-                let count = range.len() as f64;
-                self.trajectory_divergences(
-                    self.theta(partner),
-                    self.step_offsets[owner],
-                    range,
-                    &mut sums,
-                );
-                sums.iter().sum::<f64>() / count
-            };
-            return 0.5 * (half(i, j) + half(j, i));
-        }
-        let a = self.policy.num_actions();
-        let k = self.policy.feature_dim();
-        let mut other = Vec::new();
-        // Mean over the trajectories of `owner` of Σ_t k(s_t), the other policy evaluated on the fly.
-        let half = |owner: usize, partner: usize, other: &mut Vec<f64>| {
-            let steps = self.steps_of(owner);
-            self.all_action_log_probs(
-                self.theta(partner),
-                &self.features[steps.start * k..steps.end * k],
-                other,
-            )
-            .expect("stored steps and θ were validated on push");
-            let own = &self.own[steps.start * a..steps.end * a];
-            let per_step =
-                |t: usize| symmetric_kl(&own[t * a..(t + 1) * a], &other[t * a..(t + 1) * a]);
+        let mut sums = Vec::new();
+        let mut half = |owner: usize, partner: usize| {
             let range = self.trajectories_of(owner);
             let count = range.len() as f64;
-            let (mut total, mut t) = (0.0, 0);
-            for tau in range {
-                let mut sum = 0.0;
-                for _ in 0..self.lengths[tau] {
-                    sum += per_step(t);
-                    t += 1;
-                }
-                total += sum;
-            }
-            total / count
+            trajectory_sums(
+                &self.policy,
+                self.theta(partner),
+                StepQuantity::ExactDivergence,
+                self.steps(),
+                (self.step_offsets[owner], &self.lengths[range]),
+                &mut sums,
+            );
+            sums.iter().sum::<f64>() / count
         };
-        let hi = half(i, j, &mut other);
-        let hj = half(j, i, &mut other);
-        0.5 * (hi + hj)
+        0.5 * (half(i, j) + half(j, i))
     }
 }
 
-impl Dataset for BehaviorData {
-    type Item<'a> = EvaluatedPolicy<'a>;
+impl<P: TrajectoryPolicy> Dataset for BehaviorData<P> {
+    type Item<'a> = EvaluatedPolicy<'a, P::Action>;
 
     fn len(&self) -> usize {
         BehaviorData::len(self)
@@ -394,27 +315,28 @@ impl Dataset for BehaviorData {
     /// feature; [`Error::OutOfDomain`] for an action outside the action space, a zero trajectory length, or
     /// a trajectory whose log-probability under its own policy is not finite; [`Error::Empty`] for no
     /// trajectory.
-    fn push(&mut self, item: EvaluatedPolicy<'_>) -> Result<()> {
+    fn push(&mut self, item: EvaluatedPolicy<'_, P::Action>) -> Result<()> {
         let new_steps = self.validate(&item)?;
         let n = self.len();
-        let a = self.policy.num_actions();
 
         // The new steps alone, laid out as the store lays them out, so that every sum over them below is
         // the one a candidate computes later over the store (the same blocks, the same bits).
-        let mut new_columns = StepColumns::new(self.policy);
-        new_columns.extend(item.features, item.actions);
-        let new_view = StepsView {
+        let mut new_cache = self.policy.new_step_cache(false);
+        self.policy
+            .extend_step_cache(&mut new_cache, item.theta, item.features, item.actions);
+        let new_view = StoredSteps {
             features: item.features,
             actions: item.actions,
-            columns: &new_columns,
+            cache: &new_cache,
         };
         // The new policy on its own steps, which must have a finite log-probability.
         let mut own_sums = Vec::new();
         trajectory_sums(
-            self.policy,
+            &self.policy,
             item.theta,
+            StepQuantity::LogDensity,
             new_view,
-            item.lengths,
+            (0, item.lengths),
             &mut own_sums,
         );
         if let Some(index) = own_sums.iter().position(|s| !s.is_finite()) {
@@ -425,10 +347,6 @@ impl Dataset for BehaviorData {
                 reason: "every stored trajectory must have a finite log-probability under the policy that produced it",
             });
         }
-        let mut own_all = Vec::new();
-        if self.estimator == Estimator::ExactKl && !self.exact_from_columns() {
-            self.all_action_log_probs(item.theta, item.features, &mut own_all)?;
-        }
 
         // Nothing below can fail: commit.
         let old_trajectories = self.lengths.len();
@@ -437,53 +355,35 @@ impl Dataset for BehaviorData {
         let mut segment = Vec::new();
         for j in 0..n {
             trajectory_sums(
-                self.policy,
+                &self.policy,
                 self.thetas.row(j),
+                StepQuantity::LogDensity,
                 new_view,
-                item.lengths,
+                (0, item.lengths),
                 &mut segment,
             );
             self.sums[j].extend_from_slice(&segment);
         }
         self.features.extend_from_slice(item.features);
         self.actions.extend_from_slice(item.actions);
-        self.columns.extend(item.features, item.actions);
-        if self.exact_from_columns() {
-            let old_steps = self.actions.len() - new_steps;
-            append_signed_logits(
-                self.policy,
-                item.theta,
-                &self.columns,
-                (item.features, item.actions),
-                (old_steps, self.actions.len()),
-                &mut [0.0; SUM_BLOCK],
-                &mut self.owner_logits,
-            );
-        }
+        self.policy
+            .extend_step_cache(&mut self.cache, item.theta, item.features, item.actions);
         self.lengths.extend_from_slice(item.lengths);
         self.traj_offsets.push(self.lengths.len());
-        self.step_offsets.push(self.actions.len());
+        self.step_offsets.push(self.num_steps() + new_steps);
         // The new policy on every stored step: O(S).
         let mut new_sums = Vec::new();
         trajectory_sums(
-            self.policy,
+            &self.policy,
             item.theta,
+            StepQuantity::LogDensity,
             self.steps(),
-            &self.lengths,
+            (0, &self.lengths),
             &mut new_sums,
         );
         debug_assert_eq!(new_sums.len(), old_trajectories + item.lengths.len());
         debug_assert_eq!(new_sums[old_trajectories..], own_sums[..]);
         self.sums.push(new_sums);
-        debug_assert_eq!(
-            own_all.len(),
-            if self.estimator == Estimator::ExactKl && !self.exact_from_columns() {
-                new_steps * a
-            } else {
-                0
-            }
-        );
-        self.own.extend_from_slice(&own_all);
 
         // The new row of the divergence matrix: O(S + n·T_new) (times A for the exact KL).
         let mut clipped = 0;
@@ -506,22 +406,17 @@ impl Dataset for BehaviorData {
         let steps = self.step_offsets[len];
         let trajectories = self.traj_offsets[len];
         let k = self.policy.feature_dim();
+        let width = self.policy.action_space().row_width();
         Dataset::truncate(&mut self.thetas, len);
         self.features.truncate(steps * k);
-        self.actions.truncate(steps);
+        self.actions.truncate(steps * width);
         self.lengths.truncate(trajectories);
         self.traj_offsets.truncate(len + 1);
         self.step_offsets.truncate(len + 1);
-        self.columns.truncate(steps);
+        self.policy.truncate_step_cache(&mut self.cache, steps);
         self.sums.truncate(len);
         for row in &mut self.sums {
             row.truncate(trajectories);
-        }
-        if self.estimator == Estimator::ExactKl {
-            self.own.truncate(steps * self.policy.num_actions());
-        }
-        for column in &mut self.owner_logits {
-            column.truncate(steps);
         }
         self.divergence.truncate(len * (len + 1) / 2);
         self.clipped.truncate(len);

@@ -1271,3 +1271,248 @@ fn cross_is_bitwise_identical_on_any_number_of_threads()
     }
     Ok(())
 }
+
+// ---- A policy family other than `Policy`: the kernel reads policies only through `TrajectoryPolicy`. ----
+
+/// A Gaussian policy over one continuous action with mean θ·x and a fixed standard deviation: the
+/// smallest family a continuous-action search would use, written here only through the narrow
+/// interface. Its exact per-state divergence is the symmetric KL of two equal-variance Gaussians,
+/// (μ − μ')² / σ².
+#[derive(Debug, Clone, PartialEq)]
+struct FixedGaussian {
+    k: usize,
+    sigma: f64,
+    exact: bool,
+}
+
+impl FixedGaussian {
+    fn mean(&self, theta: &[f64], x: &[f64]) -> f64 {
+        theta.iter().zip(x).map(|(t, x)| t * x).sum()
+    }
+
+    fn log_density(&self, theta: &[f64], x: &[f64], a: f64) -> f64 {
+        let z = (a - self.mean(theta, x)) / self.sigma;
+        -0.5 * z * z - (self.sigma * (2.0 * std::f64::consts::PI).sqrt()).ln()
+    }
+}
+
+impl crate::policy::TrajectoryPolicy for FixedGaussian {
+    type Action = f64;
+    /// The mean of the producing policy at every stored step.
+    type StepCache = Vec<f64>;
+
+    fn action_space(&self) -> crate::policy::ActionSpace {
+        crate::policy::ActionSpace::Continuous { dim: 1 }
+    }
+    fn feature_dim(&self) -> usize {
+        self.k
+    }
+    fn num_parameters(&self) -> usize {
+        self.k
+    }
+    fn has_exact_divergence(&self) -> bool {
+        self.exact
+    }
+    fn check_actions(&self, actions: &[f64]) -> Result<()> {
+        ensure_finite("trajectory actions", actions)
+    }
+    fn new_step_cache(&self, _exact: bool) -> Vec<f64> {
+        Vec::new()
+    }
+    fn extend_step_cache(&self, cache: &mut Vec<f64>, owner: &[f64], features: &[f64], _: &[f64]) {
+        cache.extend(features.chunks_exact(self.k).map(|x| self.mean(owner, x)));
+    }
+    fn truncate_step_cache(&self, cache: &mut Vec<f64>, steps: usize) {
+        cache.truncate(steps);
+    }
+    fn trajectory_sums(
+        &self,
+        thetas: &[f64],
+        quantity: StepQuantity,
+        steps: crate::policy::StoredSteps<'_, Self>,
+        first_step: usize,
+        lengths: &[usize],
+        out: &mut [f64],
+    ) {
+        let k = self.k;
+        for (c, theta) in thetas.chunks_exact(k).enumerate() {
+            let mut t = first_step;
+            for (tau, &len) in lengths.iter().enumerate() {
+                let mut sum = 0.0;
+                for _ in 0..len {
+                    let x = &steps.features[t * k..(t + 1) * k];
+                    sum += match quantity {
+                        StepQuantity::LogDensity => self.log_density(theta, x, steps.actions[t]),
+                        StepQuantity::ExactDivergence => {
+                            let d = self.mean(theta, x) - steps.cache[t];
+                            d * d / (self.sigma * self.sigma)
+                        }
+                    };
+                    t += 1;
+                }
+                out[c * lengths.len() + tau] = sum;
+            }
+        }
+    }
+}
+
+/// Random Gaussian-policy episodes: per policy, its θ and its trajectories (features, actions drawn
+/// from the policy).
+fn gaussian_policies(
+    family: &FixedGaussian,
+    seed: u64,
+    policies: usize,
+) -> Vec<(Vec<f64>, Vec<(Vec<f64>, Vec<f64>)>)> {
+    use rand::RngExt;
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    (0..policies)
+        .map(|_| {
+            let theta: Vec<f64> = (0..family.k).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let trajectories = (0..rng.random_range(1..4usize))
+                .map(|_| {
+                    let steps = rng.random_range(1..30usize);
+                    let features: Vec<f64> =
+                        (0..steps * family.k).map(|_| rng.random_range(-1.0..1.0)).collect();
+                    let actions = features
+                        .chunks_exact(family.k)
+                        .map(|x| family.mean(&theta, x) + family.sigma * rng.random_range(-1.5..1.5))
+                        .collect();
+                    (features, actions)
+                })
+                .collect();
+            (theta, trajectories)
+        })
+        .collect()
+}
+
+#[test]
+fn a_continuous_action_family_gets_the_documented_estimates_through_the_narrow_interface() {
+    let family = FixedGaussian {
+        k: 3,
+        sigma: 0.7,
+        exact: true,
+    };
+    let policies = gaussian_policies(&family, 11, 4);
+    let log_p = |theta: &[f64], (x, a): &(Vec<f64>, Vec<f64>)| -> f64 {
+        x.chunks_exact(family.k)
+            .zip(a)
+            .map(|(x, &a)| family.log_density(theta, x, a))
+            .sum()
+    };
+    let kl_along = |ti: &[f64], tj: &[f64], (x, _): &(Vec<f64>, Vec<f64>)| -> f64 {
+        x.chunks_exact(family.k)
+            .map(|x| (family.mean(ti, x) - family.mean(tj, x)).powi(2) / family.sigma.powi(2))
+            .sum()
+    };
+    let mean = |v: Vec<f64>| v.iter().sum::<f64>() / v.len() as f64;
+    for estimator in [Estimator::Paper, Estimator::ExactKl] {
+        let mut data = BehaviorData::for_family(family.clone(), estimator).expect("supported");
+        for (theta, trajectories) in &policies {
+            let features: Vec<f64> = trajectories.iter().flat_map(|t| t.0.clone()).collect();
+            let actions: Vec<f64> = trajectories.iter().flat_map(|t| t.1.clone()).collect();
+            let lengths: Vec<usize> = trajectories.iter().map(|t| t.1.len()).collect();
+            data.push(EvaluatedPolicy {
+                theta,
+                features: &features,
+                actions: &actions,
+                lengths: &lengths,
+            })
+            .expect("valid");
+        }
+        // Evaluated pairs against the documented formulas.
+        for (i, (ti, xi)) in policies.iter().enumerate() {
+            for (j, (tj, xj)) in policies.iter().enumerate() {
+                let want = if i == j {
+                    0.0
+                } else if estimator == Estimator::Paper {
+                    let half = |a: &[f64], b: &[f64], xs: &[(Vec<f64>, Vec<f64>)]| {
+                        mean(xs.iter().map(|x| log_p(a, x) - log_p(b, x)).collect())
+                    };
+                    (half(ti, tj, xi) + half(tj, ti, xj)).max(0.0)
+                } else {
+                    0.5 * (mean(xi.iter().map(|x| kl_along(ti, tj, x)).collect())
+                        + mean(xj.iter().map(|x| kl_along(ti, tj, x)).collect()))
+                };
+                let got = data.divergence(i, j);
+                assert!(
+                    (got - want).abs() <= 1e-12 * want.abs().max(1.0),
+                    "{estimator:?} D({i}, {j}) = {got}, want {want}"
+                );
+            }
+        }
+        // Candidates: importance sampling (paper) or the exact divergence over ξj.
+        let candidates = Points::from_rows(&[[0.3, -0.2, 0.9], [-1.0, 0.5, 0.0]]).expect("valid");
+        let kernel =
+            BehaviorKernel::<FixedGaussian>::for_family(0.4, estimator).expect("positive α");
+        let mut d = Mat::<f64>::zeros(2, policies.len());
+        kernel
+            .candidate_divergences(&candidates, &data, d.as_mut())
+            .expect("valid");
+        for (c, theta) in candidates.rows().enumerate() {
+            for (j, (tj, xj)) in policies.iter().enumerate() {
+                let want = if estimator == Estimator::Paper {
+                    mean(
+                        xj.iter()
+                            .map(|x| {
+                                let log_w = log_p(theta, x) - log_p(tj, x);
+                                log_w.exp_m1() * log_w
+                            })
+                            .collect(),
+                    )
+                } else {
+                    mean(xj.iter().map(|x| kl_along(theta, tj, x)).collect())
+                };
+                let got = d[(c, j)];
+                assert!(
+                    (got - want).abs() <= 1e-10 * want.abs().max(1.0),
+                    "{estimator:?} candidate {c} vs {j}: {got}, want {want}"
+                );
+            }
+        }
+        // And the GP takes it like any other kernel.
+        let values: Vec<f64> = (0..policies.len()).map(|j| j as f64).collect();
+        let gp = GpConfig::new(kernel)
+            .with_noise_variance(1e-4)
+            .expect("valid")
+            .fit(data, &values)
+            .expect("fits");
+        assert!(gp.predict(&candidates).expect("predicts").mean.iter().all(|m| m.is_finite()));
+    }
+}
+
+#[test]
+fn a_family_without_an_exact_divergence_refuses_the_exact_estimator_and_bad_action_rows() {
+    let family = FixedGaussian {
+        k: 2,
+        sigma: 1.0,
+        exact: false,
+    };
+    assert!(matches!(
+        BehaviorData::for_family(family.clone(), Estimator::ExactKl),
+        Err(Error::InvalidParameter {
+            name: "estimator",
+            ..
+        })
+    ));
+    let mut data = BehaviorData::for_family(family, Estimator::Paper).expect("supported");
+    // Two steps need two action rows of width 1.
+    let err = data
+        .push(EvaluatedPolicy {
+            theta: &[0.1, 0.2],
+            features: &[1.0, 0.0, 0.0, 1.0],
+            actions: &[0.5],
+            lengths: &[2],
+        })
+        .expect_err("one action for two steps");
+    assert!(matches!(err, Error::DimensionMismatch { .. }), "{err}");
+    let err = data
+        .push(EvaluatedPolicy {
+            theta: &[0.1, 0.2],
+            features: &[1.0, 0.0, 0.0, 1.0],
+            actions: &[0.5, f64::NAN],
+            lengths: &[2],
+        })
+        .expect_err("a NaN action");
+    assert!(matches!(err, Error::NonFinite { .. }), "{err}");
+    assert!(data.is_empty());
+}
