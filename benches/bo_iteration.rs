@@ -90,21 +90,21 @@ fn main() {
         let mut rng = Pcg64::seed_from_u64(7 + n as u64);
         // Exactly 2000 evaluations: the size/volume stops are disabled.
         let inner = DirectOptions::default()
-            .variant(DirectVariant::LocallyBiased)
-            .max_evaluations(EVALUATIONS)
+            .with_variant(DirectVariant::LocallyBiased)
+            .with_max_evaluations(EVALUATIONS)
             .unwrap()
-            .volume_tolerance(0.0)
+            .with_volume_tolerance(0.0)
             .unwrap()
-            .length_tolerance(0.0)
+            .with_length_tolerance(0.0)
             .unwrap();
         let config = BayesOptConfig::new(vec![(-BOUND, BOUND); K])
             .unwrap()
-            .initial_points(1)
+            .with_initial_points(1)
             .unwrap()
-            .inner_optimizer(inner)
-            .hyperparameters(HyperPolicy::Fixed)
+            .with_inner_optimizer(inner)
+            .with_hyperparameters(HyperPolicy::Fixed)
             .unwrap()
-            .allow_foreign_points(true);
+            .with_foreign_points(true);
         let kernel = BehaviorKernel::new(0.05, Estimator::Paper).unwrap();
         let gp = GpConfig::new(kernel).with_noise_variance(1e-2).unwrap();
         let mut bo =

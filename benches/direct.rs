@@ -23,12 +23,12 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("direct_d5_2000_evals");
     for variant in [DirectVariant::Original, DirectVariant::LocallyBiased] {
         let options = DirectOptions::default()
-            .variant(variant)
-            .max_evaluations(2000)
+            .with_variant(variant)
+            .with_max_evaluations(2000)
             .unwrap()
-            .volume_tolerance(0.0)
+            .with_volume_tolerance(0.0)
             .unwrap()
-            .length_tolerance(0.0)
+            .with_length_tolerance(0.0)
             .unwrap();
         let evaluations = run(&options, &bounds);
         println!("{variant:?}: {evaluations} evaluations per run");

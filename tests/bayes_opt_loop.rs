@@ -20,10 +20,10 @@ fn maximise<K: Kernel<Data = Points, Query = Points>>(
     seed: u64,
 ) -> (Vec<f64>, Vec<f64>) {
     let config = BayesOptConfig::new(bounds.to_vec())
-        .and_then(|c| c.initial_points(initial))
-        .and_then(|c| c.inner_budget(300 * bounds.len()))
+        .and_then(|c| c.with_initial_points(initial))
+        .and_then(|c| c.with_inner_budget(300 * bounds.len()))
         .and_then(|c| {
-            c.hyperparameters(HyperPolicy::refit_every(
+            c.with_hyperparameters(HyperPolicy::refit_every(
                 1,
                 FitOptions::default().with_starts(3)?,
             )?)

@@ -3,12 +3,12 @@
 //! [`BayesOpt`] holds the observations and the Gaussian process; the caller runs the expensive
 //! evaluations (episodes) between [`BayesOpt::ask`] and [`BayesOpt::tell`]:
 //!
-//! 1. while fewer than [`BayesOptConfig::initial_points`] observations are held, `ask` returns a point
+//! 1. while fewer than [`BayesOptConfig::with_initial_points`] observations are held, `ask` returns a point
 //!    drawn uniformly in the parameter box;
 //! 2. afterwards it refits the hyper-parameters if the [`HyperPolicy`] says so, and returns the maximiser
 //!    over the box of the acquisition function (log-EI by default), found by DIRECT with its batch
 //!    interface: one GP prediction per DIRECT iteration, into buffers that live as long as the optimiser.
-//!    A candidate within [`BayesOptConfig::duplicate_tolerance`] of an evaluated point is infeasible for
+//!    A candidate within [`BayesOptConfig::with_duplicate_tolerance`] of an evaluated point is infeasible for
 //!    DIRECT, so `ask` never returns an evaluated point; if DIRECT finds nothing else, or nothing to
 //!    prefer (a flat acquisition), the point is a uniform draw ([`AskSource::AllDuplicates`],
 //!    [`AskSource::FlatAcquisition`]);
@@ -37,7 +37,7 @@
 //! use rand::SeedableRng;
 //!
 //! # fn main() -> bbk_core::Result<()> {
-//! let config = BayesOptConfig::new(vec![(-5.0, 10.0), (0.0, 15.0)])?.initial_points(3)?;
+//! let config = BayesOptConfig::new(vec![(-5.0, 10.0), (0.0, 15.0)])?.with_initial_points(3)?;
 //! let gp = GpConfig::new(SquaredExponential::new(&[0.1, 0.1])?);
 //! let mut optimiser = BayesOpt::for_points(config, gp)?;
 //! let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
@@ -138,7 +138,7 @@ impl Scratch {
 ///
 /// # fn main() -> bbk_core::Result<()> {
 /// // Any kernel over `Points` queries; its (empty) dataset is passed in, here plain points.
-/// let config = BayesOptConfig::new(vec![(-2.0, 2.0)])?.initial_points(2)?;
+/// let config = BayesOptConfig::new(vec![(-2.0, 2.0)])?.with_initial_points(2)?;
 /// let gp = GpConfig::new(SquaredExponential::new(&[1.0])?);
 /// let mut optimiser = BayesOpt::new(config, gp, Points::new(1)?)?;
 /// let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
@@ -309,7 +309,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     }
 
     /// The next point to evaluate: uniform in the box while fewer than
-    /// [`BayesOptConfig::initial_points`] observations are held, afterwards the maximiser of the
+    /// [`BayesOptConfig::with_initial_points`] observations are held, afterwards the maximiser of the
     /// acquisition function found by DIRECT (after a refit of the hyper-parameters when one is due).
     /// The point joins the pending set that [`BayesOpt::tell`] accepts (in any order); asking again adds
     /// another.
@@ -403,14 +403,14 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     }
 
     /// Index of the first evaluated point that `theta` duplicates: every coordinate within
-    /// [`BayesOptConfig::duplicate_tolerance`] times the box's width of it. [`BayesOpt::ask`] never
+    /// [`BayesOptConfig::with_duplicate_tolerance`] times the box's width of it. [`BayesOpt::ask`] never
     /// returns such a point.
     ///
     /// ```
     /// # use bbk_core::bo::{BayesOpt, BayesOptConfig};
     /// # use bbk_core::gp::GpConfig;
     /// # use bbk_core::kernel::Matern52;
-    /// let config = BayesOptConfig::new(vec![(0.0, 10.0)]).unwrap().allow_foreign_points(true);
+    /// let config = BayesOptConfig::new(vec![(0.0, 10.0)]).unwrap().with_foreign_points(true);
     /// let mut optimiser = BayesOpt::for_points(config, GpConfig::new(Matern52::new(&[0.3]).unwrap())).unwrap();
     /// optimiser.tell_point(&[5.0], 1.0).unwrap();
     /// assert_eq!(optimiser.duplicate_of(&[5.0]), Some(0));
@@ -537,7 +537,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// Adds the observation `value` at `theta`, whose data item for the kernel is `item`.
     ///
     /// `theta` must have the box's dimension, be finite and lie in the box (bounds included), and — unless
-    /// [`BayesOptConfig::allow_foreign_points`] is set — equal the pending point of the last
+    /// [`BayesOptConfig::with_foreign_points`] is set — equal the pending point of the last
     /// [`BayesOpt::ask`] bit for bit. `value` must be finite with magnitude at most
     /// [`MAX_TARGET_MAGNITUDE`]. The caller is responsible for `item` describing the same θ (for vector
     /// kernels use [`BayesOpt::tell_point`]). The first tell fits the GP with the current
@@ -830,7 +830,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// # use bbk_core::bo::{BayesOpt, BayesOptConfig};
     /// # use bbk_core::gp::GpConfig;
     /// # use bbk_core::kernel::Matern52;
-    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().allow_foreign_points(true);
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().with_foreign_points(true);
     /// let mut optimiser = BayesOpt::for_points(config, GpConfig::new(Matern52::new(&[0.3]).unwrap())).unwrap();
     /// assert_eq!(optimiser.best(), None);
     /// optimiser.tell_point(&[0.2], 1.0).unwrap();
@@ -853,7 +853,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// # use bbk_core::bo::{BayesOpt, BayesOptConfig};
     /// # use bbk_core::gp::GpConfig;
     /// # use bbk_core::kernel::Matern52;
-    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().allow_foreign_points(true);
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().with_foreign_points(true);
     /// let mut optimiser = BayesOpt::for_points(config, GpConfig::new(Matern52::new(&[0.3]).unwrap())).unwrap();
     /// optimiser.tell_point(&[0.2], 1.0).unwrap();
     /// optimiser.tell_point(&[0.7], 3.0).unwrap();
@@ -872,7 +872,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// # use bbk_core::bo::{BayesOpt, BayesOptConfig};
     /// # use bbk_core::gp::GpConfig;
     /// # use bbk_core::kernel::Matern52;
-    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().allow_foreign_points(true);
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().with_foreign_points(true);
     /// let mut optimiser = BayesOpt::for_points(config, GpConfig::new(Matern52::new(&[0.3]).unwrap())).unwrap();
     /// optimiser.tell_point(&[0.2], -1.0).unwrap();
     /// assert_eq!(optimiser.values(), &[-1.0]);
@@ -888,7 +888,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// # use bbk_core::bo::{BayesOpt, BayesOptConfig};
     /// # use bbk_core::gp::GpConfig;
     /// # use bbk_core::kernel::{Matern52, Points};
-    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().allow_foreign_points(true);
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().with_foreign_points(true);
     /// let mut optimiser = BayesOpt::for_points(config, GpConfig::new(Matern52::new(&[0.3]).unwrap())).unwrap();
     /// assert!(optimiser.gp().is_none());
     /// optimiser.tell_point(&[0.2], 1.0).unwrap();
@@ -908,7 +908,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// # use bbk_core::bo::{BayesOpt, BayesOptConfig};
     /// # use bbk_core::gp::GpConfig;
     /// # use bbk_core::kernel::Matern52;
-    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().allow_foreign_points(true);
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().with_foreign_points(true);
     /// let mut optimiser = BayesOpt::for_points(config, GpConfig::new(Matern52::new(&[0.3]).unwrap())).unwrap();
     /// assert_eq!(optimiser.repair_stats().factorisations, 0);
     /// optimiser.tell_point(&[0.2], 1.0).unwrap();

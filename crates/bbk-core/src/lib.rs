@@ -40,8 +40,8 @@
 //! // The "return" to maximise: minus the Branin function (best value −0.397887).
 //! let episode_return = |x: &[f64]| -direct::test_functions::branin(x);
 //! let config = BayesOptConfig::new(vec![(-5.0, 10.0), (0.0, 15.0)])?
-//!     .initial_points(3)? // uniform random points before the model is used
-//!     .inner_budget(400)?; // DIRECT-L evaluations of log-EI per ask, in batches
+//!     .with_initial_points(3)? // uniform random points before the model is used
+//!     .with_inner_budget(400)?; // DIRECT-L evaluations of log-EI per ask, in batches
 //! let gp = GpConfig::new(SquaredExponential::new(&[0.1, 0.1])?);
 //! let mut optimiser = BayesOpt::for_points(config, gp)?;
 //!

@@ -35,7 +35,7 @@ proptest! {
                 match seed { 0 => t * t, 1 => t.abs(), 2 => (t / 50.0).sin() + t * t * 1e-4, _ => (t * 0.01).cos() }
             }).sum()
         };
-        let opts = DirectOptions::default().variant(v).max_evaluations(budget).unwrap();
+        let opts = DirectOptions::default().with_variant(v).with_max_evaluations(budget).unwrap();
         let mut calls = 0usize;
         let r = minimize_scalar(&opts, &bounds, |x| { calls += 1; f(x) }).unwrap();
         prop_assert!(r.evaluations <= budget);
@@ -50,7 +50,7 @@ proptest! {
 
     #[test]
     fn batches_are_well_formed(bounds in boxes(), v in variant(), budget in 1usize..300) {
-        let opts = DirectOptions::default().variant(v).max_evaluations(budget).unwrap();
+        let opts = DirectOptions::default().with_variant(v).with_max_evaluations(budget).unwrap();
         let d = bounds.len();
         let mut total = 0;
         let r = minimize(&opts, &bounds, |b: &Batch<'_>, out: &mut [f64]| {
@@ -69,7 +69,7 @@ proptest! {
 
     #[test]
     fn nan_objective_is_a_typed_error(bad in 0usize..200, v in variant()) {
-        let opts = DirectOptions::default().variant(v).max_evaluations(300).unwrap();
+        let opts = DirectOptions::default().with_variant(v).with_max_evaluations(300).unwrap();
         let mut k = 0usize;
         let r = minimize_scalar(&opts, &[(0.0, 1.0), (-1.0, 1.0)], |x| {
             k += 1;
@@ -87,7 +87,7 @@ proptest! {
     #[test]
     fn infinite_values_are_infeasible_not_fatal(v in variant(), budget in 1usize..500, cut in -0.9..0.9f64) {
         // +inf on half of the box (x0 > cut): the best point must be feasible if any was.
-        let opts = DirectOptions::default().variant(v).max_evaluations(budget).unwrap();
+        let opts = DirectOptions::default().with_variant(v).with_max_evaluations(budget).unwrap();
         let r = minimize_scalar(&opts, &[(-1.0, 1.0), (-1.0, 1.0)], |x| {
             if x[0] > cut { f64::INFINITY } else { (x[0] - 0.5).powi(2) + x[1] * x[1] }
         }).unwrap();
@@ -118,14 +118,14 @@ fn empty_bounds_zero_budget_and_bad_options() {
         Err(Error::Empty { what: "bounds" })
     ));
     assert!(matches!(
-        DirectOptions::default().max_evaluations(0),
+        DirectOptions::default().with_max_evaluations(0),
         Err(Error::InvalidParameter {
             name: "max_evaluations",
             ..
         })
     ));
     assert!(matches!(
-        DirectOptions::default().epsilon(f64::NAN),
+        DirectOptions::default().with_epsilon(f64::NAN),
         Err(Error::InvalidParameter {
             name: "epsilon",
             ..
@@ -146,7 +146,7 @@ fn empty_bounds_zero_budget_and_bad_options() {
     ));
     // Everything infeasible: a valid result with fun = +inf.
     let r = minimize_scalar(
-        &DirectOptions::default().max_evaluations(50).unwrap(),
+        &DirectOptions::default().with_max_evaluations(50).unwrap(),
         &[(0.0, 1.0)],
         |_| f64::INFINITY,
     )
@@ -154,7 +154,7 @@ fn empty_bounds_zero_budget_and_bad_options() {
     assert!(r.fun.is_infinite() && r.evaluations <= 50);
     // One evaluation only.
     let r = minimize_scalar(
-        &DirectOptions::default().max_evaluations(1).unwrap(),
+        &DirectOptions::default().with_max_evaluations(1).unwrap(),
         &[(2.0, 4.0)],
         |x| x[0],
     )
@@ -165,7 +165,7 @@ fn empty_bounds_zero_budget_and_bad_options() {
     );
     // Iteration limit.
     let r = minimize_scalar(
-        &DirectOptions::default().max_iterations(3).unwrap(),
+        &DirectOptions::default().with_max_iterations(3).unwrap(),
         &[(0.0, 1.0)],
         |x| x[0],
     )

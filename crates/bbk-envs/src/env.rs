@@ -75,7 +75,11 @@ pub struct Transition {
     pub terminated: bool,
 }
 
-/// An environment's physics and task, as pure functions.
+/// An environment's physics and task, as pure functions, with discrete actions `0..num_actions()`.
+///
+/// [`Episode`] turns it into an [`Env`] (whose `step` takes an [`Action`] of either kind and refuses a
+/// continuous one here). Physics with continuous actions would implement [`Env`] through a dynamics
+/// trait of their own kind; nothing in [`Env`] or the session assumes discrete actions.
 pub trait Dynamics: Clone + Send + Sync + std::fmt::Debug + 'static {
     /// The registered name.
     fn id(&self) -> &'static str;

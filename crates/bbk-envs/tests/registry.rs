@@ -318,6 +318,7 @@ fn every_registered_env_states_its_action_space_and_refuses_an_action_of_the_oth
         );
         // The refused action left the episode untouched.
         assert_eq!(env.elapsed_steps(), 0, "{id}");
-        env.step(Action::Discrete(0)).expect("a discrete action steps");
+        env.step(Action::Discrete(0))
+            .expect("a discrete action steps");
     }
 }

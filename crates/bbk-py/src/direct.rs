@@ -97,14 +97,14 @@ fn result(
             1,
             format!(
                 "Number of function evaluations done is larger than maxfun={}",
-                options.get_max_evaluations()
+                options.max_evaluations()
             ),
         ),
         DirectStop::MaxIterations => (
             2,
             format!(
                 "Number of iterations is larger than maxiter={}",
-                options.get_max_iterations()
+                options.max_iterations()
             ),
         ),
         DirectStop::TargetReached => (
@@ -247,25 +247,25 @@ fn direct_minimize(
         convert::bounds("bounds", bounds)?
     };
     let mut options = DirectOptions::default()
-        .variant(variant_of(locally_biased, variant)?)
-        .max_evaluations(max_evaluations)
+        .with_variant(variant_of(locally_biased, variant)?)
+        .with_max_evaluations(max_evaluations)
         .map_err(option_error("max_evaluations"))?
-        .epsilon(convert::finite("eps", eps)?)
+        .with_epsilon(convert::finite("eps", eps)?)
         .map_err(option_error("eps"))?
-        .target_relative_tolerance(f_min_rtol)
+        .with_target_relative_tolerance(f_min_rtol)
         .map_err(option_error("f_min_rtol"))?
-        .volume_tolerance(vol_tol)
+        .with_volume_tolerance(vol_tol)
         .map_err(option_error("vol_tol"))?
-        .length_tolerance(len_tol)
+        .with_length_tolerance(len_tol)
         .map_err(option_error("len_tol"))?;
     if let Some(iterations) = max_iterations {
         options = options
-            .max_iterations(iterations)
+            .with_max_iterations(iterations)
             .map_err(option_error("max_iterations"))?;
     }
     if let Some(target) = f_min {
         options = options
-            .target(convert::finite("f_min", target)?)
+            .with_target(convert::finite("f_min", target)?)
             .map_err(option_error("f_min"))?;
     }
     let extra: Vec<Bound<'_, PyAny>> = args.map_or_else(Vec::new, |a| a.iter().collect());

@@ -257,7 +257,7 @@ fn session_for(
     if std::fs::symlink_metadata(path).is_err() {
         return Ok(Session::new(spec)
             .map_err(errors::core)?
-            .checkpoint_to(path));
+            .with_checkpoint_file(path));
     }
     let (session, _) = py.detach(|| load_session(path))?;
     if any_seed {
@@ -277,7 +277,7 @@ fn session_for(
             spec.seed,
         )));
     }
-    Ok(session.checkpoint_to(path))
+    Ok(session.with_checkpoint_file(path))
 }
 
 /// Runs the search that `optimizer` (a fresh ``bbk.BayesOpt``, whose settings are used) specifies over

@@ -20,19 +20,19 @@ pub fn run_direct(args: &DirectArgs) -> anyhow::Result<ExitCode> {
     };
     let variant = args.variant.to_core();
     let mut options = DirectOptions::default()
-        .variant(variant)
-        .max_evaluations(args.max_evaluations)?;
+        .with_variant(variant)
+        .with_max_evaluations(args.max_evaluations)?;
     if args.target_tolerance > 0.0 {
         options = options
-            .target(function.f_min)?
-            .target_relative_tolerance(args.target_tolerance)?;
+            .with_target(function.f_min)?
+            .with_target_relative_tolerance(args.target_tolerance)?;
     } else if args.target_tolerance.is_nan() || args.target_tolerance < 0.0 {
         bail!(UsageError(format!(
             "--target-tolerance must be ≥ 0, got {}",
             args.target_tolerance
         )));
     } else {
-        options = options.no_target();
+        options = options.without_target();
     }
     let result =
         direct::minimize_scalar(&options, function.bounds, function.f).context("DIRECT failed")?;

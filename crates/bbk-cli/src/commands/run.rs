@@ -48,12 +48,15 @@ pub fn run_search_command(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 search.session().map_err(usage)?
             };
             let out = OutDir::resume(dir, &config, dim, session.records())?;
-            (session.checkpoint_to(checkpoint), Some(out))
+            (session.with_checkpoint_file(checkpoint), Some(out))
         }
         Some(dir) => {
             let session = search.session().map_err(usage)?;
             let out = OutDir::create(dir, args.force, &config, dim)?;
-            (session.checkpoint_to(dir.join(CHECKPOINT)), Some(out))
+            (
+                session.with_checkpoint_file(dir.join(CHECKPOINT)),
+                Some(out),
+            )
         }
         None => (search.session().map_err(usage)?, None),
     };

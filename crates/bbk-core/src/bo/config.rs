@@ -7,13 +7,13 @@ use crate::direct::{DirectOptions, DirectVariant};
 use crate::error::{Error, Result};
 use crate::gp::FitOptions;
 
-/// Default [`BayesOptConfig::duplicate_tolerance`]: a candidate within this distance of an evaluated
+/// Default [`BayesOptConfig::with_duplicate_tolerance`]: a candidate within this distance of an evaluated
 /// point, per coordinate and relative to the width of the box (the ∞-norm in the unit cube), counts as
 /// that point. It is far above the rounding of DIRECT's mapping from the unit cube (~1e-16) and far
 /// below any spacing at which two policies would behave differently.
 pub const DEFAULT_DUPLICATE_TOLERANCE: f64 = 1e-9;
 
-/// Largest accepted [`BayesOptConfig::duplicate_tolerance`]: beyond it a few evaluated points would
+/// Largest accepted [`BayesOptConfig::with_duplicate_tolerance`]: beyond it a few evaluated points would
 /// exclude a noticeable share of the box, and the uniform fallback could run out of draws.
 pub const MAX_DUPLICATE_TOLERANCE: f64 = 1e-2;
 
@@ -104,14 +104,14 @@ impl Default for HyperPolicy {
 ///
 /// # fn main() -> bbk_core::Result<()> {
 /// let config = BayesOptConfig::new(vec![(-1.0, 1.0); 4])?
-///     .initial_points(5)?
-///     .acquisition(Acquisition::upper_confidence_bound(4.0)?)?
-///     .inner_variant(DirectVariant::Original)
-///     .inner_budget(500)?
-///     .hyperparameters(HyperPolicy::Fixed)?
-///     .allow_foreign_points(true);
+///     .with_initial_points(5)?
+///     .with_acquisition(Acquisition::upper_confidence_bound(4.0)?)?
+///     .with_inner_variant(DirectVariant::Original)
+///     .with_inner_budget(500)?
+///     .with_hyperparameters(HyperPolicy::Fixed)?
+///     .with_foreign_points(true);
 /// assert_eq!(config.dim(), 4);
-/// assert_eq!(config.get_inner_optimizer().get_max_evaluations(), 500);
+/// assert_eq!(config.inner_optimizer().max_evaluations(), 500);
 /// assert!(BayesOptConfig::new(vec![(1.0, 0.0)]).is_err());
 /// # Ok(())
 /// # }
@@ -176,13 +176,13 @@ impl BayesOptConfig {
     /// ```
     /// # use bbk_core::bo::BayesOptConfig;
     /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
-    /// assert!(config.clone().initial_points(0).is_err());
-    /// assert_eq!(config.initial_points(3).unwrap().get_initial_points(), 3);
+    /// assert!(config.clone().with_initial_points(0).is_err());
+    /// assert_eq!(config.with_initial_points(3).unwrap().initial_points(), 3);
     /// ```
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] for 0.
-    pub fn initial_points(mut self, initial_points: usize) -> Result<Self> {
+    pub fn with_initial_points(mut self, initial_points: usize) -> Result<Self> {
         if initial_points == 0 {
             return Err(Error::InvalidParameter {
                 name: "initial_points",
@@ -201,13 +201,13 @@ impl BayesOptConfig {
     /// # use bbk_core::bo::BayesOptConfig;
     /// # use bbk_core::acquisition::Acquisition;
     /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
-    /// assert!(config.clone().acquisition(Acquisition::ExpectedImprovement { xi: -1.0 }).is_err());
-    /// assert!(config.acquisition(Acquisition::probability_of_improvement(0.01).unwrap()).is_ok());
+    /// assert!(config.clone().with_acquisition(Acquisition::ExpectedImprovement { xi: -1.0 }).is_err());
+    /// assert!(config.with_acquisition(Acquisition::probability_of_improvement(0.01).unwrap()).is_ok());
     /// ```
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] for a hand-built variant with a negative or non-finite parameter.
-    pub fn acquisition(mut self, acquisition: Acquisition) -> Result<Self> {
+    pub fn with_acquisition(mut self, acquisition: Acquisition) -> Result<Self> {
         // An empty batch runs exactly the parameter check.
         acquisition.evaluate_batch(&[], &[], 0.0, &mut [])?;
         self.acquisition = acquisition;
@@ -219,12 +219,12 @@ impl BayesOptConfig {
     /// ```
     /// # use bbk_core::bo::BayesOptConfig;
     /// # use bbk_core::direct::DirectOptions;
-    /// let inner = DirectOptions::default().max_iterations(50).unwrap();
-    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().inner_optimizer(inner.clone());
-    /// assert_eq!(config.get_inner_optimizer(), &inner);
+    /// let inner = DirectOptions::default().with_max_iterations(50).unwrap();
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().with_inner_optimizer(inner.clone());
+    /// assert_eq!(config.inner_optimizer(), &inner);
     /// ```
     #[must_use]
-    pub fn inner_optimizer(mut self, options: DirectOptions) -> Self {
+    pub fn with_inner_optimizer(mut self, options: DirectOptions) -> Self {
         self.inner = options;
         self
     }
@@ -234,12 +234,12 @@ impl BayesOptConfig {
     /// ```
     /// # use bbk_core::bo::BayesOptConfig;
     /// # use bbk_core::direct::DirectVariant;
-    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().inner_variant(DirectVariant::Original);
-    /// assert_eq!(config.get_inner_optimizer().get_variant(), DirectVariant::Original);
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().with_inner_variant(DirectVariant::Original);
+    /// assert_eq!(config.inner_optimizer().variant(), DirectVariant::Original);
     /// ```
     #[must_use]
-    pub fn inner_variant(mut self, variant: DirectVariant) -> Self {
-        self.inner = self.inner.variant(variant);
+    pub fn with_inner_variant(mut self, variant: DirectVariant) -> Self {
+        self.inner = self.inner.with_variant(variant);
         self
     }
 
@@ -248,14 +248,14 @@ impl BayesOptConfig {
     /// ```
     /// # use bbk_core::bo::BayesOptConfig;
     /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
-    /// assert!(config.clone().inner_budget(0).is_err());
-    /// assert_eq!(config.inner_budget(300).unwrap().get_inner_optimizer().get_max_evaluations(), 300);
+    /// assert!(config.clone().with_inner_budget(0).is_err());
+    /// assert_eq!(config.with_inner_budget(300).unwrap().inner_optimizer().max_evaluations(), 300);
     /// ```
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] for 0.
-    pub fn inner_budget(mut self, evaluations: usize) -> Result<Self> {
-        self.inner = self.inner.max_evaluations(evaluations)?;
+    pub fn with_inner_budget(mut self, evaluations: usize) -> Result<Self> {
+        self.inner = self.inner.with_max_evaluations(evaluations)?;
         Ok(self)
     }
 
@@ -266,13 +266,13 @@ impl BayesOptConfig {
     /// # use bbk_core::gp::FitOptions;
     /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
     /// let bad = HyperPolicy::Refit { every: 0, options: FitOptions::default() };
-    /// assert!(config.clone().hyperparameters(bad).is_err());
-    /// assert!(config.hyperparameters(HyperPolicy::Fixed).is_ok());
+    /// assert!(config.clone().with_hyperparameters(bad).is_err());
+    /// assert!(config.with_hyperparameters(HyperPolicy::Fixed).is_ok());
     /// ```
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] for [`HyperPolicy::Refit`] with `every == 0`.
-    pub fn hyperparameters(mut self, policy: HyperPolicy) -> Result<Self> {
+    pub fn with_hyperparameters(mut self, policy: HyperPolicy) -> Result<Self> {
         policy.validate()?;
         self.hyper = policy;
         Ok(self)
@@ -284,11 +284,11 @@ impl BayesOptConfig {
     ///
     /// ```
     /// # use bbk_core::bo::BayesOptConfig;
-    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().allow_foreign_points(true);
-    /// assert!(config.get_allow_foreign_points());
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().with_foreign_points(true);
+    /// assert!(config.allows_foreign_points());
     /// ```
     #[must_use]
-    pub fn allow_foreign_points(mut self, allow: bool) -> Self {
+    pub fn with_foreign_points(mut self, allow: bool) -> Self {
         self.allow_foreign_points = allow;
         self
     }
@@ -300,14 +300,14 @@ impl BayesOptConfig {
     /// ```
     /// # use bbk_core::bo::BayesOptConfig;
     /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
-    /// assert!(config.clone().duplicate_tolerance(-1e-9).is_err());
-    /// assert!(config.clone().duplicate_tolerance(0.5).is_err());
-    /// assert_eq!(config.duplicate_tolerance(0.0).unwrap().get_duplicate_tolerance(), 0.0);
+    /// assert!(config.clone().with_duplicate_tolerance(-1e-9).is_err());
+    /// assert!(config.clone().with_duplicate_tolerance(0.5).is_err());
+    /// assert_eq!(config.with_duplicate_tolerance(0.0).unwrap().duplicate_tolerance(), 0.0);
     /// ```
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] unless `0 ≤ tolerance ≤` [`MAX_DUPLICATE_TOLERANCE`].
-    pub fn duplicate_tolerance(mut self, tolerance: f64) -> Result<Self> {
+    pub fn with_duplicate_tolerance(mut self, tolerance: f64) -> Result<Self> {
         if !(0.0..=MAX_DUPLICATE_TOLERANCE).contains(&tolerance) {
             return Err(Error::InvalidParameter {
                 name: "duplicate_tolerance",
@@ -343,9 +343,9 @@ impl BayesOptConfig {
     ///
     /// ```
     /// # use bbk_core::bo::BayesOptConfig;
-    /// assert_eq!(BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().get_initial_points(), 1);
+    /// assert_eq!(BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().initial_points(), 1);
     /// ```
-    pub fn get_initial_points(&self) -> usize {
+    pub fn initial_points(&self) -> usize {
         self.initial_points
     }
 
@@ -355,9 +355,9 @@ impl BayesOptConfig {
     /// # use bbk_core::bo::BayesOptConfig;
     /// # use bbk_core::acquisition::Acquisition;
     /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
-    /// assert_eq!(config.get_acquisition(), Acquisition::LogExpectedImprovement { xi: 0.0 });
+    /// assert_eq!(config.acquisition(), Acquisition::LogExpectedImprovement { xi: 0.0 });
     /// ```
-    pub fn get_acquisition(&self) -> Acquisition {
+    pub fn acquisition(&self) -> Acquisition {
         self.acquisition
     }
 
@@ -367,9 +367,9 @@ impl BayesOptConfig {
     /// # use bbk_core::bo::BayesOptConfig;
     /// # use bbk_core::direct::DirectOptions;
     /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
-    /// assert_eq!(config.get_inner_optimizer(), &DirectOptions::default());
+    /// assert_eq!(config.inner_optimizer(), &DirectOptions::default());
     /// ```
-    pub fn get_inner_optimizer(&self) -> &DirectOptions {
+    pub fn inner_optimizer(&self) -> &DirectOptions {
         &self.inner
     }
 
@@ -378,9 +378,9 @@ impl BayesOptConfig {
     /// ```
     /// # use bbk_core::bo::{BayesOptConfig, HyperPolicy};
     /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
-    /// assert_eq!(config.get_hyperparameters(), &HyperPolicy::default());
+    /// assert_eq!(config.hyperparameters(), &HyperPolicy::default());
     /// ```
-    pub fn get_hyperparameters(&self) -> &HyperPolicy {
+    pub fn hyperparameters(&self) -> &HyperPolicy {
         &self.hyper
     }
 
@@ -388,9 +388,9 @@ impl BayesOptConfig {
     ///
     /// ```
     /// # use bbk_core::bo::BayesOptConfig;
-    /// assert!(!BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().get_allow_foreign_points());
+    /// assert!(!BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().allows_foreign_points());
     /// ```
-    pub fn get_allow_foreign_points(&self) -> bool {
+    pub fn allows_foreign_points(&self) -> bool {
         self.allow_foreign_points
     }
 
@@ -399,14 +399,14 @@ impl BayesOptConfig {
     /// ```
     /// # use bbk_core::bo::{BayesOptConfig, DEFAULT_DUPLICATE_TOLERANCE};
     /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
-    /// assert_eq!(config.get_duplicate_tolerance(), DEFAULT_DUPLICATE_TOLERANCE);
+    /// assert_eq!(config.duplicate_tolerance(), DEFAULT_DUPLICATE_TOLERANCE);
     /// ```
-    pub fn get_duplicate_tolerance(&self) -> f64 {
+    pub fn duplicate_tolerance(&self) -> f64 {
         self.duplicate_tolerance
     }
 
     /// Index of the first of `thetas` (row-major, this box's dimension) that `x` duplicates: every
-    /// coordinate within [`BayesOptConfig::duplicate_tolerance`] times the box's width.
+    /// coordinate within [`BayesOptConfig::with_duplicate_tolerance`] times the box's width.
     pub(super) fn duplicate_in(&self, thetas: &[f64], x: &[f64]) -> Option<usize> {
         let tolerance = self.duplicate_tolerance;
         thetas.chunks_exact(self.dim()).position(|theta| {

@@ -9,7 +9,7 @@ use crate::kernel::ClippedEstimates;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum AskSource {
-    /// A uniform draw in the box, while fewer than [`BayesOptConfig::initial_points`] observations are
+    /// A uniform draw in the box, while fewer than [`BayesOptConfig::with_initial_points`] observations are
     /// held.
     Initial,
     /// The best acquisition value DIRECT found among the candidates that are not duplicates of an
@@ -98,7 +98,7 @@ pub enum Event<'a> {
 /// use rand::SeedableRng;
 ///
 /// # fn main() -> bbk_core::Result<()> {
-/// let config = BayesOptConfig::new(vec![(0.0, 1.0)])?.inner_budget(100)?;
+/// let config = BayesOptConfig::new(vec![(0.0, 1.0)])?.with_inner_budget(100)?;
 /// let mut optimiser = BayesOpt::for_points(config, GpConfig::new(Matern52::new(&[0.2])?))?;
 /// let told = Arc::new(Mutex::new(Vec::new()));
 /// let sink = Arc::clone(&told);

@@ -42,7 +42,7 @@ fn bits(v: &[f64]) -> Vec<u64> {
 fn benchmark_config(bounds: &[(f64, f64)]) -> BayesOptConfig {
     BayesOptConfig::new(bounds.to_vec())
         .and_then(|c| {
-            c.hyperparameters(HyperPolicy::refit_every(
+            c.with_hyperparameters(HyperPolicy::refit_every(
                 1,
                 FitOptions::default().with_starts(3)?,
             )?)
@@ -137,7 +137,7 @@ fn matern_bo_solves_hartman3_within_one_percent_in_30_evaluations() {
 fn same_seed_gives_the_same_points_bit_for_bit() {
     let tf = test_functions::by_name("branin").expect("known");
     let config = benchmark_config(tf.bounds)
-        .initial_points(2)
+        .with_initial_points(2)
         .expect("valid");
     let a = run(config.clone(), matern(2), tf.f, 10, 9);
     let b = run(config.clone(), matern(2), tf.f, 10, 9);
@@ -151,8 +151,8 @@ fn same_seed_gives_the_same_points_bit_for_bit() {
 #[test]
 fn initial_points_are_uniform_draws_then_the_acquisition_takes_over() {
     let config = BayesOptConfig::new(vec![(-1.0, 1.0), (10.0, 20.0)])
-        .and_then(|c| c.initial_points(3))
-        .and_then(|c| c.inner_budget(200))
+        .and_then(|c| c.with_initial_points(3))
+        .and_then(|c| c.with_inner_budget(200))
         .expect("valid");
     let mut bo = BayesOpt::for_points(config, matern(2)).expect("valid");
     let events = Arc::new(Mutex::new(Vec::new()));
@@ -211,8 +211,8 @@ fn initial_points_are_uniform_draws_then_the_acquisition_takes_over() {
 fn refit_every_k_observations_and_fixed_never() {
     let count_refits = |policy: HyperPolicy| {
         let config = BayesOptConfig::new(vec![(0.0, 1.0)])
-            .and_then(|c| c.inner_budget(50))
-            .and_then(|c| c.hyperparameters(policy))
+            .and_then(|c| c.with_inner_budget(50))
+            .and_then(|c| c.with_hyperparameters(policy))
             .expect("valid");
         let mut bo = BayesOpt::for_points(config, matern(1)).expect("valid");
         let refits = Arc::new(Mutex::new(Vec::new()));
@@ -265,21 +265,21 @@ fn config_validation_is_typed() {
     }
     let ok = BayesOptConfig::new(vec![(0.0, 1.0)]).expect("valid");
     assert!(matches!(
-        ok.clone().initial_points(0),
+        ok.clone().with_initial_points(0),
         Err(Error::InvalidParameter {
             name: "initial_points",
             ..
         })
     ));
     assert!(matches!(
-        ok.clone().inner_budget(0),
+        ok.clone().with_inner_budget(0),
         Err(Error::InvalidParameter {
             name: "max_evaluations",
             ..
         })
     ));
     assert!(matches!(
-        ok.clone().hyperparameters(HyperPolicy::Refit {
+        ok.clone().with_hyperparameters(HyperPolicy::Refit {
             every: 0,
             options: FitOptions::default()
         }),
@@ -290,18 +290,15 @@ fn config_validation_is_typed() {
         Acquisition::UpperConfidenceBound { beta: -1.0 },
     ] {
         assert!(matches!(
-            ok.clone().acquisition(bad),
+            ok.clone().with_acquisition(bad),
             Err(Error::InvalidParameter { .. })
         ));
     }
     // Defaults.
-    assert_eq!(ok.get_initial_points(), 1);
-    assert_eq!(ok.get_inner_optimizer().get_max_evaluations(), 2000);
-    assert_eq!(
-        ok.get_inner_optimizer().get_variant(),
-        DirectVariant::LocallyBiased
-    );
-    assert!(!ok.get_allow_foreign_points());
+    assert_eq!(ok.initial_points(), 1);
+    assert_eq!(ok.inner_optimizer().max_evaluations(), 2000);
+    assert_eq!(ok.inner_optimizer().variant(), DirectVariant::LocallyBiased);
+    assert!(!ok.allows_foreign_points());
     // Builder: data must be empty and fit the kernel.
     assert!(matches!(
         BayesOpt::new(
@@ -320,8 +317,8 @@ fn config_validation_is_typed() {
 /// An optimiser with three observations and a pending model-based ask.
 fn primed() -> (BayesOpt<Matern52>, Vec<f64>) {
     let config = BayesOptConfig::new(vec![(0.0, 1.0), (-1.0, 1.0)])
-        .and_then(|c| c.initial_points(2))
-        .and_then(|c| c.inner_budget(100))
+        .and_then(|c| c.with_initial_points(2))
+        .and_then(|c| c.with_inner_budget(100))
         .expect("valid");
     let mut bo = BayesOpt::for_points(config, matern(2)).expect("valid");
     let mut rng = Pcg64::seed_from_u64(2);
@@ -408,7 +405,7 @@ fn rejected_tells_are_typed_and_change_nothing() {
 fn a_rejected_tell_does_not_perturb_the_sequence() {
     let tf = test_functions::by_name("branin").expect("known");
     let config = benchmark_config(tf.bounds)
-        .initial_points(2)
+        .with_initial_points(2)
         .expect("valid");
     let sequence = |hostile: bool| {
         let mut bo = BayesOpt::for_points(config.clone(), matern(2)).expect("valid");
@@ -429,9 +426,9 @@ fn a_rejected_tell_does_not_perturb_the_sequence() {
 #[test]
 fn foreign_points_are_accepted_when_allowed() {
     let config = BayesOptConfig::new(vec![(0.0, 1.0)])
-        .and_then(|c| c.inner_budget(100))
+        .and_then(|c| c.with_inner_budget(100))
         .expect("valid")
-        .allow_foreign_points(true);
+        .with_foreign_points(true);
     let mut bo = BayesOpt::for_points(config, matern(1)).expect("valid");
     bo.tell_point(&[0.0], 0.0)
         .expect("bounds are inside the box");
@@ -461,7 +458,7 @@ fn the_acquisition_maximiser_is_the_direct_optimum_of_the_gp_posterior() {
     let gp = bo.gp().expect("fitted");
     let best = gp.best_target();
     let acquisition = Acquisition::log_expected_improvement(0.0).expect("valid");
-    let inner = bo.config().get_inner_optimizer().clone();
+    let inner = bo.config().inner_optimizer().clone();
     let result = direct::minimize_scalar(&inner, bo.config().bounds(), |x| {
         let p = gp
             .predict(&Points::from_rows(&[x]).expect("finite"))
@@ -523,7 +520,7 @@ proptest! {
     ) {
         let config = BayesOptConfig::new(vec![(0.0, 1.0), (-1.0, 1.0)])
             .expect("valid")
-            .allow_foreign_points(true);
+            .with_foreign_points(true);
         let mut bo = BayesOpt::for_points(config, matern(2)).expect("valid");
         let before = fingerprint(&bo);
         let inside = theta.len() == 2
@@ -620,7 +617,7 @@ fn a_kernel_whose_items_are_not_slices_drives_the_same_optimiser_identically() {
     // The same kernel on plain points and on tagged data must give the same points bit for bit.
     let tf = test_functions::by_name("branin").expect("known");
     let config = benchmark_config(tf.bounds)
-        .initial_points(2)
+        .with_initial_points(2)
         .expect("valid");
     let plain = run(config.clone(), matern(2), tf.f, 8, 13);
 
@@ -691,10 +688,10 @@ fn last_ask(asks: &Asks) -> (AskSource, Vec<f64>, Option<f64>, usize) {
 /// A fixed-hyper-parameter optimiser on `bounds` with foreign points allowed.
 fn fixed_config(bounds: Vec<(f64, f64)>, budget: usize) -> BayesOptConfig {
     BayesOptConfig::new(bounds)
-        .and_then(|c| c.inner_budget(budget))
-        .and_then(|c| c.hyperparameters(HyperPolicy::Fixed))
+        .and_then(|c| c.with_inner_budget(budget))
+        .and_then(|c| c.with_hyperparameters(HyperPolicy::Fixed))
         .expect("valid")
-        .allow_foreign_points(true)
+        .with_foreign_points(true)
 }
 
 #[test]
@@ -702,7 +699,7 @@ fn an_acquisition_maximum_on_an_evaluated_point_is_not_asked_again() {
     // UCB with β = 0 is the posterior mean; a narrow SE spike at the box centre (DIRECT's first point),
     // told with the larger value, puts the maximum of the mean exactly on that evaluated point.
     let config = fixed_config(vec![(-2.0, 2.0)], 200)
-        .acquisition(Acquisition::upper_confidence_bound(0.0).expect("valid"))
+        .with_acquisition(Acquisition::upper_confidence_bound(0.0).expect("valid"))
         .expect("valid");
     let gp = GpConfig::new(SquaredExponential::new(&[1e3]).expect("valid"));
     let mut bo = BayesOpt::for_points(config, gp).expect("valid");
@@ -735,7 +732,7 @@ fn alternating(steps: usize) -> (Vec<f64>, Vec<usize>) {
 }
 
 #[test]
-fn the_behaviour_kernel_does_not_re_ask_the_best_evaluated_policy() {
+fn the_behavior_kernel_does_not_re_ask_the_best_evaluated_policy() {
     use crate::kernel::{BehaviorData, BehaviorKernel, Estimator, EvaluatedPolicy};
     use crate::policy::Policy;
 
@@ -805,7 +802,7 @@ fn when_every_direct_candidate_is_a_duplicate_the_point_is_a_uniform_draw_from_t
 }
 
 #[test]
-fn a_flat_behaviour_kernel_acquisition_gives_a_uniform_draw() {
+fn a_flat_behavior_kernel_acquisition_gives_a_uniform_draw() {
     use crate::kernel::{BehaviorData, BehaviorKernel, Estimator, EvaluatedPolicy};
     use crate::policy::Policy;
 
@@ -859,7 +856,7 @@ fn duplicates_are_judged_per_coordinate_relative_to_the_box_width() {
     // 4e-9 in θ: an evaluated point 3e-9 from the centre makes it a duplicate, one 5e-9 away does not.
     let ask_with = |evaluated: f64, tolerance: f64| {
         let config = fixed_config(vec![(-2.0, 2.0), (0.0, 1.0)], 1)
-            .duplicate_tolerance(tolerance)
+            .with_duplicate_tolerance(tolerance)
             .expect("valid");
         let mut bo = BayesOpt::for_points(config, matern(2)).expect("valid");
         bo.tell_point(&[evaluated, 0.5], 1.0).expect("inside");
@@ -890,7 +887,7 @@ fn duplicates_are_judged_per_coordinate_relative_to_the_box_width() {
         assert!(matches!(
             BayesOptConfig::new(vec![(0.0, 1.0)])
                 .expect("valid")
-                .duplicate_tolerance(bad),
+                .with_duplicate_tolerance(bad),
             Err(Error::InvalidParameter {
                 name: "duplicate_tolerance",
                 ..
@@ -964,15 +961,15 @@ fn a_forced_indefinite_gram_is_reported_on_told_and_summed_over_refits() {
     let kernel = BehaviorKernel::new(0.8, Estimator::PerStep).expect("valid");
     let ladder = JitterLadder::new(1e-12, 10.0, 1e-6).expect("valid");
     let config = BayesOptConfig::new(vec![(-3.0, 3.0); 4])
-        .and_then(|c| c.inner_budget(50))
+        .and_then(|c| c.with_inner_budget(50))
         .and_then(|c| {
-            c.hyperparameters(HyperPolicy::refit_every(
+            c.with_hyperparameters(HyperPolicy::refit_every(
                 1,
                 FitOptions::default().with_starts(1)?,
             )?)
         })
         .expect("valid")
-        .allow_foreign_points(true);
+        .with_foreign_points(true);
     let mut bo = BayesOpt::new(
         config,
         GpConfig::new(kernel).with_jitter(ladder),
@@ -1046,7 +1043,7 @@ fn a_forced_indefinite_gram_is_reported_on_told_and_summed_over_refits() {
 fn vector_kernels_report_no_clipped_estimates() {
     let config = BayesOptConfig::new(vec![(0.0, 1.0)])
         .expect("valid")
-        .allow_foreign_points(true);
+        .with_foreign_points(true);
     let mut bo = BayesOpt::for_points(config, matern(1)).expect("valid");
     let reports = Arc::new(Mutex::new(Vec::new()));
     let sink = Arc::clone(&reports);
@@ -1094,9 +1091,9 @@ fn restore_rebuilds_the_model_bit_for_bit_and_continues_the_same_asks() {
         .with_starts(2)
         .expect("valid");
     let config = BayesOptConfig::new(vec![(0.0, 1.0), (-1.0, 1.0)])
-        .and_then(|c| c.initial_points(2))
-        .and_then(|c| c.inner_budget(150))
-        .and_then(|c| c.hyperparameters(HyperPolicy::refit_every(2, options).expect("valid")))
+        .and_then(|c| c.with_initial_points(2))
+        .and_then(|c| c.with_inner_budget(150))
+        .and_then(|c| c.with_hyperparameters(HyperPolicy::refit_every(2, options).expect("valid")))
         .expect("valid");
     let mut free = matern(2);
     for i in 0..2 {
@@ -1138,7 +1135,7 @@ fn restore_rebuilds_the_model_bit_for_bit_and_continues_the_same_asks() {
 fn restore_refuses_inconsistent_states_and_stays_fresh() {
     let config = BayesOptConfig::new(vec![(0.0, 1.0)])
         .expect("valid")
-        .allow_foreign_points(true);
+        .with_foreign_points(true);
     let mut bo = BayesOpt::for_points(config.clone(), matern(1)).expect("valid");
     bo.tell_point(&[0.2], 1.0).expect("tell");
     bo.tell_point(&[0.6], 2.0).expect("tell");
@@ -1187,9 +1184,9 @@ fn restore_refuses_inconsistent_states_and_stays_fresh() {
 #[test]
 fn a_failed_evaluation_leaves_the_pending_set_and_is_never_asked_again() {
     let config = BayesOptConfig::new(vec![(0.0, 1.0), (-1.0, 1.0)])
-        .and_then(|c| c.initial_points(2))
-        .and_then(|c| c.inner_budget(200))
-        .and_then(|c| c.hyperparameters(HyperPolicy::Fixed))
+        .and_then(|c| c.with_initial_points(2))
+        .and_then(|c| c.with_inner_budget(200))
+        .and_then(|c| c.with_hyperparameters(HyperPolicy::Fixed))
         .expect("valid");
     let mut bo = BayesOpt::for_points(config, matern(2)).expect("valid");
     let mut rng = Pcg64::seed_from_u64(4);
@@ -1220,7 +1217,7 @@ fn a_failed_evaluation_leaves_the_pending_set_and_is_never_asked_again() {
 #[test]
 fn pending_points_form_a_set_told_in_any_order() {
     let config = BayesOptConfig::new(vec![(0.0, 1.0)])
-        .and_then(|c| c.initial_points(3))
+        .and_then(|c| c.with_initial_points(3))
         .expect("valid");
     let mut bo = BayesOpt::for_points(config, matern(1)).expect("valid");
     let mut rng = Pcg64::seed_from_u64(1);

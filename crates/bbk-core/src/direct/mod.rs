@@ -83,9 +83,9 @@
 //! # fn main() -> bbk_core::Result<()> {
 //! let bounds = [(-5.0, 10.0), (0.0, 15.0)];
 //! let options = DirectOptions::default()
-//!     .variant(DirectVariant::LocallyBiased)
-//!     .max_evaluations(500)?
-//!     .target(0.397_887_357_729_738)?;
+//!     .with_variant(DirectVariant::LocallyBiased)
+//!     .with_max_evaluations(500)?
+//!     .with_target(0.397_887_357_729_738)?;
 //!
 //! // Batch form: one call per iteration, all new points at once.
 //! let result = minimize(&options, &bounds, |batch: &Batch<'_>, out: &mut [f64]| {
@@ -182,13 +182,13 @@ fn usize_as_f64(n: usize) -> f64 {
 impl DirectOptions {
     /// Sets the variant (default [`DirectVariant::LocallyBiased`]).
     #[must_use]
-    pub fn variant(mut self, variant: DirectVariant) -> Self {
+    pub fn with_variant(mut self, variant: DirectVariant) -> Self {
         self.variant = variant;
         self
     }
 
     /// Sets the hard cap on objective evaluations (default 2000). Must be at least 1.
-    pub fn max_evaluations(mut self, max_evaluations: usize) -> Result<Self> {
+    pub fn with_max_evaluations(mut self, max_evaluations: usize) -> Result<Self> {
         if max_evaluations == 0 {
             return Err(Error::InvalidParameter {
                 name: "max_evaluations",
@@ -202,7 +202,7 @@ impl DirectOptions {
 
     /// Sets the iteration limit (default: none). The initial sampling counts as iteration 1, as in
     /// scipy's `nit`. Must be at least 1.
-    pub fn max_iterations(mut self, max_iterations: usize) -> Result<Self> {
+    pub fn with_max_iterations(mut self, max_iterations: usize) -> Result<Self> {
         if max_iterations == 0 {
             return Err(Error::InvalidParameter {
                 name: "max_iterations",
@@ -215,7 +215,7 @@ impl DirectOptions {
     }
 
     /// Sets Jones' ε of the potentially-optimal test (default `1e-4`). Must be finite and `>= 0`.
-    pub fn epsilon(mut self, epsilon: f64) -> Result<Self> {
+    pub fn with_epsilon(mut self, epsilon: f64) -> Result<Self> {
         if !(epsilon.is_finite() && epsilon >= 0.0) {
             return Err(Error::InvalidParameter {
                 name: "epsilon",
@@ -229,7 +229,7 @@ impl DirectOptions {
 
     /// Sets a known or acceptable minimum value: the run stops once
     /// `(f_best - target) / |target| <= target_relative_tolerance` (absolute if `target == 0`).
-    pub fn target(mut self, target: f64) -> Result<Self> {
+    pub fn with_target(mut self, target: f64) -> Result<Self> {
         if !target.is_finite() {
             return Err(Error::InvalidParameter {
                 name: "target",
@@ -243,13 +243,13 @@ impl DirectOptions {
 
     /// Removes the target-value stop.
     #[must_use]
-    pub fn no_target(mut self) -> Self {
+    pub fn without_target(mut self) -> Self {
         self.target = None;
         self
     }
 
     /// Sets the tolerance of the target stop (default `1e-4`). Must lie in `[0, 1]`.
-    pub fn target_relative_tolerance(mut self, tolerance: f64) -> Result<Self> {
+    pub fn with_target_relative_tolerance(mut self, tolerance: f64) -> Result<Self> {
         self.target_relative_tolerance =
             check_unit_interval("target_relative_tolerance", tolerance)?;
         Ok(self)
@@ -257,7 +257,7 @@ impl DirectOptions {
 
     /// Stops when the volume of the best point's rectangle, relative to the whole box, is at most
     /// this (default `1e-16`, scipy's `vol_tol`; `0` disables). Must lie in `[0, 1]`.
-    pub fn volume_tolerance(mut self, tolerance: f64) -> Result<Self> {
+    pub fn with_volume_tolerance(mut self, tolerance: f64) -> Result<Self> {
         self.volume_tolerance = check_unit_interval("volume_tolerance", tolerance)?;
         Ok(self)
     }
@@ -265,29 +265,29 @@ impl DirectOptions {
     /// Stops when the size of the best point's rectangle in unit-cube coordinates (longest side
     /// for DIRECT-L, half diagonal for DIRECT) is at most this (default `1e-6`, scipy's `len_tol`;
     /// `0` disables). Must lie in `[0, 1]`.
-    pub fn length_tolerance(mut self, tolerance: f64) -> Result<Self> {
+    pub fn with_length_tolerance(mut self, tolerance: f64) -> Result<Self> {
         self.length_tolerance = check_unit_interval("length_tolerance", tolerance)?;
         Ok(self)
     }
 
     /// The variant.
-    pub fn get_variant(&self) -> DirectVariant {
+    pub fn variant(&self) -> DirectVariant {
         self.variant
     }
     /// The evaluation cap.
-    pub fn get_max_evaluations(&self) -> usize {
+    pub fn max_evaluations(&self) -> usize {
         self.max_evaluations
     }
     /// The iteration limit.
-    pub fn get_max_iterations(&self) -> usize {
+    pub fn max_iterations(&self) -> usize {
         self.max_iterations
     }
     /// Jones' ε.
-    pub fn get_epsilon(&self) -> f64 {
+    pub fn epsilon(&self) -> f64 {
         self.epsilon
     }
     /// The target value, if any.
-    pub fn get_target(&self) -> Option<f64> {
+    pub fn target(&self) -> Option<f64> {
         self.target
     }
 }
@@ -1004,7 +1004,7 @@ mod tests {
         let classes = [(0, -1.0), (1, -1.5), (2, -1.2), (3, -3.0)];
         let mut picked = Vec::new();
         for variant in [DirectVariant::Original, DirectVariant::OriginalTextbook] {
-            let options = DirectOptions::default().variant(variant);
+            let options = DirectOptions::default().with_variant(variant);
             let mut st = State::new(&options, &bounds);
             for (class, f) in classes {
                 add(&mut st, class, f);
@@ -1019,7 +1019,7 @@ mod tests {
     #[test]
     fn original_variant_divides_all_ties_of_a_selected_class() {
         let bounds = [(0.0, 1.0), (0.0, 1.0)];
-        let options = DirectOptions::default().variant(DirectVariant::Original);
+        let options = DirectOptions::default().with_variant(DirectVariant::Original);
         let mut st = State::new(&options, &bounds);
         add(&mut st, 0, -1.0);
         add(&mut st, 0, -1.0);
@@ -1049,7 +1049,9 @@ mod tests {
         // four points centre ± (width/3) e_i, in dimension order, + first.
         let bounds = [(-3.0, 6.0), (10.0, 13.0)];
         let mut batches: Vec<Vec<f64>> = Vec::new();
-        let options = DirectOptions::default().max_evaluations(5).expect("valid");
+        let options = DirectOptions::default()
+            .with_max_evaluations(5)
+            .expect("valid");
         let result = minimize(&options, &bounds, |b: &Batch<'_>, out: &mut [f64]| {
             batches.push(b.as_flat().to_vec());
             for (o, x) in out.iter_mut().zip(b.iter()) {
@@ -1105,14 +1107,14 @@ mod tests {
     #[test]
     fn options_validate() {
         let o = DirectOptions::default();
-        assert!(o.clone().max_evaluations(0).is_err());
-        assert!(o.clone().max_iterations(0).is_err());
-        assert!(o.clone().epsilon(f64::NAN).is_err());
-        assert!(o.clone().epsilon(-1.0).is_err());
-        assert!(o.clone().target(f64::INFINITY).is_err());
-        assert!(o.clone().volume_tolerance(1.5).is_err());
-        assert!(o.clone().length_tolerance(-0.1).is_err());
-        assert!(o.clone().target_relative_tolerance(f64::NAN).is_err());
-        assert!(o.epsilon(0.0).is_ok());
+        assert!(o.clone().with_max_evaluations(0).is_err());
+        assert!(o.clone().with_max_iterations(0).is_err());
+        assert!(o.clone().with_epsilon(f64::NAN).is_err());
+        assert!(o.clone().with_epsilon(-1.0).is_err());
+        assert!(o.clone().with_target(f64::INFINITY).is_err());
+        assert!(o.clone().with_volume_tolerance(1.5).is_err());
+        assert!(o.clone().with_length_tolerance(-0.1).is_err());
+        assert!(o.clone().with_target_relative_tolerance(f64::NAN).is_err());
+        assert!(o.with_epsilon(0.0).is_ok());
     }
 }

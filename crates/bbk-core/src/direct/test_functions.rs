@@ -50,12 +50,12 @@ impl TestFunction {
         max_evaluations: usize,
     ) -> Result<(Option<usize>, DirectResult)> {
         let options = DirectOptions::default()
-            .variant(variant)
-            .max_evaluations(max_evaluations)?
-            .volume_tolerance(0.0)?
-            .length_tolerance(0.0)?
-            .target(self.f_min)?
-            .target_relative_tolerance(relative_tolerance)?;
+            .with_variant(variant)
+            .with_max_evaluations(max_evaluations)?
+            .with_volume_tolerance(0.0)?
+            .with_length_tolerance(0.0)?
+            .with_target(self.f_min)?
+            .with_target_relative_tolerance(relative_tolerance)?;
         let mut evaluations = 0;
         let mut first = None;
         let result = minimize_scalar(&options, self.bounds, |x| {

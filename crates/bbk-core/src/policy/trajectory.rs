@@ -14,15 +14,15 @@
 //! new family (a Gaussian policy over a [`ActionSpace::Continuous`] space) implements this trait and the
 //! behaviour kernel, the GP, the session and checkpoints work with it unchanged.
 
+use super::Policy;
 use super::actions::{ActionElement, ActionSpace};
 use super::columns::*;
-use super::Policy;
 use crate::error::{Error, Result};
 
 /// Stored steps as a [`TrajectoryPolicy`] reads them: row-major features (steps × k), action rows
 /// (steps × [`ActionSpace::row_width`]) and the family's cache over the same steps. Step 0 of each is the
 /// same step.
-pub struct StoredSteps<'a, P: TrajectoryPolicy + ?Sized> {
+pub struct StoredSteps<'a, P: TrajectoryPolicy> {
     /// Features, row-major.
     pub features: &'a [f64],
     /// Actions, one row per step.
@@ -31,13 +31,13 @@ pub struct StoredSteps<'a, P: TrajectoryPolicy + ?Sized> {
     pub cache: &'a P::StepCache,
 }
 
-impl<P: TrajectoryPolicy + ?Sized> Clone for StoredSteps<'_, P> {
+impl<P: TrajectoryPolicy> Clone for StoredSteps<'_, P> {
     fn clone(&self) -> Self {
         *self
     }
 }
 
-impl<P: TrajectoryPolicy + ?Sized> Copy for StoredSteps<'_, P> {}
+impl<P: TrajectoryPolicy> Copy for StoredSteps<'_, P> {}
 
 /// What [`TrajectoryPolicy::trajectory_sums`] sums along each trajectory.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -241,8 +241,8 @@ impl TrajectoryPolicy for Policy {
         let softmax_exact =
             quantity == StepQuantity::ExactDivergence && !steps.cache.columns.is_active();
         for (pass, chunk) in thetas.chunks(THETAS_PER_PASS * p).enumerate() {
-            let out = &mut out[pass * THETAS_PER_PASS * trajectories..]
-                [..chunk.len() / p * trajectories];
+            let out =
+                &mut out[pass * THETAS_PER_PASS * trajectories..][..chunk.len() / p * trajectories];
             if softmax_exact {
                 self.softmax_divergence_sums(chunk, steps, first_step, lengths, out);
             } else {
@@ -293,7 +293,11 @@ impl Policy {
             for (tau, &len) in lengths.iter().enumerate() {
                 let mut sum = 0.0;
                 for _ in 0..len {
-                    self.all_action_log_probs(theta, &steps.features[t * k..(t + 1) * k], &mut logp);
+                    self.all_action_log_probs(
+                        theta,
+                        &steps.features[t * k..(t + 1) * k],
+                        &mut logp,
+                    );
                     sum += symmetric_kl(&logp, &own[t * a..(t + 1) * a]);
                     t += 1;
                 }
@@ -365,7 +369,9 @@ impl pulp::WithSimd for TrajectorySums<'_> {
                 let end = (block + SUM_BLOCK).min(start + len);
                 for (theta, total) in thetas.chunks_exact(p).zip(&mut totals) {
                     *total += match quantity {
-                        StepQuantity::LogDensity => block_sum(policy, steps, theta, block, end, buf),
+                        StepQuantity::LogDensity => {
+                            block_sum(policy, steps, theta, block, end, buf)
+                        }
                         StepQuantity::ExactDivergence => {
                             block_exact_kl(policy, steps, theta, block, end, buf)
                         }

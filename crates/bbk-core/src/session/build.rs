@@ -27,12 +27,12 @@ impl SearchSpec {
         self.validate()?;
         let dim = self.dim();
         let config = BayesOptConfig::new(self.bounds.clone())?
-            .initial_points(self.initial_design.points())?
-            .acquisition(self.acquisition)?
-            .inner_variant(self.inner.variant)
-            .inner_budget(self.inner.budget)?
-            .hyperparameters(self.hyper_policy()?)?
-            .allow_foreign_points(true);
+            .with_initial_points(self.initial_design.points())?
+            .with_acquisition(self.acquisition)?
+            .with_inner_variant(self.inner.variant)
+            .with_inner_budget(self.inner.budget)?
+            .with_hyperparameters(self.hyper_policy()?)?
+            .with_foreign_points(true);
         let jitter = JitterLadder::new(1e-12, 10.0, self.max_jitter)?;
         match &self.kernel {
             KernelSpec::Behavior { alpha, estimator } => {

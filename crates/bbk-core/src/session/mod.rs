@@ -11,7 +11,7 @@
 //!   ([`Session::ask`], [`Session::tell`], [`Session::tell_failure`]) and runs the episode loop over
 //!   any [`EpisodeEvaluator`] with an [`EpisodeObserver`] ([`Session::run`]).
 //! * A [`Checkpoint`] is the session's state as data. [`Session::save`] writes it atomically (the
-//!   loop saves after every evaluation when [`Session::checkpoint_to`] gave it a path);
+//!   loop saves after every evaluation when [`Session::with_checkpoint_file`] gave it a path);
 //!   [`Session::load`] restores it with one factorisation, without replaying any ask, and the
 //!   restored session continues exactly as the uninterrupted one would.
 //!
@@ -103,7 +103,7 @@ impl Session {
 
     /// Makes [`Session::run`] save a checkpoint to `path` after every evaluation (atomically).
     #[must_use]
-    pub fn checkpoint_to(mut self, path: impl Into<PathBuf>) -> Self {
+    pub fn with_checkpoint_file(mut self, path: impl Into<PathBuf>) -> Self {
         self.checkpoint_path = Some(path.into());
         self
     }

@@ -60,7 +60,7 @@ impl EpisodeEvaluator for Chain {
     }
 }
 
-fn behaviour_spec(seed: u64) -> SearchSpec {
+fn behavior_spec(seed: u64) -> SearchSpec {
     let mut spec = SearchSpec::new(
         vec![(-5.0, 5.0); 2],
         KernelSpec::Behavior {
@@ -106,13 +106,13 @@ fn outcome(session: &Session, summary: &RunSummary) -> String {
 #[test]
 fn a_resumed_run_is_the_uninterrupted_run_bit_for_bit() {
     let combined = |kernel: KernelSpec| {
-        let mut spec = behaviour_spec(7);
+        let mut spec = behavior_spec(7);
         spec.kernel = kernel;
         spec
     };
     for (spec, per_theta) in [
-        (behaviour_spec(3), 1),
-        (behaviour_spec(4), 2),
+        (behavior_spec(3), 1),
+        (behavior_spec(4), 2),
         (
             combined(KernelSpec::BehaviorTimesSe {
                 alpha: Scale::Fitted { initial: 1.0 },
@@ -187,9 +187,9 @@ fn the_loop_saves_a_checkpoint_after_every_evaluation() {
     let dir = std::env::temp_dir().join(format!("bbk-session-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join("checkpoint.json");
-    let mut session = Session::new(behaviour_spec(1))
+    let mut session = Session::new(behavior_spec(1))
         .expect("valid")
-        .checkpoint_to(&path);
+        .with_checkpoint_file(&path);
     let mut saved = Vec::new();
     session
         .run(
@@ -215,7 +215,7 @@ fn the_loop_saves_a_checkpoint_after_every_evaluation() {
 fn a_failed_episode_is_recorded_and_the_search_goes_on() {
     let mut chain = Chain::new();
     chain.fail_at = Some(3);
-    let mut session = Session::new(behaviour_spec(2)).expect("valid");
+    let mut session = Session::new(behavior_spec(2)).expect("valid");
     let mut failures = Vec::new();
     struct Watch<'a>(&'a mut Vec<String>);
     impl EpisodeObserver for Watch<'_> {
@@ -247,7 +247,7 @@ fn a_failed_episode_is_recorded_and_the_search_goes_on() {
 
 #[test]
 fn damaged_checkpoints_are_errors_that_name_the_problem() {
-    let mut session = Session::new(behaviour_spec(5)).expect("valid");
+    let mut session = Session::new(behavior_spec(5)).expect("valid");
     session
         .run(Budget::episodes(3), &mut Chain::new(), &mut continue_all)
         .expect("runs");
@@ -327,7 +327,7 @@ fn damaged_checkpoints_are_errors_that_name_the_problem() {
 
 #[test]
 fn unasked_evaluations_seed_the_search_and_are_not_episode_records() {
-    let mut session = Session::new(behaviour_spec(6)).expect("valid");
+    let mut session = Session::new(behavior_spec(6)).expect("valid");
     // An evaluation made before the search (say, a hand-tuned policy), told with its trajectory.
     let theta = [1.0, -0.5];
     let mut log = StepLog::default();
@@ -354,7 +354,7 @@ fn unasked_evaluations_seed_the_search_and_are_not_episode_records() {
         Session::from_checkpoint(session.checkpoint().expect("saves")).expect("restores");
     assert_eq!(restored.optimizer().len(), 4);
     // Without trajectories the behaviour kernel cannot use it.
-    let mut other = Session::new(behaviour_spec(6)).expect("valid");
+    let mut other = Session::new(behavior_spec(6)).expect("valid");
     assert!(
         other
             .tell(&Observation {
@@ -368,7 +368,7 @@ fn unasked_evaluations_seed_the_search_and_are_not_episode_records() {
 
 #[test]
 fn the_spec_round_trips_and_names_its_choices() {
-    let spec = behaviour_spec(0);
+    let spec = behavior_spec(0);
     let json = serde_json::to_string(&spec).expect("json");
     for expected in [
         r#""name":"behavior""#,
@@ -395,7 +395,7 @@ fn the_spec_round_trips_and_names_its_choices() {
 
 #[test]
 fn combined_kernels_fit_what_the_spec_frees_and_keep_what_it_fixes() {
-    let mut spec = behaviour_spec(8);
+    let mut spec = behavior_spec(8);
     spec.kernel = KernelSpec::BehaviorTimesSe {
         alpha: Scale::Fixed(2.0),
         estimator: Estimator::Paper,
@@ -448,12 +448,15 @@ fn actions_are_rows_of_either_kind_and_the_wrong_kind_is_an_error_not_a_panic() 
         ..discrete.clone()
     };
     let json = serde_json::to_string(&continuous).expect("json");
-    assert!(json.contains(r#""actions":{"dim":2,"values":[0.5,-0.25]}"#), "{json}");
+    assert!(
+        json.contains(r#""actions":{"dim":2,"values":[0.5,-0.25]}"#),
+        "{json}"
+    );
     let back: OwnedTrajectories = serde_json::from_str(&json).expect("parses");
     assert_eq!(back, continuous);
 
     // A discrete-policy behaviour search told continuous actions refuses them by kind.
-    let mut session = Session::new(behaviour_spec(3)).expect("valid");
+    let mut session = Session::new(behavior_spec(3)).expect("valid");
     let err = session
         .tell(&Observation {
             theta: &[0.1, 0.2],
@@ -488,7 +491,10 @@ fn actions_are_rows_of_either_kind_and_the_wrong_kind_is_an_error_not_a_panic() 
     log.clear();
     log.push_continuous(&[1.0], &[0.5]);
     log.push_continuous(&[1.0], &[0.5, 0.1]);
-    assert!(matches!(log.actions(), Err(Error::DimensionMismatch { .. })));
+    assert!(matches!(
+        log.actions(),
+        Err(Error::DimensionMismatch { .. })
+    ));
     log.clear();
     log.push_continuous(&[1.0], &[0.5, 0.1]);
     assert_eq!(

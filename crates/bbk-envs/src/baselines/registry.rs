@@ -130,7 +130,7 @@ mod tests {
     }
 
     #[test]
-    fn behaviour_variants_run_the_search_they_name() {
+    fn behavior_variants_run_the_search_they_name() {
         for (name, alpha, estimator) in [
             ("behavior-alpha-10", Scale::Fixed(10.0), Estimator::Paper),
             (

@@ -1033,7 +1033,7 @@ fn per_step_append_beyond_the_jitter_ladder_is_clipped() {
 }
 
 #[test]
-fn gp_on_a_psd_behaviour_gram_records_no_repair() {
+fn gp_on_a_psd_behavior_gram_records_no_repair() {
     let (policy, spec) = hand_made();
     let est = Estimator::ExactKl;
     let config = GpConfig::new(BehaviorKernel::new(0.8, est).expect("valid"))
@@ -1138,7 +1138,7 @@ fn exact_kl_converges_to_its_enumerated_limit() {
 }
 
 #[test]
-fn hyperparameter_fit_runs_with_the_behaviour_kernel() {
+fn hyperparameter_fit_runs_with_the_behavior_kernel() {
     let (policy, spec) = hand_made();
     let config = GpConfig::new(BehaviorKernel::new(0.5, Estimator::ExactKl).expect("valid"))
         .with_noise_variance(1e-3)
@@ -1356,13 +1356,16 @@ impl crate::policy::TrajectoryPolicy for FixedGaussian {
     }
 }
 
+/// One continuous-action trajectory: features (steps × k) and actions.
+type GaussianTraj = (Vec<f64>, Vec<f64>);
+
 /// Random Gaussian-policy episodes: per policy, its θ and its trajectories (features, actions drawn
 /// from the policy).
 fn gaussian_policies(
     family: &FixedGaussian,
     seed: u64,
     policies: usize,
-) -> Vec<(Vec<f64>, Vec<(Vec<f64>, Vec<f64>)>)> {
+) -> Vec<(Vec<f64>, Vec<GaussianTraj>)> {
     use rand::RngExt;
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     (0..policies)
@@ -1371,11 +1374,14 @@ fn gaussian_policies(
             let trajectories = (0..rng.random_range(1..4usize))
                 .map(|_| {
                     let steps = rng.random_range(1..30usize);
-                    let features: Vec<f64> =
-                        (0..steps * family.k).map(|_| rng.random_range(-1.0..1.0)).collect();
+                    let features: Vec<f64> = (0..steps * family.k)
+                        .map(|_| rng.random_range(-1.0..1.0))
+                        .collect();
                     let actions = features
                         .chunks_exact(family.k)
-                        .map(|x| family.mean(&theta, x) + family.sigma * rng.random_range(-1.5..1.5))
+                        .map(|x| {
+                            family.mean(&theta, x) + family.sigma * rng.random_range(-1.5..1.5)
+                        })
                         .collect();
                     (features, actions)
                 })
@@ -1393,13 +1399,13 @@ fn a_continuous_action_family_gets_the_documented_estimates_through_the_narrow_i
         exact: true,
     };
     let policies = gaussian_policies(&family, 11, 4);
-    let log_p = |theta: &[f64], (x, a): &(Vec<f64>, Vec<f64>)| -> f64 {
+    let log_p = |theta: &[f64], (x, a): &GaussianTraj| -> f64 {
         x.chunks_exact(family.k)
             .zip(a)
             .map(|(x, &a)| family.log_density(theta, x, a))
             .sum()
     };
-    let kl_along = |ti: &[f64], tj: &[f64], (x, _): &(Vec<f64>, Vec<f64>)| -> f64 {
+    let kl_along = |ti: &[f64], tj: &[f64], (x, _): &GaussianTraj| -> f64 {
         x.chunks_exact(family.k)
             .map(|x| (family.mean(ti, x) - family.mean(tj, x)).powi(2) / family.sigma.powi(2))
             .sum()
@@ -1425,7 +1431,7 @@ fn a_continuous_action_family_gets_the_documented_estimates_through_the_narrow_i
                 let want = if i == j {
                     0.0
                 } else if estimator == Estimator::Paper {
-                    let half = |a: &[f64], b: &[f64], xs: &[(Vec<f64>, Vec<f64>)]| {
+                    let half = |a: &[f64], b: &[f64], xs: &[GaussianTraj]| {
                         mean(xs.iter().map(|x| log_p(a, x) - log_p(b, x)).collect())
                     };
                     (half(ti, tj, xi) + half(tj, ti, xj)).max(0.0)
@@ -1476,7 +1482,13 @@ fn a_continuous_action_family_gets_the_documented_estimates_through_the_narrow_i
             .expect("valid")
             .fit(data, &values)
             .expect("fits");
-        assert!(gp.predict(&candidates).expect("predicts").mean.iter().all(|m| m.is_finite()));
+        assert!(
+            gp.predict(&candidates)
+                .expect("predicts")
+                .mean
+                .iter()
+                .all(|m| m.is_finite())
+        );
     }
 }
 
