@@ -5,6 +5,7 @@
 
 mod cli;
 mod commands;
+mod lock;
 mod output;
 mod plot;
 mod progress;

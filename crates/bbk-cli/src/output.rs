@@ -9,13 +9,14 @@
 //! are documented in the README ("What `bbk-cli run` writes").
 
 use std::fs::{self, File};
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use bbk_envs::EpisodeRecord;
 
 use crate::UsageError;
+use crate::lock::{DirLock, meaningful_entries, remove_temporaries};
 
 /// Files written to `--out`.
 pub const FILES: [&str; 4] = [
@@ -25,11 +26,15 @@ pub const FILES: [&str; 4] = [
     crate::commands::run::CHECKPOINT,
 ];
 
-/// An open `--out` directory.
+/// An open `--out` directory, locked for this process ([`DirLock`]).
 pub struct OutDir {
     dir: PathBuf,
-    episodes: BufWriter<File>,
-    error: Option<std::io::Error>,
+    /// `episodes.csv`, opened for appending; each row is one `write_all`, so that a failed write can be
+    /// undone by cutting the file back to `whole_len` (no buffer is left to be flushed later).
+    episodes: File,
+    /// The length of `episodes.csv` after its last whole row.
+    whole_len: u64,
+    _lock: DirLock,
 }
 
 impl OutDir {
@@ -37,28 +42,45 @@ impl OutDir {
     /// (`episode,return,length,best_return,theta_0,…`).
     ///
     /// # Errors
-    /// [`UsageError`] when `dir` is a file, is a non-empty directory and `force` is false, or cannot be
-    /// created or written.
+    /// [`UsageError`] when `dir` is a file, is a non-empty directory and `force` is false, is held by
+    /// another process, or cannot be created or written (a directory this call created is removed
+    /// again).
     pub fn create(
         dir: &Path,
         force: bool,
         config: &serde_json::Value,
         dim: usize,
     ) -> anyhow::Result<Self> {
+        let lock = DirLock::acquire("--out", dir)?;
+        let opened = Self::create_locked(dir, force, config).and_then(|()| {
+            Self::open_episodes(dir, dim, &[]).map_err(|e| {
+                UsageError(format!("--out {}: cannot write: {e}", dir.display())).into()
+            })
+        });
+        match opened {
+            Ok((episodes, whole_len)) => Ok(Self {
+                dir: dir.to_path_buf(),
+                episodes,
+                whole_len,
+                _lock: lock,
+            }),
+            Err(e) => {
+                lock.abandon();
+                Err(e)
+            }
+        }
+    }
+
+    fn create_locked(dir: &Path, force: bool, config: &serde_json::Value) -> anyhow::Result<()> {
         let usage = |what: &str, e: std::io::Error| {
             UsageError(format!("--out {}: {what}: {e}", dir.display()))
         };
-        if dir.exists() {
-            if !dir.is_dir() {
-                anyhow::bail!(UsageError(format!(
-                    "--out {}: exists and is not a directory",
-                    dir.display()
-                )));
-            }
-            let non_empty = fs::read_dir(dir)
+        // We hold the lock: every temporary file here is a killed process's.
+        remove_temporaries(dir).map_err(|e| usage("cannot remove stale temporary files", e))?;
+        {
+            let non_empty = !meaningful_entries(dir)
                 .map_err(|e| usage("cannot read", e))?
-                .next()
-                .is_some();
+                .is_empty();
             if non_empty && !force {
                 anyhow::bail!(UsageError(format!(
                     "--out {}: directory is not empty (use --force to overwrite)",
@@ -73,20 +95,19 @@ impl OutDir {
                     _ => {}
                 }
             }
-        } else {
-            fs::create_dir_all(dir).map_err(|e| usage("cannot create", e))?;
         }
         let text = serde_json::to_string_pretty(config)? + "\n";
         write_atomically(dir, "config.json", text.as_bytes())
             .map_err(|e| usage("cannot write", e))?;
-        Self::open_episodes(dir, dim, &[]).map_err(|e| usage("cannot write", e).into())
+        Ok(())
     }
 
     /// Reopens the `--out` directory of an interrupted run: its `config.json` must be the one these
     /// arguments write, and `episodes.csv` is rewritten atomically from the checkpoint's `records`.
     ///
     /// # Errors
-    /// [`UsageError`] when `dir` holds no run, or a run with other settings.
+    /// [`UsageError`] when `dir` holds no run, a run with other settings, or is held by another
+    /// process.
     pub fn resume(
         dir: &Path,
         config: &serde_json::Value,
@@ -94,6 +115,12 @@ impl OutDir {
         records: &[EpisodeRecord],
     ) -> anyhow::Result<Self> {
         let usage = |what: String| UsageError(format!("--out {} --resume: {what}", dir.display()));
+        if !dir.is_dir() {
+            anyhow::bail!(usage("is not a directory holding a run".into()));
+        }
+        let lock = DirLock::acquire("--out", dir)?;
+        remove_temporaries(dir)
+            .map_err(|e| usage(format!("cannot remove stale temporary files: {e}")))?;
         let saved = fs::read_to_string(dir.join("config.json"))
             .map_err(|e| usage(format!("cannot read config.json: {e}")))?;
         let saved: serde_json::Value = serde_json::from_str(&saved)
@@ -104,12 +131,23 @@ impl OutDir {
                     .into()
             ));
         }
-        Self::open_episodes(dir, dim, records)
-            .map_err(|e| usage(format!("cannot write episodes.csv: {e}")).into())
+        let (episodes, whole_len) = Self::open_episodes(dir, dim, records)
+            .map_err(|e| usage(format!("cannot write episodes.csv: {e}")))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            episodes,
+            whole_len,
+            _lock: lock,
+        })
     }
 
-    /// Writes `episodes.csv` with its header and `records` atomically, then opens it for appending.
-    fn open_episodes(dir: &Path, dim: usize, records: &[EpisodeRecord]) -> std::io::Result<Self> {
+    /// Writes `episodes.csv` with its header and `records` atomically, then opens it for appending;
+    /// returns the file and its length.
+    fn open_episodes(
+        dir: &Path,
+        dim: usize,
+        records: &[EpisodeRecord],
+    ) -> std::io::Result<(File, u64)> {
         let mut text = String::from("episode,return,length,best_return");
         for d in 0..dim {
             text.push_str(&format!(",theta_{d}"));
@@ -123,37 +161,45 @@ impl OutDir {
         let file = fs::OpenOptions::new()
             .append(true)
             .open(dir.join("episodes.csv"))?;
-        Ok(Self {
-            dir: dir.to_path_buf(),
-            episodes: BufWriter::new(file),
-            error: None,
-        })
+        Ok((file, text.len() as u64))
     }
 
-    /// Appends one row to `episodes.csv` and flushes it. The first I/O error is kept for
-    /// [`OutDir::finish`]; later rows are skipped.
-    pub fn episode(&mut self, record: &EpisodeRecord) {
-        if self.error.is_some() {
-            return;
-        }
-        if let Err(e) =
-            writeln!(self.episodes, "{}", csv_row(record)).and_then(|()| self.episodes.flush())
-        {
-            self.error = Some(e);
+    /// Appends one row to `episodes.csv`.
+    ///
+    /// # Errors
+    /// The write's error (a full disk, a file size limit). The file is then cut back to its last whole
+    /// row, so that it stays valid; the caller stops the search.
+    pub fn episode(&mut self, record: &EpisodeRecord) -> anyhow::Result<()> {
+        let row = csv_row(record) + "\n";
+        match self.episodes.write_all(row.as_bytes()) {
+            Ok(()) => {
+                self.whole_len += row.len() as u64;
+                Ok(())
+            }
+            Err(e) => {
+                // Cutting a file frees space, so this works on a full disk too.
+                let repaired = self.episodes.set_len(self.whole_len);
+                let path = self.dir.join("episodes.csv");
+                Err(anyhow::Error::new(e).context(match repaired {
+                    Ok(()) => format!(
+                        "writing {} (it holds every episode before episode {})",
+                        path.display(),
+                        record.episode
+                    ),
+                    Err(cut) => format!(
+                        "writing {} (and cutting its torn last row failed too: {cut})",
+                        path.display()
+                    ),
+                }))
+            }
         }
     }
 
     /// Writes `summary.json` atomically.
     ///
     /// # Errors
-    /// The first error writing `episodes.csv`, or an error writing `summary.json`.
-    pub fn finish(mut self, summary: &serde_json::Value) -> anyhow::Result<()> {
-        if let Some(e) = self.error.take() {
-            return Err(e).context(format!(
-                "writing {}",
-                self.dir.join("episodes.csv").display()
-            ));
-        }
+    /// An error writing `summary.json`.
+    pub fn finish(self, summary: &serde_json::Value) -> anyhow::Result<()> {
         let text = serde_json::to_string_pretty(summary)? + "\n";
         write_atomically(&self.dir, "summary.json", text.as_bytes())
             .with_context(|| format!("writing {}", self.dir.join("summary.json").display()))

@@ -36,12 +36,13 @@ fn experiment_unchecked(out: &Path, args: &[&str]) -> Output {
     bbk(&argv)
 }
 
-/// Every file under `dir` but the wall times under `timings/`, by path relative to it, with its bytes.
+/// Every file under `dir` but the wall times under `timings/` and the lock file (which holds the last
+/// process id), by path relative to it, with its bytes.
 fn tree(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     fn walk(root: &Path, dir: &Path, files: &mut BTreeMap<PathBuf, Vec<u8>>) {
         for entry in std::fs::read_dir(dir).expect("readable") {
             let path = entry.expect("entry").path();
-            if path == root.join("timings") {
+            if path == root.join("timings") || path == root.join(".bbk-lock") {
                 continue;
             }
             if path.is_dir() {
@@ -276,12 +277,22 @@ fn a_rerun_computes_only_the_missing_runs_and_aggregates_the_files() {
     let mean = (1000.0 + others[0] + others[1]) / 3.0;
     assert!(close(number(&rows[0][4]), mean), "{:?} vs {mean}", rows[0]);
 
-    // A run file that is not a run: a failure (exit 1) naming the file, not a panic.
+    // A run file that is not a run (damaged from outside): kept aside as 2.csv.damaged, named on
+    // stderr, and the run done again; nothing panics.
+    let good = std::fs::read(run(2)).expect("run 2");
     std::fs::write(run(2), "episode,return\n1,2\n").expect("break");
-    let output = experiment_unchecked(&dir, &args);
-    assert_eq!(output.status.code(), Some(1));
+    let output = experiment(&dir, &args);
     let message = String::from_utf8_lossy(&output.stderr);
-    assert!(message.contains("2.csv"), "{message}");
+    assert!(
+        message.contains("2.csv") && message.contains("damaged"),
+        "{message}"
+    );
+    assert!(String::from_utf8_lossy(&output.stdout).contains("1 computed, 2 already done"));
+    assert_eq!(std::fs::read(run(2)).expect("redone"), good);
+    assert_eq!(
+        std::fs::read(run(2).with_extension("csv.damaged")).expect("kept"),
+        b"episode,return\n1,2\n"
+    );
 }
 
 #[test]

@@ -310,8 +310,22 @@ fn existing_output_directory_needs_force() {
     assert!(forced.status.success());
     let csv = std::fs::read_to_string(dir.join("episodes.csv")).expect("csv");
     assert_eq!(csv.lines().count(), 1 + 3);
-    // Only the three result files and the checkpoint: no temporary files left behind.
-    assert_eq!(std::fs::read_dir(&dir).expect("dir").count(), 4);
+    // Only the three result files, the checkpoint and the lock file: no temporary files left behind.
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .expect("dir")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            ".bbk-lock",
+            "checkpoint.json",
+            "config.json",
+            "episodes.csv",
+            "summary.json"
+        ]
+    );
 }
 
 #[test]

@@ -74,6 +74,14 @@ pub use events::{AskSource, Event, Observer};
 /// Uniform draws tried before an ask gives up finding a point that is not a duplicate.
 const MAX_UNIFORM_DRAWS: usize = 64;
 
+/// A refit made by an ask, with what undoes it should the rest of the ask fail.
+struct Refit<K: Kernel> {
+    previous_gp: Option<Gp<K>>,
+    previous_refitted_at: Option<usize>,
+    previous_retired_repairs: RepairStats,
+    event: Event<'static>,
+}
+
 /// What the inner DIRECT run of a model-based ask gave.
 enum DirectOutcome {
     /// The best non-duplicate candidate and its acquisition value.
@@ -346,17 +354,38 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         let model_based = self.values.len() >= self.config.initial_points;
         let (theta, source, acquisition_value, direct_evaluations) = match model_based {
             true if self.gp.is_some() => {
-                self.refit_if_due(rng)?;
-                let (outcome, evaluations) = self.maximise_acquisition()?;
-                match outcome {
-                    DirectOutcome::Found { theta, value } => {
-                        (theta, AskSource::Direct, Some(value), evaluations)
+                // A failed or interrupted ask leaves the optimiser as it was: a refit is undone.
+                let refit = self.refit_if_due(rng)?;
+                let found = self
+                    .maximise_acquisition()
+                    .and_then(|(outcome, evaluations)| {
+                        Ok(match outcome {
+                            DirectOutcome::Found { theta, value } => {
+                                (theta, AskSource::Direct, Some(value), evaluations)
+                            }
+                            DirectOutcome::Fallback(source) => {
+                                let theta = self.uniform_non_duplicate(rng)?;
+                                let value = self.acquisition_at(&theta)?;
+                                (theta, source, Some(value), evaluations)
+                            }
+                        })
+                    });
+                match (found, refit) {
+                    (Ok(found), refit) => {
+                        if let Some(refit) = refit {
+                            for observer in &mut self.observers {
+                                observer.observe(&refit.event);
+                            }
+                        }
+                        found
                     }
-                    DirectOutcome::Fallback(source) => {
-                        let theta = self.uniform_non_duplicate(rng)?;
-                        let value = self.acquisition_at(&theta)?;
-                        (theta, source, Some(value), evaluations)
+                    (Err(e), Some(refit)) => {
+                        self.gp = refit.previous_gp;
+                        self.refitted_at = refit.previous_refitted_at;
+                        self.retired_repairs = refit.previous_retired_repairs;
+                        return Err(e);
                     }
+                    (Err(e), None) => return Err(e),
                 }
             }
             _ => (
@@ -446,32 +475,39 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         Ok(-out[0])
     }
 
-    fn refit_if_due<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<()> {
+    /// Refits the hyper-parameters when the policy says one is due; returns what undoes it (the
+    /// previous model, moved out, not copied) and the event to report once the ask succeeds.
+    fn refit_if_due<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<Option<Refit<K>>> {
         let HyperPolicy::Refit { every, options } = &self.config.hyper else {
-            return Ok(());
+            return Ok(None);
         };
         let Some(gp) = &self.gp else {
-            return Ok(());
+            return Ok(None);
         };
         let n = gp.len();
         if n < 2 || self.refitted_at.is_some_and(|at| n < at + every) {
-            return Ok(());
+            return Ok(None);
         }
         let fit = gp
             .config()
             .fit_hyperparameters(gp.data().clone(), gp.targets(), options, rng)?;
-        self.retired_repairs = self.retired_repairs.combined(&gp.repair_stats());
-        self.gp = Some(fit.gp);
-        self.refitted_at = Some(n);
-        let event = Event::Refit {
-            observations: n,
-            log_marginal_likelihood: fit.report.log_marginal_likelihood,
-            evaluations: fit.report.evaluations,
+        let refit = Refit {
+            previous_refitted_at: self.refitted_at,
+            previous_retired_repairs: self.retired_repairs,
+            event: Event::Refit {
+                observations: n,
+                log_marginal_likelihood: fit.report.log_marginal_likelihood,
+                evaluations: fit.report.evaluations,
+            },
+            previous_gp: None,
         };
-        for observer in &mut self.observers {
-            observer.observe(&event);
-        }
-        Ok(())
+        self.retired_repairs = self.retired_repairs.combined(&gp.repair_stats());
+        let previous_gp = self.gp.replace(fit.gp);
+        self.refitted_at = Some(n);
+        Ok(Some(Refit {
+            previous_gp,
+            ..refit
+        }))
     }
 
     /// Maximises the acquisition over the box, with duplicates of evaluated points infeasible; returns
@@ -782,6 +818,9 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         let mut data = self.empty.clone();
         let mut values = Vec::new();
         for (index, (theta, item, value)) in observations.into_iter().enumerate() {
+            // A restore of thousands of observations takes a while: the caller may stop it (nothing
+            // of `self` is replaced until it finishes).
+            crate::interrupt::poll()?;
             self.check_observation(theta, value)?;
             match &mut self.gp {
                 Some(gp) => gp.append(item, value)?,

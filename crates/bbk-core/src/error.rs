@@ -165,6 +165,22 @@ pub enum Error {
         known: Vec<String>,
     },
 
+    /// The caller's interrupt check asked the computation to stop ([`crate::interrupt`]); the optimiser
+    /// is as it was before the call.
+    #[error("interrupted")]
+    Interrupted,
+
+    /// A count above its documented maximum ([`crate::limits`]).
+    #[error("{what} = {value} exceeds the maximum {max} (bbk_core::limits)")]
+    TooLarge {
+        /// The count.
+        what: &'static str,
+        /// The value given.
+        value: u64,
+        /// Its maximum.
+        max: u64,
+    },
+
     /// Actions of one kind (discrete or continuous) were given where the other kind is needed.
     #[error("{got} actions were given to a policy with {expected} actions")]
     WrongActionKind {
@@ -192,6 +208,7 @@ impl Error {
             Self::NotPositiveDefinite { .. }
                 | Self::FitFailed { .. }
                 | Self::BadObjectiveValue { .. }
+                | Self::Interrupted
         )
     }
 }

@@ -39,7 +39,8 @@ fn episode_seed(seed: u64, index: u64) -> u64 {
 /// The session restored from the checkpoint at `path`, and whether this bbk version wrote it.
 pub(crate) fn load_session(path: &std::path::Path) -> PyResult<(Session, bool)> {
     let checkpoint = read_checkpoint(path).map_err(errors::checkpoint)?;
-    let same_version = checkpoint.bbk_version == env!("CARGO_PKG_VERSION");
+    // Exact: written by this bbk version, and its content matched its checksum (version 2).
+    let same_version = checkpoint.bbk_version == env!("CARGO_PKG_VERSION") && checkpoint.verified();
     let session = Session::from_checkpoint(checkpoint).map_err(|source| {
         errors::checkpoint(bbk_core::session::CheckpointIoError::Invalid {
             path: path.display().to_string(),
@@ -196,10 +197,10 @@ impl PyBayesOpt {
         estimator: Option<&str>,
         rho: Option<&Bound<'_, PyAny>>,
         length_scale: Option<&Bound<'_, PyAny>>,
-        seed: Option<u64>,
-        initial_points: usize,
+        #[pyo3(from_py_with = crate::convert::optional_seed)] seed: Option<u64>,
+        #[pyo3(from_py_with = crate::convert::initial_points)] initial_points: usize,
         direct: &str,
-        direct_budget: usize,
+        #[pyo3(from_py_with = crate::convert::direct_budget)] direct_budget: usize,
         max_jitter: f64,
     ) -> PyResult<Self> {
         let spec = Arguments {
@@ -224,9 +225,10 @@ impl PyBayesOpt {
     }
 
     /// The next θ to evaluate (shape (num_parameters,)); it joins ``pending`` until told (or reported
-    /// failed). Runs with the GIL released.
+    /// failed). Runs with the GIL released; Ctrl-C interrupts it (``KeyboardInterrupt``) and leaves
+    /// the optimiser as it was.
     fn ask<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let theta = py.detach(|| self.lock().ask()).map_err(errors::core)?;
+        let theta = crate::interrupt::run_interruptible(py, || self.lock().ask(), errors::core)?;
         Ok(PyArray1::from_vec(py, theta))
     }
 
@@ -384,10 +386,11 @@ impl PyBayesOpt {
         self.lock().optimizer().hyperparameters()
     }
 
-    /// False only for an optimiser loaded from a checkpoint that another bbk version wrote: its
-    /// observations, model and generator are restored all the same, but that version's code may have
-    /// continued differently. True otherwise: a checkpoint written by this bbk version is restored
-    /// directly (no replay) and continues bit for bit as the uninterrupted run would.
+    /// True for an optimiser built here, and for one loaded from a checkpoint that this bbk version
+    /// wrote and whose checksum matched its content: it continues bit for bit as the uninterrupted
+    /// search would. False for a checkpoint of another bbk version (its code may have continued
+    /// differently) or of format version 1 (no checksum, so its integrity is not known); such a
+    /// checkpoint is restored all the same. A changed file never loads: its checksum does not match.
     #[getter]
     fn restored_exactly(&self) -> bool {
         self.restored_exactly
@@ -423,7 +426,8 @@ impl PyBayesOpt {
     /// or inconsistent file is a ``ValueError`` naming the problem; a missing one an ``OSError``.
     #[classmethod]
     fn load(_cls: &Bound<'_, PyType>, py: Python<'_>, path: PathBuf) -> PyResult<Self> {
-        let (session, same_version) = py.detach(|| load_session(&path))?;
+        let (session, same_version) =
+            crate::interrupt::run_interruptible(py, || load_session(&path), |e| e)?;
         Ok(Self {
             session: Mutex::new(session),
             restored_exactly: same_version,

@@ -9,6 +9,7 @@
 use numpy::{PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::PyFloat;
 
 /// `obj` as a C-contiguous numpy array of `dtype` (a copy unless it already is one), refused with a
 /// `TypeError` unless its own dtype kind is one of `kinds` (numpy's `dtype.kind` letters).
@@ -137,24 +138,47 @@ pub(crate) fn matrix(
     Ok((values, shape[0], shape[1]))
 }
 
-/// A non-empty 1-D array of non-negative integers (any integer dtype, or floats that are whole numbers
-/// are refused: actions are indices).
+/// A non-empty 1-D array of non-negative integers (any integer dtype; floats, even whole ones, are
+/// refused: actions are indices). Unsigned arrays are read as unsigned, so a huge value is reported as
+/// itself, not as the negative number its bits would make in int64.
 pub(crate) fn indices(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<usize>> {
-    let array = numpy_array(
-        name,
-        obj,
-        (&["i", "u"], "int64", "integers (action indices)"),
-    )?
-    .cast_into::<PyArrayDyn<i64>>()?;
+    let what = (&["i", "u"][..], "int64", "integers (action indices)");
+    let unsigned = obj
+        .py()
+        .import("numpy")?
+        .call_method1("asarray", (obj,))
+        .and_then(|a| a.getattr("dtype")?.getattr("kind")?.extract::<String>())
+        .is_ok_and(|kind| kind == "u");
+    let too_large = |index: usize, v: &dyn std::fmt::Display| {
+        PyValueError::new_err(format!(
+            "{name}[{index}] = {v} is too large for an action index"
+        ))
+    };
+    if unsigned {
+        let array =
+            numpy_array(name, obj, (what.0, "uint64", what.2))?.cast_into::<PyArrayDyn<u64>>()?;
+        non_empty_1d(name, array.shape())?;
+        let values = array.readonly().as_slice()?.to_vec();
+        return values
+            .iter()
+            .enumerate()
+            .map(|(index, &v)| usize::try_from(v).map_err(|_| too_large(index, &v)))
+            .collect();
+    }
+    let array = numpy_array(name, obj, what)?.cast_into::<PyArrayDyn<i64>>()?;
     non_empty_1d(name, array.shape())?;
     let values = array.readonly().as_slice()?.to_vec();
     values
         .iter()
         .enumerate()
         .map(|(index, &v)| {
-            usize::try_from(v).map_err(|_| {
-                PyValueError::new_err(format!("{name} has a negative value {v} at index {index}"))
-            })
+            if v < 0 {
+                Err(PyValueError::new_err(format!(
+                    "{name} has a negative value {v} at index {index}"
+                )))
+            } else {
+                usize::try_from(v).map_err(|_| too_large(index, &v))
+            }
         })
         .collect()
 }
@@ -185,4 +209,117 @@ pub(crate) fn bounds(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<(f64, f
             }
         })
         .collect()
+}
+
+/// A Python integer argument (anything with `__index__` but a bool or a float) as an `i128`, or a
+/// `TypeError` naming it.
+fn integer(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<i128> {
+    let refuse = || {
+        PyTypeError::new_err(format!(
+            "{name}: expected an integer, got {} of type {}",
+            obj.repr()
+                .map_or_else(|_| "?".to_owned(), |r| r.to_string()),
+            type_name(obj)
+        ))
+    };
+    if obj.is_instance_of::<pyo3::types::PyBool>() || obj.is_instance_of::<PyFloat>() {
+        return Err(refuse());
+    }
+    let index = obj
+        .py()
+        .import("operator")?
+        .call_method1("index", (obj,))
+        .map_err(|_| refuse())?;
+    // Beyond i128 only a count far above every maximum: say so as such.
+    index.extract::<i128>().or_else(|_| Ok(i128::MAX))
+}
+
+/// A count argument: an integer in `1..=max`, else a `ValueError` naming the argument and the bound
+/// (`bbk_core::limits`), never an `OverflowError`.
+pub(crate) fn count(name: &str, obj: &Bound<'_, PyAny>, max: usize) -> PyResult<usize> {
+    let value = integer(name, obj)?;
+    if value < 1 {
+        return Err(PyValueError::new_err(format!(
+            "{name} must be at least 1, got {value}"
+        )));
+    }
+    if value > max as i128 {
+        return Err(PyValueError::new_err(format!(
+            "{name} = {value} exceeds the maximum {max} (bbk_core::limits)"
+        )));
+    }
+    Ok(value as usize)
+}
+
+/// A seed argument: an integer in `0..2⁶⁴`, else a `ValueError` naming it.
+pub(crate) fn seed(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<u64> {
+    let value = integer(name, obj)?;
+    u64::try_from(value).map_err(|_| {
+        PyValueError::new_err(format!(
+            "{name} must be an integer in [0, 2**64), got {value}"
+        ))
+    })
+}
+
+/// `from_py_with` extractors: one function per argument, because pyo3 names the argument only in a
+/// `TypeError`, and a count out of range is a `ValueError` that must name it too.
+macro_rules! count_arguments {
+    ($($function:ident => $name:literal, $max:expr;)*) => {
+        $(
+            #[doc = concat!("The `", $name, "` argument: see [`count`].")]
+            pub(crate) fn $function(obj: &Bound<'_, PyAny>) -> PyResult<usize> {
+                count($name, obj, $max)
+            }
+        )*
+    };
+}
+
+macro_rules! seed_arguments {
+    ($($function:ident => $name:literal;)*) => {
+        $(
+            #[doc = concat!("The `", $name, "` argument: see [`seed`].")]
+            pub(crate) fn $function(obj: &Bound<'_, PyAny>) -> PyResult<u64> {
+                seed($name, obj)
+            }
+        )*
+    };
+}
+
+use bbk_core::limits;
+
+count_arguments! {
+    initial_points => "initial_points", limits::MAX_EVALUATIONS;
+    direct_budget => "direct_budget", limits::MAX_DIRECT_EVALUATIONS;
+    max_evaluations => "max_evaluations", limits::MAX_DIRECT_EVALUATIONS;
+    max_iterations => "max_iterations", limits::MAX_DIRECT_EVALUATIONS;
+    n_restarts => "n_restarts", limits::MAX_FIT_STARTS;
+    max_evaluations_per_start => "max_evaluations_per_start", limits::MAX_FIT_EVALUATIONS;
+    episodes => "episodes", limits::MAX_EPISODES;
+    episodes_per_theta => "episodes_per_theta", limits::MAX_EPISODES_PER_THETA;
+    max_episode_steps => "max_episode_steps", limits::MAX_EPISODE_STEPS;
+    features => "features", limits::MAX_POLICY_PARAMETERS;
+    actions => "actions", limits::MAX_POLICY_PARAMETERS;
+    choices => "choices", bbk_core::policy::MAX_FACTORED_CHOICES;
+}
+
+seed_arguments! {
+    seed_argument => "seed";
+}
+
+/// The optional `seed` argument: `None`, or see [`seed`].
+pub(crate) fn optional_seed(obj: &Bound<'_, PyAny>) -> PyResult<Option<u64>> {
+    if obj.is_none() {
+        Ok(None)
+    } else {
+        seed("seed", obj).map(Some)
+    }
+}
+
+/// The optional `max_iterations` argument: `None`, or see [`count`].
+pub(crate) fn optional_max_iterations(obj: &Bound<'_, PyAny>) -> PyResult<Option<usize>> {
+    if obj.is_none() {
+        Ok(None)
+    } else {
+        max_iterations(obj).map(Some)
+    }
 }

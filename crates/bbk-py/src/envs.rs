@@ -231,7 +231,7 @@ impl PyNativeEnv {
     fn reset<'py>(
         &self,
         py: Python<'py>,
-        seed: Option<u64>,
+        #[pyo3(from_py_with = crate::convert::optional_seed)] seed: Option<u64>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
         let mut inner = self.lock()?;
         let observation = inner.env().reset(seed).map_err(|error| match error {

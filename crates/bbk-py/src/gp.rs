@@ -334,9 +334,9 @@ impl PyGaussianProcess {
         optimize_noise: bool,
         signal_variance_bounds: Option<(f64, f64)>,
         noise_variance_bounds: Option<(f64, f64)>,
-        n_restarts: usize,
-        max_evaluations_per_start: usize,
-        seed: u64,
+        #[pyo3(from_py_with = crate::convert::n_restarts)] n_restarts: usize,
+        #[pyo3(from_py_with = crate::convert::max_evaluations_per_start)] max_evaluations_per_start: usize,
+        #[pyo3(from_py_with = crate::convert::seed_argument)] seed: u64,
     ) -> PyResult<Self> {
         let kind = KernelKind::parse(kernel)?;
         let (scales, scalar) = match (length_scale, rho) {
@@ -413,10 +413,12 @@ impl PyGaussianProcess {
         let points = Points::from_flat(columns, values).map_err(errors::core)?;
         let settings = this.settings.clone();
         let optimize = optimize.unwrap_or(settings.optimize);
-        let fitted = slf
-            .py()
-            .detach(|| fit(&settings, &scales, points, &targets, optimize))
-            .map_err(errors::core)?;
+        // Interruptible by Ctrl-C: the model is replaced only when the fit finishes.
+        let fitted = crate::interrupt::run_interruptible(
+            slf.py(),
+            || fit(&settings, &scales, points, &targets, optimize),
+            errors::core,
+        )?;
         *this.fitted.lock().unwrap_or_else(|e| e.into_inner()) = Some(Arc::new(fitted));
         Ok(slf.clone())
     }

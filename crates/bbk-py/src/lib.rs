@@ -23,6 +23,7 @@ mod direct;
 mod envs;
 mod errors;
 mod gp;
+mod interrupt;
 mod policy;
 mod search;
 mod spec;

@@ -48,7 +48,9 @@ impl PyPolicy {
 impl PyPolicy {
     /// Two actions, P(a = 1 | x) = σ(θ·x), θ of length `features`.
     #[staticmethod]
-    fn logistic(features: usize) -> PyResult<Self> {
+    fn logistic(
+        #[pyo3(from_py_with = crate::convert::features)] features: usize,
+    ) -> PyResult<Self> {
         Ok(Self {
             inner: Policy::logistic(features).map_err(errors::core)?,
         })
@@ -57,7 +59,10 @@ impl PyPolicy {
     /// `actions` ≥ 2 actions, P(a | x) ∝ exp(θ_a·x) with θ_0 ≡ 0; θ holds the rows of actions
     /// 1..actions−1 ((actions − 1)·features values).
     #[staticmethod]
-    fn softmax(actions: usize, features: usize) -> PyResult<Self> {
+    fn softmax(
+        #[pyo3(from_py_with = crate::convert::actions)] actions: usize,
+        #[pyo3(from_py_with = crate::convert::features)] features: usize,
+    ) -> PyResult<Self> {
         Ok(Self {
             inner: Policy::softmax(actions, features).map_err(errors::core)?,
         })
@@ -66,7 +71,10 @@ impl PyPolicy {
     /// `choices` independent binary choices sharing the features, one weight row each; the joint action
     /// is an integer in 0..2**choices whose bit j is choice j.
     #[staticmethod]
-    fn factored_logistic(choices: usize, features: usize) -> PyResult<Self> {
+    fn factored_logistic(
+        #[pyo3(from_py_with = crate::convert::choices)] choices: usize,
+        #[pyo3(from_py_with = crate::convert::features)] features: usize,
+    ) -> PyResult<Self> {
         Ok(Self {
             inner: Policy::factored_logistic(choices, features).map_err(errors::core)?,
         })

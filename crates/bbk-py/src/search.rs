@@ -49,13 +49,27 @@ pub(crate) struct PyEnvEvaluator {
     env: Py<PyAny>,
     features: Py<PyAny>,
     policy: Policy,
+    /// Steps after which an episode is truncated (the environment's time limit, required: an
+    /// environment without one would run for ever).
+    max_steps: usize,
+    /// The environment's first action (Gymnasium's `Discrete(n, start=k)`): the policy's action a is
+    /// sent as `start + a`.
+    action_start: i64,
     /// The Python exception that stopped the loop.
     error: Option<PyErr>,
 }
 
 impl PyEnvEvaluator {
-    fn new(env: Py<PyAny>, features: Py<PyAny>, policy: Policy) -> Self {
+    fn new(
+        env: Py<PyAny>,
+        features: Py<PyAny>,
+        policy: Policy,
+        max_steps: usize,
+        action_start: i64,
+    ) -> Self {
         Self {
+            max_steps,
+            action_start,
             env,
             features,
             policy,
@@ -95,7 +109,8 @@ impl PyEnvEvaluator {
             if let Some(log) = steps.as_deref_mut() {
                 log.push_discrete(&x, action);
             }
-            let step = env.call_method1("step", (action,))?;
+            let sent = self.action_start + action as i64;
+            let step = env.call_method1("step", (sent,))?;
             let what = "(observation, reward, terminated, truncated, info)";
             let reward = tuple_item(&step, 5, 1, "env.step()", what)?;
             episode_return += reward.extract::<f64>().map_err(|_| {
@@ -106,7 +121,9 @@ impl PyEnvEvaluator {
             })?;
             length += 1;
             let terminated = tuple_item(&step, 5, 2, "env.step()", what)?.is_truthy()?;
-            let truncated = tuple_item(&step, 5, 3, "env.step()", what)?.is_truthy()?;
+            // The step limit truncates as Gymnasium's `TimeLimit` does.
+            let truncated = tuple_item(&step, 5, 3, "env.step()", what)?.is_truthy()?
+                || (!terminated && length >= self.max_steps);
             if terminated || truncated {
                 return Ok(Episode {
                     episode_return,
@@ -286,15 +303,17 @@ fn session_for(
 /// result stops the search. With `checkpoint` the session is saved there after every evaluation and a
 /// search whose file exists resumes from it. Returns a dict of plain data; `bbk.policy_search` wraps it.
 #[pyfunction(name = "_policy_search")]
-#[pyo3(signature = (optimizer, env, features, episodes, *, episodes_per_theta = 1, callback = None, checkpoint = None, any_seed = false))]
+#[pyo3(signature = (optimizer, env, features, episodes, *, max_episode_steps, action_start = 0, episodes_per_theta = 1, callback = None, checkpoint = None, any_seed = false))]
 #[allow(clippy::too_many_arguments)]
 fn policy_search<'py>(
     py: Python<'py>,
     optimizer: PyRef<'py, PyBayesOpt>,
     env: Bound<'py, PyAny>,
     features: Bound<'py, PyAny>,
-    episodes: usize,
-    episodes_per_theta: usize,
+    #[pyo3(from_py_with = crate::convert::episodes)] episodes: usize,
+    #[pyo3(from_py_with = crate::convert::max_episode_steps)] max_episode_steps: usize,
+    action_start: i64,
+    #[pyo3(from_py_with = crate::convert::episodes_per_theta)] episodes_per_theta: usize,
     callback: Option<Bound<'py, PyAny>>,
     checkpoint: Option<PathBuf>,
     any_seed: bool,
@@ -313,13 +332,26 @@ fn policy_search<'py>(
     budget.validate().map_err(errors::core)?;
     let mut session = session_for(py, spec, checkpoint.as_ref(), any_seed)?;
     let resumed = session.records().len();
-    let mut evaluator = PyEnvEvaluator::new(env.unbind(), features.unbind(), policy);
+    let mut evaluator = PyEnvEvaluator::new(
+        env.unbind(),
+        features.unbind(),
+        policy,
+        max_episode_steps,
+        action_start,
+    );
     let mut observer = PyCallbackObserver {
         callback: callback.map(Bound::unbind),
         error: None,
     };
-    let outcome = py.detach(|| session.run(budget, &mut evaluator, &mut observer));
-    if let Some(error) = evaluator.error.take().or_else(|| observer.error.take()) {
+    let (outcome, interrupted) = crate::interrupt::detach_interruptible(py, || {
+        session.run(budget, &mut evaluator, &mut observer)
+    });
+    if let Some(error) = evaluator
+        .error
+        .take()
+        .or_else(|| observer.error.take())
+        .or(interrupted)
+    {
         return Err(error);
     }
     let summary = outcome.map_err(|e| match e {
@@ -350,6 +382,8 @@ fn policy_search<'py>(
 /// `env` per seed in `seeds` (reset with it), the observations through `features`; returns
 /// `(episode_return, length, terminated, truncated)` per episode. `SearchResult.evaluate` uses it.
 #[pyfunction(name = "_run_episodes")]
+#[pyo3(signature = (env, policy, theta, features, seeds, *, max_episode_steps, action_start = 0))]
+#[allow(clippy::too_many_arguments)]
 fn run_episodes(
     py: Python<'_>,
     env: Bound<'_, PyAny>,
@@ -357,10 +391,18 @@ fn run_episodes(
     theta: &Bound<'_, PyAny>,
     features: Bound<'_, PyAny>,
     seeds: Vec<u64>,
+    #[pyo3(from_py_with = crate::convert::max_episode_steps)] max_episode_steps: usize,
+    action_start: i64,
 ) -> PyResult<Vec<(f64, usize, bool, bool)>> {
     let policy = policy.inner;
     let theta = convert::vector("theta", theta, Some(policy.num_parameters()))?;
-    let evaluator = PyEnvEvaluator::new(env.unbind(), features.unbind(), policy);
+    let evaluator = PyEnvEvaluator::new(
+        env.unbind(),
+        features.unbind(),
+        policy,
+        max_episode_steps,
+        action_start,
+    );
     seeds
         .into_iter()
         .map(|seed| {

@@ -193,6 +193,9 @@ class PythonChain:
     """A user's environment written in Python: walk right along a chain of 8 cells; action 1 moves
     right, 0 left; reward 1 on reaching the end, episodes of at most 20 steps."""
 
+    #: Its time limit, stated as bbk.envs environments state theirs.
+    max_episode_steps = 20
+
     def __init__(self) -> None:
         self.position = 0
         self.steps = 0

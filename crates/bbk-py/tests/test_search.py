@@ -121,6 +121,9 @@ def test_gymnasium_bbk_cartpole_is_the_papers_search(tmp_path: Path) -> None:
 class PythonChain:
     """Walk right along a chain of 8 cells; reward 1 on reaching the end, at most 20 steps."""
 
+    #: Its time limit, stated as bbk.envs environments state theirs.
+    max_episode_steps = 20
+
     def __init__(self, fail_at_step: int | None = None) -> None:
         self.position = 0
         self.steps = 0

@@ -14,6 +14,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{Context, bail};
+use bbk_core::limits;
 use bbk_core::session::EpisodeRecord;
 use bbk_envs::baselines::{EpisodeMethod, method, method_names};
 use bbk_envs::registry;
@@ -23,6 +24,7 @@ use serde_json::{Value, json};
 
 use crate::UsageError;
 use crate::cli::ExperimentArgs;
+use crate::lock::{DirLock, meaningful_entries, remove_temporaries};
 use crate::output::write_atomically;
 use crate::plot::{Curve, learning_curves_svg};
 use crate::progress::RunsProgress;
@@ -107,14 +109,8 @@ pub fn run_experiment(args: &ExperimentArgs) -> anyhow::Result<ExitCode> {
         .iter()
         .filter_map(|name| method(name))
         .collect();
-    let pool = {
-        let mut builder = rayon::ThreadPoolBuilder::new();
-        if let Some(jobs) = args.jobs {
-            builder = builder.num_threads(jobs);
-        }
-        builder.build().context("starting the worker threads")?
-    };
-    prepare_out(&args.out, &plan, args.force)?;
+    // Held until the command returns: one process writes to `--out` at a time.
+    let _lock = prepare_out(&args.out, &plan, args.force)?;
 
     let mut pending = Vec::new();
     for env in &plan.envs {
@@ -122,7 +118,20 @@ pub fn run_experiment(args: &ExperimentArgs) -> anyhow::Result<ExitCode> {
             let dir = run_dir(&args.out, env, name);
             fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
             for run in 0..plan.runs {
-                if !dir.join(run_file(run)).exists() {
+                let path = dir.join(run_file(run));
+                if !path.exists() {
+                    pending.push((env.as_str(), m, run));
+                } else if let Err(why) = read_run(&path, plan.episodes) {
+                    // Run files are written whole, so this one was damaged from outside. It is kept
+                    // (as N.csv.damaged, for inspection) and the run is done again.
+                    let aside = path.with_extension("csv.damaged");
+                    fs::rename(&path, &aside)
+                        .with_context(|| format!("moving the damaged {} aside", path.display()))?;
+                    eprintln!(
+                        "redoing run {run} of {name} on {env}: {} was damaged ({why:#}); kept as {}",
+                        path.display(),
+                        aside.display()
+                    );
                     pending.push((env.as_str(), m, run));
                 }
             }
@@ -130,6 +139,16 @@ pub fn run_experiment(args: &ExperimentArgs) -> anyhow::Result<ExitCode> {
     }
     let total = plan.envs.len() * plan.methods.len() * plan.runs;
     let resumed = total - pending.len();
+    // No more threads than runs to do: a thread per job costs its start-up whatever the work.
+    let jobs = args
+        .jobs
+        .unwrap_or_else(rayon::current_num_threads)
+        .min(pending.len())
+        .max(1);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .context("starting the worker threads")?;
     let progress = RunsProgress::new(pending.len(), resumed, args.quiet);
     // Every run is single-threaded by itself; the behaviour kernel's parallel loops inside a run go to
     // this same pool, so at most `--jobs` threads work at any time. Each result is a function of its
@@ -187,19 +206,33 @@ fn resolve(args: &ExperimentArgs) -> anyhow::Result<Plan> {
         list("--env", &args.env, &registry::domain_names(), "all, ")?
     };
     let methods = list("--methods", &args.methods, method_names(), "")?;
-    let positive = |flag: &str, value: Option<usize>, default: usize| match value {
-        Some(0) => Err(UsageError(format!("{flag} must be at least 1"))),
-        Some(v) => Ok(v),
-        None => Ok(default),
+    let count = |flag: &str, value: Option<usize>, default: usize, max: usize| {
+        let value = value.unwrap_or(default);
+        match value {
+            0 => Err(UsageError(format!("{flag} must be at least 1"))),
+            v if v > max => Err(UsageError(format!(
+                "{flag} {v} exceeds the maximum {max} (bbk_core::limits)"
+            ))),
+            v => Ok(v),
+        }
     };
     let (runs, episodes) = if args.quick {
         (QUICK_RUNS, QUICK_EPISODES)
     } else {
         (DEFAULT_RUNS, DEFAULT_EPISODES)
     };
-    let runs = positive("--runs", args.runs, runs)?;
-    let episodes = positive("--episodes", args.episodes, episodes)?;
-    positive("--jobs", args.jobs, 1)?;
+    let runs = count("--runs", args.runs, runs, limits::MAX_RUNS)?;
+    let episodes = count("--episodes", args.episodes, episodes, limits::MAX_EPISODES)?;
+    count("--jobs", args.jobs, 1, limits::MAX_JOBS)?;
+    // Every method checks its own settings now, before anything is written.
+    for env in &envs {
+        for name in &methods {
+            let method = method(name).expect("listed by method_names");
+            method
+                .validate(env, episodes)
+                .map_err(|e| UsageError(format!("--methods {name} --env {env}: {e}")))?;
+        }
+    }
     Ok(Plan {
         envs,
         methods,
@@ -227,63 +260,68 @@ fn list(flag: &str, value: &str, known: &[&str], also: &str) -> anyhow::Result<V
     Ok(names)
 }
 
-/// Makes `dir` ready for `plan`: a new or empty directory gets `experiment.json`; one holding the same
-/// configuration is resumed as it is; anything else is refused without `force`, and with it the old
-/// results (runs, summary, figures) are deleted and the new configuration written.
-fn prepare_out(dir: &Path, plan: &Plan, force: bool) -> anyhow::Result<()> {
+/// Locks `dir` (one experiment per directory, [`DirLock`]) and makes it ready for `plan`: stale
+/// temporary files of killed processes are removed; a new or empty directory gets `experiment.json`;
+/// one holding the same configuration is resumed as it is (unless `force`); anything else is refused
+/// without `force`, and with it the old results (runs, timings, summary, figures) are deleted and the
+/// new configuration written. A directory this call created is removed again if it refuses.
+fn prepare_out(dir: &Path, plan: &Plan, force: bool) -> anyhow::Result<DirLock> {
+    let lock = DirLock::acquire("--out", dir)?;
+    match prepare_locked(dir, plan, force) {
+        Ok(()) => Ok(lock),
+        Err(e) => {
+            lock.abandon();
+            Err(e)
+        }
+    }
+}
+
+fn prepare_locked(dir: &Path, plan: &Plan, force: bool) -> anyhow::Result<()> {
     let shown = dir.display();
     let usage = |what: &str, e: std::io::Error| UsageError(format!("--out {shown}: {what}: {e}"));
     let config = plan.to_json();
-    if dir.exists() {
-        if !dir.is_dir() {
+    // We hold the lock: no other bbk process writes here, so every temporary file is a dead one's.
+    remove_temporaries(dir).map_err(|e| usage("cannot remove stale temporary files", e))?;
+    let existing = dir.join("experiment.json");
+    if existing.exists() {
+        let old: Option<Value> = fs::read_to_string(&existing)
+            .ok()
+            .and_then(|text| serde_json::from_str(&text).ok());
+        if old.as_ref() == Some(&config) && !force {
+            return Ok(());
+        }
+        if !force {
+            let differs = match old.as_ref().and_then(Value::as_object) {
+                Some(old) => {
+                    let keys: BTreeSet<&String> = old
+                        .keys()
+                        .chain(config.as_object().into_iter().flat_map(|c| c.keys()))
+                        .collect();
+                    let changed: Vec<&str> = keys
+                        .into_iter()
+                        .filter(|k| old.get(*k) != config.get(k.as_str()))
+                        .map(String::as_str)
+                        .collect();
+                    format!("differs in {}", changed.join(", "))
+                }
+                None => "is not readable JSON".to_string(),
+            };
             bail!(UsageError(format!(
-                "--out {shown}: exists and is not a directory"
+                "--out {shown}: its experiment.json {differs} (use --force to start over)"
             )));
         }
-        let existing = dir.join("experiment.json");
-        if existing.exists() {
-            let old: Option<Value> = fs::read_to_string(&existing)
-                .ok()
-                .and_then(|text| serde_json::from_str(&text).ok());
-            if old.as_ref() == Some(&config) {
-                return Ok(());
-            }
-            if !force {
-                let differs = match old.as_ref().and_then(Value::as_object) {
-                    Some(old) => {
-                        let keys: BTreeSet<&String> = old
-                            .keys()
-                            .chain(config.as_object().into_iter().flat_map(|c| c.keys()))
-                            .collect();
-                        let changed: Vec<&str> = keys
-                            .into_iter()
-                            .filter(|k| old.get(*k) != config.get(k.as_str()))
-                            .map(String::as_str)
-                            .collect();
-                        format!("differs in {}", changed.join(", "))
-                    }
-                    None => "is not readable JSON".to_string(),
-                };
-                bail!(UsageError(format!(
-                    "--out {shown}: its experiment.json {differs} (use --force to start over)"
-                )));
-            }
-        } else {
-            let non_empty = fs::read_dir(dir)
-                .map_err(|e| usage("cannot read", e))?
-                .next()
-                .is_some();
-            if non_empty && !force {
-                bail!(UsageError(format!(
-                    "--out {shown}: directory is not empty and holds no experiment.json (use --force to write there anyway)"
-                )));
-            }
-        }
-        if force {
-            remove_results(dir).map_err(|e| usage("cannot delete old results", e))?;
-        }
     } else {
-        fs::create_dir_all(dir).map_err(|e| usage("cannot create", e))?;
+        let non_empty = !meaningful_entries(dir)
+            .map_err(|e| usage("cannot read", e))?
+            .is_empty();
+        if non_empty && !force {
+            bail!(UsageError(format!(
+                "--out {shown}: directory is not empty and holds no experiment.json (use --force to write there anyway)"
+            )));
+        }
+    }
+    if force {
+        remove_results(dir).map_err(|e| usage("cannot delete old results", e))?;
     }
     let text = serde_json::to_string_pretty(&config)? + "\n";
     write_atomically(dir, "experiment.json", text.as_bytes())

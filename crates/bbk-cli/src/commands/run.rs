@@ -5,7 +5,7 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use bbk_core::gp::RepairStats;
 use bbk_core::session::{
-    EpisodeRecord, Flow, KernelKind, KernelSettings, RunSummary, Scale, Scales, Session,
+    EpisodeRecord, Flow, KernelKind, KernelSettings, RunError, RunSummary, Scale, Scales, Session,
 };
 use bbk_envs::search::{DomainSearch, SearchError};
 use serde_json::{Value, json};
@@ -61,31 +61,62 @@ pub fn run_search_command(args: &RunArgs) -> anyhow::Result<ExitCode> {
         None => (search.session().map_err(usage)?, None),
     };
     let mut progress = Progress::new(search.budget.episodes, args.quiet);
+    // A write error in --out stops the search at once: episodes nobody can see are not worth running.
+    let mut write_error = None;
     let result = search.run_in(&mut session, &mut |record: &EpisodeRecord| {
-        if let Some(out) = out.as_mut() {
-            out.episode(record);
+        if let Some(out) = out.as_mut()
+            && let Err(e) = out.episode(record)
+        {
+            write_error.get_or_insert(e);
+            return Flow::Stop;
         }
         progress.episode(record);
         Flow::Continue
     });
     progress.finish();
+    let goal = bbk_envs::registry::spec(&search.env).is_ok_and(|s| s.goal);
     let summary = match result {
         Ok(summary) => summary,
         Err(e) if e.is_config_error() => bail!(UsageError(e.to_string())),
+        Err(SearchError::Run(RunError::Checkpoint(e))) => {
+            // The checkpoint on disk is the last one written whole; report what was run.
+            if let Some(summary) = session.summary(goal) {
+                report(args, &search, &summary, threshold);
+            }
+            return Err(anyhow::Error::new(e).context(
+                "the search stopped: its checkpoint could not be written (the files in --out are \
+                 valid up to the last checkpoint; free space and continue with --resume)",
+            ));
+        }
         Err(e) => return Err(e).context("policy search failed"),
     };
+    if let Some(e) = write_error {
+        // The summary still reaches stdout, and the error says what --out holds.
+        report(args, &search, &summary, threshold);
+        return Err(e.context(
+            "the search stopped: --out could not be written (continue with --resume once it can)",
+        ));
+    }
     let mut summary_json = summary_json(&search, &summary, threshold);
     // The one wall-clock value in the files: everything else is a function of the configuration.
     summary_json["seconds"] = json!(summary.seconds);
-    if let Some(out) = out {
-        out.finish(&summary_json)?;
-    }
-    if args.json {
-        println!("{summary_json}");
-    } else {
-        print_summary(&search, &summary, threshold);
+    let written = out.map(|out| out.finish(&summary_json));
+    report(args, &search, &summary, threshold);
+    if let Some(written) = written {
+        written?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The summary on stdout: JSON with `--json`, else the text report.
+fn report(args: &RunArgs, search: &DomainSearch, summary: &RunSummary, threshold: f64) {
+    if args.json {
+        let mut summary_json = summary_json(search, summary, threshold);
+        summary_json["seconds"] = json!(summary.seconds);
+        println!("{summary_json}");
+    } else {
+        print_summary(search, summary, threshold);
+    }
 }
 
 fn usage(e: SearchError) -> anyhow::Error {

@@ -181,15 +181,14 @@ impl BayesOptConfig {
     /// ```
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] for 0.
+    /// [`Error::InvalidParameter`] for 0, [`Error::TooLarge`] above
+    /// [`MAX_EVALUATIONS`](crate::limits::MAX_EVALUATIONS).
     pub fn with_initial_points(mut self, initial_points: usize) -> Result<Self> {
-        if initial_points == 0 {
-            return Err(Error::InvalidParameter {
-                name: "initial_points",
-                value: 0.0,
-                reason: "must be at least 1",
-            });
-        }
+        crate::limits::check_count(
+            "initial_points",
+            initial_points as u64,
+            crate::limits::MAX_EVALUATIONS,
+        )?;
         self.initial_points = initial_points;
         Ok(self)
     }

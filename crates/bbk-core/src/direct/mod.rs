@@ -187,15 +187,14 @@ impl DirectOptions {
         self
     }
 
-    /// Sets the hard cap on objective evaluations (default 2000). Must be at least 1.
+    /// Sets the hard cap on objective evaluations (default 2000). Must be at least 1 and at most
+    /// [`MAX_DIRECT_EVALUATIONS`](crate::limits::MAX_DIRECT_EVALUATIONS).
     pub fn with_max_evaluations(mut self, max_evaluations: usize) -> Result<Self> {
-        if max_evaluations == 0 {
-            return Err(Error::InvalidParameter {
-                name: "max_evaluations",
-                value: 0.0,
-                reason: "must be at least 1",
-            });
-        }
+        crate::limits::check_count(
+            "max_evaluations",
+            max_evaluations as u64,
+            crate::limits::MAX_DIRECT_EVALUATIONS,
+        )?;
         self.max_evaluations = max_evaluations;
         Ok(self)
     }
@@ -768,6 +767,8 @@ where
             stop = Some(DirectStop::MaxIterations);
             break;
         }
+        // Between iterations, the caller may stop the run (an ask being interrupted).
+        crate::interrupt::poll()?;
         iterations += 1;
         st.select(options.epsilon);
         let remaining = max_ev - st.evaluations;

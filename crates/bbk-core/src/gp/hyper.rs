@@ -39,26 +39,18 @@ impl Default for FitOptions {
 impl FitOptions {
     /// Number of starts (≥ 1): the current values plus `starts − 1` random points.
     pub fn with_starts(mut self, starts: usize) -> Result<Self> {
-        if starts == 0 {
-            return Err(Error::InvalidParameter {
-                name: "starts",
-                value: 0.0,
-                reason: "must be at least 1",
-            });
-        }
+        crate::limits::check_count("starts", starts as u64, crate::limits::MAX_FIT_STARTS)?;
         self.starts = starts;
         Ok(self)
     }
 
     /// Likelihood evaluations allowed per start (≥ 1).
     pub fn with_max_evaluations_per_start(mut self, evaluations: usize) -> Result<Self> {
-        if evaluations == 0 {
-            return Err(Error::InvalidParameter {
-                name: "max_evaluations_per_start",
-                value: 0.0,
-                reason: "must be at least 1",
-            });
-        }
+        crate::limits::check_count(
+            "max_evaluations_per_start",
+            evaluations as u64,
+            crate::limits::MAX_FIT_EVALUATIONS,
+        )?;
         self.max_evaluations_per_start = evaluations;
         Ok(self)
     }
@@ -149,6 +141,7 @@ impl<K: Kernel> GpConfig<K> {
             }
         } else {
             for start in 0..options.starts {
+                crate::interrupt::poll()?;
                 let x0: Vec<f64> = if start == 0 {
                     free.iter()
                         .zip(lower.iter().zip(&upper))
@@ -174,7 +167,7 @@ impl<K: Kernel> GpConfig<K> {
                     &upper,
                     options.max_evaluations_per_start,
                     options.tolerance,
-                );
+                )?;
                 start_values.push(-value);
                 if value.is_finite() && best.as_ref().is_none_or(|(b, _, _)| value < *b) {
                     best = Some((value, x, start));
@@ -226,7 +219,7 @@ fn nelder_mead_in_box(
     upper: &[f64],
     max_evaluations: usize,
     tolerance: f64,
-) -> (Vec<f64>, f64) {
+) -> Result<(Vec<f64>, f64)> {
     let d = x0.len();
     let dn = d as f64;
     // Adaptive coefficients (Gao & Han 2012) keep the simplex from collapsing in higher dimension.
@@ -267,6 +260,8 @@ fn nelder_mead_in_box(
     let mut second = vec![0.0; d];
     let order = |s: &mut Vec<(Vec<f64>, f64)>| s.sort_by(|a, b| a.1.total_cmp(&b.1));
     while evaluations < max_evaluations {
+        // Each step costs a factorisation or two: the caller may stop here.
+        crate::interrupt::poll()?;
         order(&mut simplex);
         let (best, worst) = (simplex[0].1, simplex[d].1);
         if best.is_finite()
@@ -334,7 +329,7 @@ fn nelder_mead_in_box(
     }
     order(&mut simplex);
     let (x, fx) = simplex.swap_remove(0);
-    (x, fx)
+    Ok((x, fx))
 }
 
 #[cfg(test)]
@@ -353,7 +348,8 @@ mod tests {
             &[2.0, 2.0],
             2000,
             1e-14,
-        );
+        )
+        .expect("no interrupt check");
         assert!(fx < 1e-8, "f = {fx}");
         assert!((x[0] - 1.0).abs() < 1e-3 && (x[1] - 1.0).abs() < 1e-3);
     }
@@ -362,7 +358,8 @@ mod tests {
     fn nelder_mead_respects_bounds_when_minimum_is_outside() {
         let mut f = |x: &[f64]| (x[0] - 5.0).powi(2) + (x[1] + 5.0).powi(2);
         let (x, _) =
-            nelder_mead_in_box(&mut f, &[0.0, 0.0], &[-1.0, -1.0], &[1.0, 1.0], 2000, 1e-14);
+            nelder_mead_in_box(&mut f, &[0.0, 0.0], &[-1.0, -1.0], &[1.0, 1.0], 2000, 1e-14)
+                .expect("no interrupt check");
         assert!((x[0] - 1.0).abs() < 1e-6 && (x[1] + 1.0).abs() < 1e-6);
     }
 

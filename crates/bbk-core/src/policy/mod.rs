@@ -140,7 +140,9 @@ impl Policy {
     /// A policy of the given kind over `features` ≥ 1 features.
     ///
     /// Errors: [`Error::Empty`] for zero features; [`Error::InvalidParameter`] for a softmax with fewer than
-    /// 2 actions or a factored policy with 0 or more than [`MAX_FACTORED_CHOICES`] choices.
+    /// 2 actions or a factored policy with 0 or more than [`MAX_FACTORED_CHOICES`] choices;
+    /// [`Error::TooLarge`] for more than [`MAX_POLICY_PARAMETERS`](crate::limits::MAX_POLICY_PARAMETERS)
+    /// parameters.
     pub fn new(kind: PolicyKind, features: usize) -> Result<Self> {
         if features == 0 {
             return Err(Error::Empty {
@@ -169,15 +171,13 @@ impl Policy {
             }
         }
         let policy = Self { kind, features };
-        // p = rows·k must not overflow.
-        policy
-            .rows()
-            .checked_mul(features)
-            .ok_or(Error::InvalidParameter {
-                name: "features",
-                value: features as f64,
-                reason: "number of parameters overflows usize",
-            })?;
+        // p = rows·k, within the documented bound (and so without overflow).
+        let parameters = policy.rows().saturating_mul(features);
+        crate::limits::check_count(
+            "policy parameters (weight rows × features)",
+            parameters as u64,
+            crate::limits::MAX_POLICY_PARAMETERS,
+        )?;
         Ok(policy)
     }
 

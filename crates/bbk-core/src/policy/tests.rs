@@ -528,13 +528,20 @@ fn constructors_reject_bad_shapes() {
             ..
         })
     ));
+    // More parameters than the documented maximum (here also more than usize holds): refused by name.
     assert!(matches!(
         Policy::softmax(usize::MAX, 2),
-        Err(Error::InvalidParameter {
-            name: "features",
+        Err(Error::TooLarge {
+            what: "policy parameters (weight rows × features)",
             ..
         })
     ));
+    // 1001 × 1000 weights is one row too many; 1000 × 1000 is the limit itself.
+    assert!(matches!(
+        Policy::softmax(1002, 1000),
+        Err(Error::TooLarge { .. })
+    ));
+    assert!(Policy::softmax(1001, 1000).is_ok());
     let p = Policy::factored_logistic(30, 2).unwrap();
     assert_eq!((p.num_actions(), p.num_parameters()), (1 << 30, 60));
 }

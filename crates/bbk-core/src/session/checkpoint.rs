@@ -8,6 +8,11 @@
 //! Files are JSON, written atomically (a temporary file beside the target, flushed, then renamed), so
 //! a kill at any moment leaves the old checkpoint or the new one. Reading refuses anything that is not
 //! a regular file and anything larger than [`MAX_CHECKPOINT_BYTES`].
+//!
+//! Since version 2 a checkpoint carries a checksum of its content (`"checksum": "sha256:…"`, the
+//! SHA-256 of its JSON without that field), so a file changed after bbk wrote it (a flipped byte, an
+//! edited value) is refused rather than restored as a different search. Version 1 files (no checksum)
+//! are still read; [`Checkpoint::verified`] tells the two apart.
 
 use std::fs;
 use std::io::{Read, Write};
@@ -25,8 +30,11 @@ use crate::random::Pcg64State;
 /// The `format` field of every checkpoint.
 pub const CHECKPOINT_FORMAT: &str = "bbk.session";
 
-/// The version this build writes and reads.
-pub const CHECKPOINT_VERSION: u32 = 1;
+/// The version this build writes. It also reads version 1 (the same content without a checksum).
+pub const CHECKPOINT_VERSION: u32 = 2;
+
+/// The prefix of [`Checkpoint::checksum`].
+const CHECKSUM_PREFIX: &str = "sha256:";
 
 /// The largest checkpoint file read (2 GiB): far above any real search (n = 1000 policies with
 /// 1000-step trajectories of 10 features take about 200 MB), far below what would exhaust memory.
@@ -51,6 +59,11 @@ pub struct Checkpoint {
     pub model: ModelState,
     /// The episode loop's state, for a session that ran episodes.
     pub run: Option<RunState>,
+    /// `sha256:` and the lower-case hex SHA-256 of this checkpoint's JSON without this field: set by
+    /// [`Checkpoint::to_json`], checked by [`Checkpoint::from_json`]. `None` in a checkpoint built in
+    /// memory and in version 1 files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checksum: Option<String>,
 }
 
 impl Checkpoint {
@@ -58,8 +71,8 @@ impl Checkpoint {
     /// restored from it.
     ///
     /// # Errors
-    /// [`Error::InvalidCheckpoint`] for text that is not a checkpoint, or one of another format or
-    /// version.
+    /// [`Error::InvalidCheckpoint`] for text that is not a checkpoint, one of another format or
+    /// version, or a version-2 checkpoint whose checksum is missing or does not match its content.
     pub fn from_json(bytes: &[u8]) -> Result<Self> {
         #[derive(Deserialize)]
         struct Envelope {
@@ -75,14 +88,57 @@ impl Checkpoint {
                 envelope.format
             )));
         }
-        if envelope.version != CHECKPOINT_VERSION {
+        if !(1..=CHECKPOINT_VERSION).contains(&envelope.version) {
             return Err(invalid(format!(
-                "version {} cannot be read by this bbk ({}), which reads version {CHECKPOINT_VERSION}",
+                "version {} cannot be read by this bbk ({}), which reads versions 1 to {CHECKPOINT_VERSION}",
                 envelope.version,
                 env!("CARGO_PKG_VERSION")
             )));
         }
-        serde_json::from_slice(bytes).map_err(|e| invalid(format!("damaged content: {e}")))
+        let mut checkpoint: Self =
+            serde_json::from_slice(bytes).map_err(|e| invalid(format!("damaged content: {e}")))?;
+        if checkpoint.version >= 2 {
+            let Some(stated) = checkpoint.checksum.take() else {
+                return Err(invalid(
+                    "no checksum (every version-2 checkpoint has one)".to_string(),
+                ));
+            };
+            let actual = checkpoint.content_checksum()?;
+            if stated != actual {
+                return Err(invalid(format!(
+                    "its checksum {stated} does not match its content ({actual}): the file was changed after bbk wrote it"
+                )));
+            }
+            checkpoint.checksum = Some(stated);
+        }
+        Ok(checkpoint)
+    }
+
+    /// True when this checkpoint was read from a file whose checksum matched its content (version 2);
+    /// false for a version-1 file and for one built in memory.
+    pub fn verified(&self) -> bool {
+        self.checksum.is_some()
+    }
+
+    /// [`CHECKSUM_PREFIX`] and the SHA-256 of the JSON of this checkpoint without its checksum.
+    fn content_checksum(&self) -> Result<String> {
+        Ok(checksum_of(&self.unsigned_json()?))
+    }
+
+    /// The JSON text without the checksum field.
+    fn unsigned_json(&self) -> Result<Vec<u8>> {
+        let serialise = |c: &Self| {
+            serde_json::to_vec(c).map_err(|e| Error::InvalidCheckpoint {
+                reason: format!("cannot serialise: {e}"),
+            })
+        };
+        if self.checksum.is_none() {
+            serialise(self)
+        } else {
+            let mut copy = self.clone();
+            copy.checksum = None;
+            serialise(&copy)
+        }
     }
 
     /// The JSON text.
@@ -91,10 +147,26 @@ impl Checkpoint {
     /// [`Error::InvalidCheckpoint`] if serialisation fails (it cannot for a checkpoint made by a
     /// session: every float in it is finite).
     pub fn to_json(&self) -> Result<Vec<u8>> {
-        serde_json::to_vec(self).map_err(|e| Error::InvalidCheckpoint {
-            reason: format!("cannot serialise: {e}"),
-        })
+        // The checksum goes last: the text is the unsigned JSON with one more field.
+        let mut bytes = self.unsigned_json()?;
+        let checksum = checksum_of(&bytes);
+        debug_assert_eq!(bytes.last(), Some(&b'}'));
+        bytes.pop();
+        bytes.extend_from_slice(format!(",\"checksum\":\"{checksum}\"}}").as_bytes());
+        Ok(bytes)
     }
+}
+
+/// [`CHECKSUM_PREFIX`] and the lower-case hex SHA-256 of `bytes`.
+fn checksum_of(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    let digest = sha2::Sha256::digest(bytes);
+    let mut text = String::with_capacity(CHECKSUM_PREFIX.len() + 64);
+    text.push_str(CHECKSUM_PREFIX);
+    for byte in digest.iter() {
+        text.push_str(&format!("{byte:02x}"));
+    }
+    text
 }
 
 /// What went wrong reading or writing a checkpoint file.
@@ -170,6 +242,9 @@ fn check_target(path: &Path) -> std::result::Result<(), CheckpointIoError> {
 /// Writes `bytes` to `path` atomically: a temporary file in the same directory, flushed to disk, then
 /// renamed over `path`. `path` must be missing or a regular file.
 ///
+/// Temporary files of `path` that killed processes left behind are removed first (see
+/// `remove_stale_temporaries`), and the temporary file is created new, never through a link.
+///
 /// # Errors
 /// [`CheckpointIoError::NotRegularFile`] and [`CheckpointIoError::Io`]; on error `path` is untouched
 /// and the temporary file removed.
@@ -186,12 +261,18 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::result::Result<(), Ch
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
     };
-    let mut tmp_name = std::ffi::OsString::from(".");
-    tmp_name.push(name);
-    tmp_name.push(format!(".tmp-{}", std::process::id()));
-    let tmp = dir.join(tmp_name);
+    remove_stale_temporaries(dir, name);
+    let tmp = dir.join(temporary_name(name, std::process::id()));
     let written = (|| {
-        let mut file = fs::File::create(&tmp)?;
+        // A file of our own name can only be a leftover of an earlier process with our id.
+        match fs::remove_file(&tmp) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+            _ => {}
+        }
+        let mut file = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)?;
         file.write_all(bytes)?;
         file.sync_all()?;
         fs::rename(&tmp, path)
@@ -202,6 +283,48 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::result::Result<(), Ch
         return Err(io(e));
     }
     Ok(())
+}
+
+/// The temporary file [`write_atomically`] writes `name` through in process `pid`:
+/// `.{name}.tmp-{pid}`.
+fn temporary_name(name: &std::ffi::OsStr, pid: u32) -> std::ffi::OsString {
+    let mut tmp = std::ffi::OsString::from(".");
+    tmp.push(name);
+    tmp.push(format!(".tmp-{pid}"));
+    tmp
+}
+
+/// Removes the temporary files of `name` in `dir` left by processes that no longer run (killed between
+/// creating and renaming one). Only a file named exactly as [`write_atomically`] names them, of a
+/// process id other than ours that `/proc` does not list, is removed: a live writer's file is never
+/// touched, and a reused process id only leaves a stale file in place. Best effort, Linux only (other
+/// systems keep the files; they are never read as results).
+fn remove_stale_temporaries(dir: &Path, name: &std::ffi::OsStr) {
+    if !cfg!(target_os = "linux") {
+        return;
+    }
+    let Some(name) = name.to_str() else {
+        return;
+    };
+    let prefix = format!(".{name}.tmp-");
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    let ours = std::process::id();
+    for entry in entries.flatten() {
+        let file_name = entry.file_name();
+        let Some(pid) = file_name
+            .to_str()
+            .and_then(|f| f.strip_prefix(&prefix))
+            .and_then(|pid| pid.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let regular = entry.file_type().is_ok_and(|t| t.is_file());
+        if regular && pid != ours && !Path::new("/proc").join(pid.to_string()).exists() {
+            let _ = fs::remove_file(entry.path());
+        }
+    }
 }
 
 /// Reads a checkpoint file: a regular file (not through a symbolic link) of at most

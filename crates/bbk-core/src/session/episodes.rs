@@ -45,25 +45,21 @@ impl Budget {
         self.episodes / self.episodes_per_theta.max(1)
     }
 
-    /// Checks the counts.
+    /// Checks the counts against each other and against [`crate::limits`]: at most
+    /// [`MAX_EPISODES`](crate::limits::MAX_EPISODES) episodes,
+    /// [`MAX_EPISODES_PER_THETA`](crate::limits::MAX_EPISODES_PER_THETA) per θ and
+    /// [`MAX_EVALUATIONS`](crate::limits::MAX_EVALUATIONS) evaluated θ's.
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] naming the count.
+    /// [`Error::InvalidParameter`] or [`Error::TooLarge`] naming the count.
     pub fn validate(self) -> Result<()> {
-        if self.episodes == 0 {
-            return Err(Error::InvalidParameter {
-                name: "episodes",
-                value: 0.0,
-                reason: "must be at least 1",
-            });
-        }
-        if self.episodes_per_theta == 0 {
-            return Err(Error::InvalidParameter {
-                name: "episodes_per_theta",
-                value: 0.0,
-                reason: "must be at least 1",
-            });
-        }
+        use crate::limits::{MAX_EPISODES, MAX_EPISODES_PER_THETA, MAX_EVALUATIONS, check_count};
+        check_count("episodes", self.episodes as u64, MAX_EPISODES)?;
+        check_count(
+            "episodes_per_theta",
+            self.episodes_per_theta as u64,
+            MAX_EPISODES_PER_THETA,
+        )?;
         if !self.episodes.is_multiple_of(self.episodes_per_theta) {
             return Err(Error::InvalidParameter {
                 name: "episodes",
@@ -71,6 +67,11 @@ impl Budget {
                 reason: "must be a multiple of the episodes per θ",
             });
         }
+        check_count(
+            "evaluations (episodes / episodes_per_theta)",
+            self.evaluations() as u64,
+            MAX_EVALUATIONS,
+        )?;
         Ok(())
     }
 }
@@ -479,26 +480,40 @@ impl Session {
                 }
             }
         }
-        let records = self.run_records();
-        let Some((best_return, best_evaluation)) = best_of(records, per_theta) else {
-            return Err(RunError::Core(Error::Empty {
+        self.summarize(evaluator.goal_terminates(), stopped)
+            .ok_or(RunError::Core(Error::Empty {
                 what: "episodes (every evaluation failed)",
-            }));
-        };
+            }))
+    }
+
+    /// The summary of the episodes run so far (resumed ones included), as [`Session::run`] returns it
+    /// at its end: for a front end that must report a run the loop left with an error (a checkpoint
+    /// that could not be written). `goal_terminates` is the evaluator's
+    /// [`EpisodeEvaluator::goal_terminates`]. `None` before the first successful evaluation.
+    pub fn summary(&self, goal_terminates: bool) -> Option<RunSummary> {
+        let budget = self.run.as_ref()?.budget;
+        let stopped = self.run_records().len() < budget.episodes;
+        self.summarize(goal_terminates, stopped)
+    }
+
+    fn summarize(&self, goal_terminates: bool, stopped: bool) -> Option<RunSummary> {
+        let run = self.run.as_ref()?;
+        let (budget, per_theta) = (run.budget, run.budget.episodes_per_theta);
+        let records = self.run_records();
+        let (best_return, best_evaluation) = best_of(records, per_theta)?;
         let best = &records[best_evaluation * per_theta..(best_evaluation + 1) * per_theta];
-        let steps_to_goal = (evaluator.goal_terminates() && best.iter().all(|r| r.terminated))
+        let steps_to_goal = (goal_terminates && best.iter().all(|r| r.terminated))
             .then(|| best.iter().map(|r| r.length).max().unwrap_or(0));
-        let run = self.run.as_ref().map_or(0.0, |r| r.seconds);
-        Ok(RunSummary {
+        Some(RunSummary {
             best_return,
             best_episode: (best_evaluation + 1) * per_theta,
             best_theta: best[0].theta.clone(),
             episodes: records.len(),
-            seconds: run,
+            seconds: run.seconds,
             steps_to_goal,
             gram_repairs: self.optimizer.repair_stats(),
             clipped_divergences: self.optimizer.clipped_estimates(),
-            failures: self.run.as_ref().map_or(0, |r| r.failures),
+            failures: run.failures,
             stopped: stopped && records.len() < budget.episodes,
         })
     }

@@ -126,9 +126,15 @@ impl Session {
     /// The next θ to evaluate; it joins the pending set until told.
     ///
     /// # Errors
-    /// As [`crate::bo::BayesOpt::ask`]; the observations are untouched.
+    /// As [`crate::bo::BayesOpt::ask`], including [`Error::Interrupted`] (see [`crate::interrupt`]).
+    /// A failed ask leaves the session as it was: the optimiser's model, pending set and generator.
     pub fn ask(&mut self) -> Result<Vec<f64>> {
-        self.optimizer.ask(&mut self.rng)
+        let rng = self.rng.clone();
+        let asked = self.optimizer.ask(&mut self.rng);
+        if asked.is_err() {
+            self.rng = rng;
+        }
+        asked
     }
 
     /// Adds an evaluation; θ may have been asked or not (an earlier evaluation seeding the search).
@@ -179,6 +185,7 @@ impl Session {
             observations,
             model: optimizer.model_state(),
             run: self.run.clone(),
+            checksum: None,
         })
     }
 

@@ -633,6 +633,11 @@ impl SearchSpec {
                 what: "parameter box",
             });
         }
+        crate::limits::check_count(
+            "parameter box dimensions",
+            dim as u64,
+            crate::limits::MAX_DIMENSIONS,
+        )?;
         match &self.kernel {
             KernelSpec::Behavior { alpha, .. }
             | KernelSpec::BehaviorTimesSe { alpha, .. }
@@ -668,20 +673,20 @@ impl SearchSpec {
                 dim,
             )?;
         }
-        if self.initial_design.points() == 0 {
-            return Err(Error::InvalidParameter {
-                name: "initial_points",
-                value: 0.0,
-                reason: "must be at least 1",
-            });
-        }
-        if self.inner.budget == 0 {
-            return Err(Error::InvalidParameter {
-                name: "direct_budget",
-                value: 0.0,
-                reason: "must be at least 1",
-            });
-        }
+        use crate::limits::{
+            MAX_DIRECT_EVALUATIONS, MAX_EVALUATIONS, MAX_FIT_EVALUATIONS, MAX_FIT_STARTS,
+            check_count,
+        };
+        check_count(
+            "initial_points",
+            self.initial_design.points() as u64,
+            MAX_EVALUATIONS,
+        )?;
+        check_count(
+            "direct_budget",
+            self.inner.budget as u64,
+            MAX_DIRECT_EVALUATIONS,
+        )?;
         if !(self.max_jitter.is_finite() && self.max_jitter >= 1e-12) {
             return Err(Error::InvalidParameter {
                 name: "max_jitter",
@@ -695,19 +700,13 @@ impl SearchSpec {
             evaluations_per_start,
         } = self.refit
         {
-            for (name, value) in [
-                ("refit every", every),
-                ("refit starts", starts),
-                ("refit evaluations_per_start", evaluations_per_start),
-            ] {
-                if value == 0 {
-                    return Err(Error::InvalidParameter {
-                        name,
-                        value: 0.0,
-                        reason: "must be at least 1",
-                    });
-                }
-            }
+            check_count("refit every", every as u64, MAX_EVALUATIONS)?;
+            check_count("refit starts", starts as u64, MAX_FIT_STARTS)?;
+            check_count(
+                "refit evaluations_per_start",
+                evaluations_per_start as u64,
+                MAX_FIT_EVALUATIONS,
+            )?;
         }
         Ok(())
     }

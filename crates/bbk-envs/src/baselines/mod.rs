@@ -70,6 +70,18 @@ pub trait EpisodeMethod: Send + Sync {
     /// [`SearchError::UnknownDomain`], [`SearchError::InvalidConfig`] for settings out of range, and the
     /// environment's or the optimiser's errors.
     fn run(&self, domain: &str, episodes: usize, seed: u64, sink: Sink<'_>) -> MethodResult;
+
+    /// Checks, without running anything, that [`run`](Self::run) accepts `domain` and `episodes`: the
+    /// experiment runner calls it for every domain and method before it writes a file. The default
+    /// checks the domain and that `episodes` is within [`MAX_EPISODES`](bbk_core::limits::MAX_EPISODES).
+    ///
+    /// # Errors
+    /// [`SearchError::UnknownDomain`], or [`SearchError::Core`] naming the count out of range.
+    fn validate(&self, domain: &str, episodes: usize) -> MethodResult {
+        crate::search::search_domain(domain)?;
+        bbk_core::limits::check_count("episodes", episodes as u64, bbk_core::limits::MAX_EPISODES)?;
+        Ok(())
+    }
 }
 
 /// Bayesian optimisation as an [`EpisodeMethod`]: a [`DomainSearch`] with the given kernel and
@@ -95,6 +107,14 @@ impl EpisodeMethod for BayesianOptimisation {
             Flow::Continue
         })?;
         Ok(())
+    }
+
+    /// The search's own validation: also at most
+    /// [`MAX_EVALUATIONS`](bbk_core::limits::MAX_EVALUATIONS) evaluated θ's.
+    fn validate(&self, domain: &str, episodes: usize) -> MethodResult {
+        let mut search = DomainSearch::new(domain, self.kernel.clone())?;
+        search.budget.episodes = episodes;
+        search.validate()
     }
 }
 

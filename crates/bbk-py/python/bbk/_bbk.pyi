@@ -249,6 +249,8 @@ def _policy_search(
     features: Callable[[Any], Any],
     episodes: int,
     *,
+    max_episode_steps: int,
+    action_start: int = 0,
     episodes_per_theta: int = 1,
     callback: Callable[..., Any] | None = None,
     checkpoint: str | os.PathLike[str] | None = None,
@@ -260,4 +262,7 @@ def _run_episodes(
     theta: _ArrayLike,
     features: Callable[[Any], Any],
     seeds: list[int],
+    *,
+    max_episode_steps: int,
+    action_start: int = 0,
 ) -> list[tuple[float, int, bool, bool]]: ...

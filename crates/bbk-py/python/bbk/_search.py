@@ -145,15 +145,31 @@ class SearchResult:
         most probable action (as the search executed it)."""
         return self.policy.act(self.best_theta, self._features()(observation))
 
-    def evaluate(self, env: GymEnv, episodes: int = 10, seed: int | None = None) -> npt.NDArray[np.float64]:
+    def evaluate(
+        self,
+        env: GymEnv,
+        episodes: int = 10,
+        seed: int | None = None,
+        *,
+        max_episode_steps: int | None = None,
+    ) -> npt.NDArray[np.float64]:
         """The returns of ``episodes`` episodes of the best policy on ``env`` (deterministic actions),
-        episode ``i`` reset with ``bbk.episode_seed(seed, i)``; ``seed=None`` draws one."""
+        episode ``i`` reset with ``bbk.episode_seed(seed, i)``; ``seed=None`` draws one. The episodes
+        end at ``env``'s time limit, or at ``max_episode_steps`` (required when ``env`` has none)."""
         if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
             raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
         if seed is None:
             seed = secrets.randbits(64)
         seeds = [int(episode_seed(seed, i)) for i in range(int(episodes))]
-        runs = _bbk._run_episodes(env, self.policy, self.best_theta, self._features(), seeds)
+        runs = _bbk._run_episodes(
+            env,
+            self.policy,
+            self.best_theta,
+            self._features(),
+            seeds,
+            max_episode_steps=_episode_limit(env, max_episode_steps),
+            action_start=_action_start(env),
+        )
         return np.array([run[0] for run in runs])
 
     def _features(self) -> Callable[[Any], npt.ArrayLike]:
@@ -182,6 +198,36 @@ def _discrete_actions(env: Any) -> int:
     return int(n)
 
 
+def _action_start(env: Any) -> int:
+    """The first action of ``env``'s ``Discrete(n, start=k)`` space (0 without one): the policy's
+    action ``a`` is sent to ``env.step`` as ``k + a``."""
+    start = getattr(getattr(env, "action_space", None), "start", 0)
+    try:
+        return int(start)
+    except (TypeError, ValueError):
+        raise ValueError(f"env.action_space.start: expected an integer, got {start!r}") from None
+
+
+def _episode_limit(env: Any, max_episode_steps: int | None) -> int:
+    """The step limit of ``env``'s episodes: ``max_episode_steps`` if given, else the time limit
+    ``env`` states (``env.spec.max_episode_steps``, or ``max_episode_steps`` of the environment under
+    Gymnasium's wrappers, as ``bbk.envs`` environments have). An environment with neither would run an
+    episode for ever: that is an error."""
+    if max_episode_steps is not None:
+        return max_episode_steps  # the Rust side checks it (an integer in 1..=limits)
+    spec = getattr(env, "spec", None)
+    limit = getattr(spec, "max_episode_steps", None)
+    if limit is None:
+        limit = getattr(getattr(env, "unwrapped", env), "max_episode_steps", None)
+    if limit is None:
+        raise ValueError(
+            "env has no time limit (env.spec.max_episode_steps is None and the environment states "
+            "none), so an episode might never end: pass max_episode_steps=N, or wrap the environment "
+            "in gymnasium.wrappers.TimeLimit"
+        )
+    return int(limit)
+
+
 def _bbk_domain(env: Any) -> Any:
     """The ``bbk.envs.BbkEnv`` of one of the paper's domains under ``env`` (through Gymnasium's
     wrappers), or None."""
@@ -205,6 +251,7 @@ def policy_search(
     callback: Callable[[EpisodeRecord], Any] | None = None,
     checkpoint: str | os.PathLike[str] | None = None,
     episodes_per_theta: int = 1,
+    max_episode_steps: int | None = None,
     **options: Any,
 ) -> SearchResult:
     """Searches policy parameters θ by Bayesian optimisation, ``episodes_per_theta`` episodes per θ.
@@ -237,6 +284,11 @@ def policy_search(
             ``BayesOpt.save``) after every evaluation, and a search started with an existing checkpoint
             resumes from it (it must hold a search with the same settings).
         episodes_per_theta: episodes per evaluated θ (``episodes`` must be a multiple of it).
+        max_episode_steps: the step limit of an episode; default ``env``'s own time limit
+            (``env.spec.max_episode_steps``, or the environment's ``max_episode_steps``). An
+            environment with neither needs it: without a limit an episode might never end. A
+            ``Discrete(n, start=k)`` action space is honoured: the policy's action ``a`` is sent as
+            ``k + a``.
 
     Returns:
         a ``SearchResult``: plain data with the best θ and return, every episode, the seed, and
@@ -253,6 +305,8 @@ def policy_search(
     any_seed = seed is None
     if seed is None:
         seed = secrets.randbits(64)
+    limit = _episode_limit(env, max_episode_steps)
+    action_start = _action_start(env)
     domain = _bbk_domain(env)
     featurize: Callable[[Any], npt.ArrayLike]
     if features is not None:
@@ -290,6 +344,8 @@ def policy_search(
         env,
         featurize,
         int(episodes),
+        max_episode_steps=limit,
+        action_start=action_start,
         episodes_per_theta=int(episodes_per_theta),
         callback=None if callback is None else on_episode,
         checkpoint=None if checkpoint is None else os.fspath(checkpoint),

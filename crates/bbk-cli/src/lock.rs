@@ -1,0 +1,143 @@
+//! One process per output directory: an advisory lock on `DIR/.bbk-lock`.
+//!
+//! `bbk-cli run --out DIR` and `bbk-cli experiment --out DIR` hold an exclusive `flock` on
+//! `DIR/.bbk-lock` from before they look at the directory until they exit. A second process on the
+//! same directory is refused at once with a message naming the holder; a process that died (even by
+//! kill -9) holds nothing, because the operating system drops its locks. The lock file itself is not a
+//! result: it is left in place and ignored by every check of what a directory holds.
+
+use std::fs::{self, File, OpenOptions};
+use std::io::{Read, Seek, Write};
+use std::path::{Path, PathBuf};
+
+use crate::UsageError;
+
+/// The lock file's name in an output directory.
+pub const LOCK_FILE: &str = ".bbk-lock";
+
+/// An output directory held by this process until the value is dropped.
+#[derive(Debug)]
+pub struct DirLock {
+    _file: File,
+    /// The directory, when this process created it (and may remove it again if it refuses to write).
+    created: Option<PathBuf>,
+}
+
+impl DirLock {
+    /// Creates `dir` if needed and locks it.
+    ///
+    /// # Errors
+    /// [`UsageError`] when `dir` exists and is not a directory, cannot be created, or is held by another
+    /// process (its id is in the message).
+    pub fn acquire(flag: &str, dir: &Path) -> anyhow::Result<Self> {
+        let shown = dir.display();
+        let created = if dir.exists() {
+            if !dir.is_dir() {
+                anyhow::bail!(UsageError(format!(
+                    "{flag} {shown}: exists and is not a directory"
+                )));
+            }
+            None
+        } else {
+            fs::create_dir_all(dir)
+                .map_err(|e| UsageError(format!("{flag} {shown}: cannot create: {e}")))?;
+            Some(dir.to_path_buf())
+        };
+        let refuse = |what: String, created: &Option<PathBuf>| {
+            if let Some(dir) = created {
+                let _ = fs::remove_dir_all(dir);
+            }
+            UsageError(format!("{flag} {shown}: {what}"))
+        };
+        let path = dir.join(LOCK_FILE);
+        let mut file = match OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+        {
+            Ok(file) => file,
+            Err(e) => anyhow::bail!(refuse(format!("cannot create {LOCK_FILE}: {e}"), &created)),
+        };
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(fs::TryLockError::WouldBlock) => {
+                let mut holder = String::new();
+                let _ = file.read_to_string(&mut holder);
+                let holder = match holder.trim() {
+                    "" => "another process".to_string(),
+                    pid => format!("process {pid}"),
+                };
+                anyhow::bail!(UsageError(format!(
+                    "{flag} {shown}: {holder} is writing there (bbk-cli holds {LOCK_FILE} while it \
+                     runs); wait for it to finish, or choose another directory"
+                )));
+            }
+            Err(fs::TryLockError::Error(e)) => {
+                anyhow::bail!(refuse(format!("cannot lock {LOCK_FILE}: {e}"), &created))
+            }
+        }
+        // The holder's id, for the message another process shows. Best effort: the lock is what counts.
+        let _ = file
+            .set_len(0)
+            .and_then(|()| file.rewind())
+            .and_then(|()| writeln!(file, "{}", std::process::id()));
+        Ok(Self {
+            _file: file,
+            created,
+        })
+    }
+
+    /// Removes the directory again if this process created it: for a refusal after the lock was taken
+    /// (a configuration that cannot be written), so that nothing is left behind.
+    pub fn abandon(self) {
+        if let Some(dir) = &self.created {
+            let _ = fs::remove_dir_all(dir);
+        }
+    }
+}
+
+/// The entries of `dir` that are results or inputs of a run: everything but the lock file and the
+/// temporary files of atomic writes (`.NAME.tmp-PID`), which hold nothing anyone needs.
+pub fn meaningful_entries(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for entry in fs::read_dir(dir)? {
+        let entry = entry?;
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name == LOCK_FILE || is_temporary(&name) {
+            continue;
+        }
+        out.push(entry.path());
+    }
+    Ok(out)
+}
+
+/// Whether `name` is a temporary file of an atomic write (`.NAME.tmp-PID`).
+pub fn is_temporary(name: &str) -> bool {
+    name.starts_with('.')
+        && name
+            .rsplit_once(".tmp-")
+            .is_some_and(|(_, pid)| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// Removes every temporary file of an atomic write under `dir` (recursively). Only called while holding
+/// the directory's lock, when no other bbk process can be writing there, so every such file is stale.
+pub fn remove_temporaries(dir: &Path) -> std::io::Result<usize> {
+    let mut removed = 0;
+    let Ok(entries) = fs::read_dir(dir) else {
+        return Ok(0);
+    };
+    for entry in entries {
+        let entry = entry?;
+        let kind = entry.file_type()?;
+        if kind.is_dir() {
+            removed += remove_temporaries(&entry.path())?;
+        } else if kind.is_file() && is_temporary(&entry.file_name().to_string_lossy()) {
+            fs::remove_file(entry.path())?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}

@@ -1,0 +1,553 @@
+//! Faults and hostile input through the built binary: counts beyond their limits, two processes on
+//! one directory, what killed processes leave behind, damaged run files, and writes that fail.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+mod common;
+use common::bbk;
+
+fn fresh_dir(tag: &str) -> PathBuf {
+    common::fresh_dir("faults", tag)
+}
+
+fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().expect("utf-8")
+}
+
+#[test]
+fn counts_beyond_their_limits_are_refused_before_anything_is_written() {
+    let out = fresh_dir("limits");
+    let huge = u64::MAX.to_string();
+    for args in [
+        vec![
+            "experiment",
+            "--env",
+            "cartpole",
+            "--methods",
+            "random",
+            "--episodes",
+            &huge,
+        ],
+        vec![
+            "experiment",
+            "--env",
+            "cartpole",
+            "--methods",
+            "random",
+            "--episodes",
+            "1000000000000",
+        ],
+        vec![
+            "experiment",
+            "--env",
+            "cartpole",
+            "--methods",
+            "random",
+            "--runs",
+            "1000000000000",
+        ],
+        vec![
+            "experiment",
+            "--env",
+            "cartpole",
+            "--methods",
+            "random",
+            "--jobs",
+            &huge,
+        ],
+        // Within the episode limit, but more evaluations than a GP can hold.
+        vec![
+            "experiment",
+            "--env",
+            "cartpole",
+            "--methods",
+            "behavior",
+            "--episodes",
+            "20000",
+        ],
+        vec!["run", "--env", "cartpole", "--episodes", "1000000000000"],
+        vec![
+            "run",
+            "--env",
+            "cartpole",
+            "--direct-budget",
+            "1000000000000",
+        ],
+        vec!["run", "--env", "cartpole", "--initial-points", &huge],
+    ] {
+        let mut argv = args.clone();
+        argv.extend(["--quiet", "--out", path(&out)]);
+        let started = Instant::now();
+        let output = bbk(&argv);
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            stderr(&output)
+        );
+        let message = stderr(&output);
+        assert!(message.contains("maximum"), "{args:?}: {message}");
+        assert!(
+            started.elapsed() < Duration::from_secs(20),
+            "{args:?} took {:?} to be refused",
+            started.elapsed()
+        );
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+}
+
+#[test]
+fn the_worker_pool_is_sized_by_the_work_not_by_jobs() {
+    let out = fresh_dir("jobs");
+    let started = Instant::now();
+    let output = bbk(&[
+        "experiment",
+        "--env",
+        "cartpole",
+        "--methods",
+        "random",
+        "--runs",
+        "2",
+        "--episodes",
+        "3",
+        "--jobs",
+        "1024",
+        "--quiet",
+        "--out",
+        path(&out),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    // 1024 threads would take seconds to start and stop; two take nothing.
+    assert!(
+        started.elapsed() < Duration::from_secs(30),
+        "{:?}",
+        started.elapsed()
+    );
+}
+
+/// Starts a long `bbk-cli experiment` on `out` and waits until it holds the directory.
+fn start_long_experiment(out: &Path) -> std::process::Child {
+    let child = Command::new(env!("CARGO_BIN_EXE_bbk-cli"))
+        .args([
+            "experiment",
+            "--env",
+            "acrobot",
+            "--methods",
+            "behavior",
+            "--runs",
+            "4",
+            "--episodes",
+            "400",
+            "--jobs",
+            "1",
+            "--quiet",
+            "--out",
+            path(out),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starts");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !out.join("experiment.json").exists() {
+        assert!(
+            Instant::now() < deadline,
+            "the experiment never wrote its configuration"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child
+}
+
+#[test]
+fn one_process_per_output_directory() {
+    let out = fresh_dir("lock");
+    let mut first = start_long_experiment(&out);
+    // The same configuration, another configuration, and another configuration with --force: all
+    // refused while the first runs, and nothing of the first is touched.
+    for extra in [
+        &["--methods", "behavior", "--runs", "4", "--episodes", "400"][..],
+        &["--methods", "random", "--runs", "2", "--episodes", "5"][..],
+        &[
+            "--methods",
+            "random",
+            "--runs",
+            "2",
+            "--episodes",
+            "5",
+            "--force",
+        ][..],
+    ] {
+        let mut argv = vec![
+            "experiment",
+            "--env",
+            "acrobot",
+            "--quiet",
+            "--out",
+            path(&out),
+        ];
+        argv.extend_from_slice(extra);
+        let output = bbk(&argv);
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{extra:?}: {}",
+            stderr(&output)
+        );
+        let message = stderr(&output);
+        assert!(
+            message.contains("is writing there") && message.contains(&first.id().to_string()),
+            "{extra:?}: {message}"
+        );
+    }
+    assert!(
+        first.try_wait().expect("waits").is_none(),
+        "the first experiment was disturbed"
+    );
+    // `bbk-cli run` on the same directory is refused the same way.
+    let output = bbk(&[
+        "run",
+        "--env",
+        "cartpole",
+        "--episodes",
+        "2",
+        "--quiet",
+        "--out",
+        path(&out),
+        "--force",
+    ]);
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("is writing there"),
+        "{}",
+        stderr(&output)
+    );
+    // A dead process holds nothing: after kill -9 the directory resumes.
+    first.kill().expect("SIGKILL");
+    first.wait().expect("reaped");
+    let output = bbk(&[
+        "experiment",
+        "--env",
+        "acrobot",
+        "--methods",
+        "random",
+        "--runs",
+        "2",
+        "--episodes",
+        "5",
+        "--force",
+        "--quiet",
+        "--out",
+        path(&out),
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+}
+
+#[test]
+fn what_killed_processes_leave_behind_never_blocks_or_counts() {
+    let args = |out: &Path| {
+        vec![
+            "experiment".to_string(),
+            "--env".into(),
+            "cartpole".into(),
+            "--methods".into(),
+            "random".into(),
+            "--runs".into(),
+            "2".into(),
+            "--episodes".into(),
+            "4".into(),
+            "--quiet".into(),
+            "--out".into(),
+            path(out).into(),
+        ]
+    };
+    let run = |out: &Path| {
+        let argv = args(out);
+        bbk(&argv.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    // Killed just before experiment.json was renamed: the directory holds the lock and a temporary
+    // configuration (of a process id that no longer runs).
+    let out = fresh_dir("unrenamed");
+    std::fs::create_dir_all(&out).expect("created");
+    std::fs::write(out.join(".bbk-lock"), "4000000\n").expect("written");
+    std::fs::write(out.join(".experiment.json.tmp-4000000"), "{\"bbk_ver").expect("written");
+    let output = run(&out);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(!out.join(".experiment.json.tmp-4000000").exists());
+
+    // Killed while writing run files: their temporaries are removed, never read as runs, and the
+    // runs are done.
+    let reference = fresh_dir("reference");
+    assert!(run(&reference).status.success());
+    let runs = out.join("runs/cartpole/random");
+    std::fs::remove_file(runs.join("1.csv")).expect("removed");
+    std::fs::write(runs.join(".1.csv.tmp-4000001"), "episode,return\n1,").expect("written");
+    let output = run(&out);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(!runs.join(".1.csv.tmp-4000001").exists());
+    for run in ["0.csv", "1.csv"] {
+        assert_eq!(
+            std::fs::read(runs.join(run)).expect("run file"),
+            std::fs::read(reference.join("runs/cartpole/random").join(run)).expect("run file"),
+            "{run}"
+        );
+    }
+
+    // A run file damaged from outside is kept aside and its run done again.
+    std::fs::write(
+        runs.join("0.csv"),
+        "episode,return,length,terminated,best_return\n1,3",
+    )
+    .expect("written");
+    let output = run(&out);
+    assert!(output.status.success(), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("was damaged"),
+        "{}",
+        stderr(&output)
+    );
+    assert_eq!(
+        std::fs::read(runs.join("0.csv")).expect("run file"),
+        std::fs::read(reference.join("runs/cartpole/random/0.csv")).expect("run file")
+    );
+    assert!(runs.join("0.csv.damaged").exists());
+    assert_eq!(
+        std::fs::read(out.join("summary.csv")).expect("summary"),
+        std::fs::read(reference.join("summary.csv")).expect("summary")
+    );
+}
+
+/// `bbk-cli args…` with a file-size limit of `kib` KiB (writes beyond it fail with EFBIG, the
+/// signal it would raise ignored): a disk that fills up, without mounting one.
+fn with_file_size_limit(kib: u64, args: &[&str]) -> Output {
+    Command::new("bash")
+        .arg("-c")
+        .arg(format!("trap '' XFSZ; ulimit -f {kib}; exec \"$0\" \"$@\""))
+        .arg(env!("CARGO_BIN_EXE_bbk-cli"))
+        .args(args)
+        .output()
+        .expect("bash runs")
+}
+
+#[test]
+fn a_write_error_stops_the_run_keeps_whole_files_and_still_reports() {
+    let out = fresh_dir("full");
+    let args = [
+        "run",
+        "--env",
+        "cartpole",
+        "--kernel",
+        "se",
+        "--episodes",
+        "60",
+        "--seed",
+        "4",
+        "--direct-budget",
+        "100",
+        "--quiet",
+        "--out",
+        path(&out),
+    ];
+    let output = with_file_size_limit(8, &args);
+    assert_eq!(output.status.code(), Some(1), "{}", stderr(&output));
+    let message = stderr(&output);
+    assert!(message.contains("stopped"), "{message}");
+    // The summary still reaches stdout.
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("best return"), "{stdout}");
+    // Every row of episodes.csv is whole, and the checkpoint is the last one written whole.
+    let csv = std::fs::read_to_string(out.join("episodes.csv")).expect("episodes.csv");
+    assert!(csv.ends_with('\n'), "torn last row: {csv:?}");
+    let columns = csv.lines().next().expect("header").split(',').count();
+    assert!(
+        csv.lines().all(|l| l.split(',').count() == columns),
+        "{csv}"
+    );
+    let rows = csv.lines().count() - 1;
+    assert!(rows > 0 && rows < 60, "{rows} rows");
+    // With room again, --resume finishes the run as if nothing had happened.
+    let mut resume = args.to_vec();
+    resume.push("--resume");
+    let output = bbk(&resume);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let whole = fresh_dir("full-reference");
+    let mut reference = args.to_vec();
+    let last = reference.len() - 1;
+    reference[last] = path(&whole);
+    assert!(bbk(&reference).status.success());
+    assert_eq!(
+        std::fs::read(out.join("episodes.csv")).expect("episodes.csv"),
+        std::fs::read(whole.join("episodes.csv")).expect("episodes.csv")
+    );
+}
+
+#[test]
+fn a_refused_out_leaves_no_directory_behind() {
+    let out = fresh_dir("refused");
+    let output = with_file_size_limit(
+        0,
+        &[
+            "run",
+            "--env",
+            "cartpole",
+            "--episodes",
+            "2",
+            "--quiet",
+            "--out",
+            path(&out),
+        ],
+    );
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    assert!(!out.exists(), "left {}", out.display());
+}
+
+/// Runs `bbk-cli args(resume)` again and again, killing it with SIGKILL after a growing delay
+/// (`first_ms`, then `step_ms` more each time), until one attempt finishes; returns the kills. `resume`
+/// is false only for the first attempt.
+fn kill_until_done(args: &dyn Fn(bool) -> Vec<String>, first_ms: u64, step_ms: u64) -> usize {
+    let mut kills = 0;
+    let mut delay = first_ms;
+    loop {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_bbk-cli"))
+            .args(args(kills > 0))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("starts");
+        std::thread::sleep(Duration::from_millis(delay));
+        match child.try_wait().expect("waits") {
+            Some(status) => {
+                let output = child.wait_with_output().expect("output");
+                assert!(status.success(), "after {kills} kills: {}", stderr(&output));
+                return kills;
+            }
+            None => {
+                child.kill().expect("SIGKILL");
+                child.wait().expect("reaped");
+                kills += 1;
+            }
+        }
+        delay += step_ms;
+        assert!(kills < 400, "never finished");
+    }
+}
+
+/// The fault suite's kill part: `bbk-cli experiment` and `bbk-cli run --resume` killed at least 20
+/// times each at moments spread over their whole run; every killed-and-resumed directory must end
+/// with the uninterrupted run's files. Prints how many cases held.
+#[test]
+fn twenty_kills_each_and_every_resumed_directory_is_the_uninterrupted_one() {
+    let mut held = 0;
+    let mut cases = 0;
+
+    // bbk-cli experiment: killed anywhere (configuration, run files, summary, figures).
+    let experiment = |out: &Path| {
+        let out = path(out).to_string();
+        move |_resume: bool| {
+            [
+                "experiment",
+                "--env",
+                "acrobot",
+                "--methods",
+                "behavior,random",
+                "--runs",
+                "4",
+                "--episodes",
+                "10",
+                "--jobs",
+                "2",
+                "--quiet",
+                "--out",
+                &out,
+            ]
+            .map(String::from)
+            .to_vec()
+        }
+    };
+    let whole = fresh_dir("kills-experiment-whole");
+    let argv = experiment(&whole)(false);
+    let output = bbk(&argv.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(output.status.success(), "{}", stderr(&output));
+    let killed = fresh_dir("kills-experiment");
+    let kills = kill_until_done(&experiment(&killed), 15, 12);
+    assert!(kills >= 20, "only {kills} kills of the experiment");
+    cases += 1;
+    let files = |dir: &Path| {
+        ["summary.csv", "acrobot.svg", "experiment.json"]
+            .iter()
+            .map(|f| std::fs::read(dir.join(f)).expect("written"))
+            .chain((0..4).flat_map(|run| {
+                ["behavior", "random"].map(|m| {
+                    std::fs::read(dir.join(format!("runs/acrobot/{m}/{run}.csv"))).expect("run")
+                })
+            }))
+            .collect::<Vec<_>>()
+    };
+    if files(&killed) == files(&whole) {
+        held += 1;
+    }
+
+    // bbk-cli run, then --resume, killed anywhere.
+    let run = |out: &Path| {
+        let out = path(out).to_string();
+        move |_: bool| {
+            // Resume once a configuration was written (a kill may come before that).
+            let resume = Path::new(&out).join("config.json").exists();
+            let mut a = [
+                "run",
+                "--env",
+                "acrobot",
+                "--kernel",
+                "behavior",
+                "--episodes",
+                "40",
+                "--seed",
+                "8",
+                "--direct-budget",
+                "200",
+                "--quiet",
+                "--out",
+                &out,
+            ]
+            .map(String::from)
+            .to_vec();
+            if resume {
+                a.push("--resume".into());
+            }
+            a
+        }
+    };
+    let whole = fresh_dir("kills-run-whole");
+    let argv = run(&whole)(false);
+    assert!(
+        bbk(&argv.iter().map(String::as_str).collect::<Vec<_>>())
+            .status
+            .success()
+    );
+    let killed = fresh_dir("kills-run");
+    let kills = kill_until_done(&run(&killed), 10, 6);
+    assert!(kills >= 20, "only {kills} kills of the run");
+    cases += 1;
+    let files = |dir: &Path| {
+        let mut summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join("summary.json")).expect("summary"))
+                .expect("json");
+        summary.as_object_mut().and_then(|o| o.remove("seconds"));
+        (
+            std::fs::read(dir.join("episodes.csv")).expect("episodes"),
+            std::fs::read(dir.join("config.json")).expect("config"),
+            summary,
+        )
+    };
+    if files(&killed) == files(&whole) {
+        held += 1;
+    }
+    println!("fault suite, kills: {held} of {cases} killed-and-resumed directories held");
+    assert_eq!(held, cases);
+}

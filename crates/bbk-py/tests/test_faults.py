@@ -1,0 +1,242 @@
+"""Hostile input to the wheel: counts and seeds out of range, huge actions, environments that would
+never end an episode, offset action spaces, and checkpoints changed after bbk wrote them."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pytest
+
+import bbk
+
+
+@pytest.mark.parametrize(
+    ("call", "name"),
+    [
+        (lambda v: bbk.BayesOpt(bbk.Policy.logistic(2), [(-1, 1)] * 2, initial_points=v), "initial_points"),
+        (lambda v: bbk.BayesOpt(bbk.Policy.logistic(2), [(-1, 1)] * 2, direct_budget=v), "direct_budget"),
+        (lambda v: bbk.BayesOpt(bbk.Policy.logistic(2), [(-1, 1)] * 2, seed=v), "seed"),
+        (lambda v: bbk.Policy.logistic(v), "features"),
+        (lambda v: bbk.Policy.softmax(v, 2), "actions"),
+        (lambda v: bbk.Policy.factored_logistic(v, 2), "choices"),
+        (lambda v: bbk.direct_minimize(lambda x: float(x[0] ** 2), [(-1, 1)], max_evaluations=v), "max_evaluations"),
+        (lambda v: bbk.envs.make("CartPole-v1").reset(seed=v), "seed"),
+    ],
+)
+def test_negative_and_huge_counts_are_value_errors_naming_the_argument(
+    call: Callable[[Any], object], name: str
+) -> None:
+    for value in (-1, -(2**70), 2**64, 10**30):
+        with pytest.raises(ValueError, match=name):
+            call(value)
+    # A float or a bool is a TypeError naming it, not a silent conversion.
+    with pytest.raises(TypeError, match=name):
+        call(2.5)
+
+
+def test_counts_above_their_documented_maximum_are_refused_at_once() -> None:
+    with pytest.raises(ValueError, match=r"direct_budget = 1000000000000 exceeds the maximum 1000000"):
+        bbk.BayesOpt(bbk.Policy.logistic(2), [(-1, 1)] * 2, direct_budget=10**12)
+    with pytest.raises(ValueError, match="maximum"):
+        bbk.policy_search(bbk.envs.make("CartPole-v1"), episodes=10**12)
+
+
+def test_a_huge_unsigned_action_is_reported_as_itself() -> None:
+    bo = bbk.BayesOpt(bbk.Policy.logistic(2), [(-1, 1)] * 2, seed=0)
+    theta = bo.ask()
+    with pytest.raises(ValueError, match="18446744073709551615"):
+        bo.tell(theta, 1.0, features=np.ones((1, 2)), actions=np.array([2**64 - 1], dtype=np.uint64))
+    with pytest.raises(ValueError, match="negative value -1"):
+        bo.tell(theta, 1.0, features=np.ones((1, 2)), actions=np.array([-1]))
+    assert len(bo) == 0
+
+
+class Endless:
+    """An environment with no time limit whose episodes never terminate on their own."""
+
+    def __init__(self, start: int = 0) -> None:
+        gymnasium = pytest.importorskip("gymnasium")
+        self.action_space = gymnasium.spaces.Discrete(2, start=start)
+        self.actions: list[int] = []
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        return np.zeros(1), {}
+
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
+        assert self.action_space.contains(action), f"action {action} outside {self.action_space}"
+        self.actions.append(int(action))
+        return np.zeros(1), 1.0, False, False, {}
+
+
+def test_an_environment_without_a_time_limit_needs_one() -> None:
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        bbk.policy_search(Endless(), bbk.Policy.logistic(1), episodes=2, features=lambda o: np.ones(1))
+    result = bbk.policy_search(
+        Endless(), bbk.Policy.logistic(1), episodes=2, features=lambda o: np.ones(1), max_episode_steps=7
+    )
+    assert [r.length for r in result.records] == [7, 7]
+    assert all(r.truncated and not r.terminated for r in result.records)
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        result.evaluate(Endless(), episodes=1)
+    assert list(result.evaluate(Endless(), episodes=1, max_episode_steps=3)) == [3.0]
+
+
+def test_a_discrete_space_with_a_start_is_honoured() -> None:
+    env = Endless(start=5)
+    bbk.policy_search(env, bbk.Policy.logistic(1), episodes=3, features=lambda o: np.ones(1), max_episode_steps=4)
+    # Every action sent lies in Discrete(2, start=5): 5 or 6, never 0 or 1.
+    assert env.actions and set(env.actions) <= {5, 6}
+
+
+def saved(tmp_path: Path) -> Path:
+    bo = bbk.BayesOpt(bounds=[(-1, 1)] * 2, kernel="se", seed=3)
+    for _ in range(3):
+        theta = bo.ask()
+        bo.tell(theta, float(-np.sum(np.square(theta))))
+    path = tmp_path / "state.json"
+    bo.save(path)
+    return path
+
+
+def test_a_checkpoint_changed_after_it_was_written_never_loads(tmp_path: Path) -> None:
+    path = saved(tmp_path)
+    assert bbk.BayesOpt.load(path).restored_exactly
+    text = path.read_text()
+    document = json.loads(text)
+    assert document["version"] == 2 and document["checksum"].startswith("sha256:")
+    # An edited value, a flipped digit in the middle of the file, a removed checksum.
+    edited = json.loads(text)
+    edited["observations"][0]["value"] += 1e-9
+    flipped = text.replace(str(document["observations"][1]["value"]), str(document["observations"][1]["value"] * 2), 1)
+    stripped = json.loads(text)
+    del stripped["checksum"]
+    for name, content in [
+        ("edited", json.dumps(edited)),
+        ("flipped", flipped),
+        ("stripped", json.dumps(stripped)),
+    ]:
+        target = tmp_path / f"{name}.json"
+        target.write_text(content)
+        with pytest.raises(ValueError, match="checksum"):
+            bbk.BayesOpt.load(target)
+    # Only the layout changed (whitespace): the content is intact, and it loads exactly.
+    pretty = tmp_path / "pretty.json"
+    pretty.write_text(json.dumps(document, indent=2))
+    assert bbk.BayesOpt.load(pretty).restored_exactly
+
+
+def test_a_version_1_checkpoint_loads_but_is_not_known_to_be_exact(tmp_path: Path) -> None:
+    document = json.loads(saved(tmp_path).read_text())
+    del document["checksum"]
+    document["version"] = 1
+    old = tmp_path / "v1.json"
+    old.write_text(json.dumps(document))
+    loaded = bbk.BayesOpt.load(old)
+    assert len(loaded) == 3 and not loaded.restored_exactly
+
+
+def test_ctrl_c_interrupts_a_long_ask_and_leaves_the_optimiser_unchanged(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    # A DIRECT budget of a million evaluations: an ask of many seconds.
+    bo = bbk.BayesOpt(bounds=[(-1, 1)] * 4, kernel="se", seed=5, initial_points=3, direct_budget=10**6)
+    for _ in range(12):
+        theta = bo.ask() if len(bo) < 3 else np.random.default_rng(len(bo)).uniform(-1, 1, 4)
+        bo.tell(theta, float(-np.sum(np.square(theta))))
+    before = tmp_path / "before.json"
+    bo.save(before)
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.3)
+        started = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            bo.ask()
+        elapsed = time.monotonic() - started
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+    assert elapsed < 3.0, f"the ask took {elapsed:.1f} s to notice the signal"
+    # Unchanged: the same checkpoint bytes (observations, model, pending set, generator).
+    after = tmp_path / "after.json"
+    bo.save(after)
+    assert after.read_bytes() == before.read_bytes()
+    assert len(bo.pending) == 0
+
+
+def test_arguments_that_do_not_apply_to_the_kernel_and_missing_fields_are_errors(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="alpha applies to"):
+        bbk.BayesOpt(bounds=[(-1, 1)] * 2, kernel="se", alpha=2.0)
+    with pytest.raises(ValueError, match="rho applies to"):
+        bbk.BayesOpt(bbk.Policy.logistic(2), [(-1, 1)] * 2, kernel="behavior", rho=[1.0, 1.0])
+    # A behaviour-kernel checkpoint without its alpha: refused, not silently fitted.
+    bo = bbk.BayesOpt(bbk.Policy.logistic(2), [(-1, 1)] * 2, seed=1)
+    path = tmp_path / "behavior.json"
+    bo.save(path)
+    document = json.loads(path.read_text())
+    del document["spec"]["kernel"]["alpha"]
+    del document["checksum"]
+    document["version"] = 1
+    path.write_text(json.dumps(document))
+    with pytest.raises(ValueError, match="alpha"):
+        bbk.BayesOpt.load(path)
+
+
+KILLED_SEARCH = """
+import json, sys
+import bbk
+result = bbk.policy_search(bbk.envs.make("cartpole"), episodes=40, seed=7, checkpoint=sys.argv[1])
+print(json.dumps([[r.episode, r.episode_return, r.length] for r in result.records]))
+"""
+
+
+def test_policy_search_killed_twenty_times_resumes_to_the_uninterrupted_search(tmp_path: Path) -> None:
+    import os
+    import random
+    import subprocess
+    import sys
+    import time
+
+    checkpoint = tmp_path / "search.json"
+    moments = random.Random(12)
+    kills = 0
+    output = None
+    while output is None:
+        child = subprocess.Popen(
+            [sys.executable, "-c", KILLED_SEARCH, str(checkpoint)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        # Kill at a random moment after this attempt saved something new (so every attempt makes
+        # progress): mid-episode, mid-ask or mid-save.
+        saved = checkpoint.stat().st_mtime_ns if checkpoint.exists() else None
+        while child.poll() is None:
+            now = checkpoint.stat().st_mtime_ns if checkpoint.exists() else None
+            if now != saved:
+                time.sleep(moments.uniform(0.0, 0.05))
+                break
+            time.sleep(0.005)
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+            kills += 1
+        else:
+            stdout, stderr = child.communicate()
+            assert child.returncode == 0, stderr
+            output = stdout
+        assert kills < 200, "the search never finished"
+    assert kills >= 20, f"only {kills} kills"
+    whole = bbk.policy_search(bbk.envs.make("cartpole"), episodes=40, seed=7)
+    expected = [[r.episode, r.episode_return, r.length] for r in whole.records]
+    assert json.loads(output) == expected, f"after {kills} kills"
+    # No temporary file of a killed attempt is left beside the checkpoint.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["search.json"], os.listdir(tmp_path)
+    print(f"fault suite, policy_search(checkpoint=): held after {kills} kills")
