@@ -292,7 +292,6 @@ count_arguments! {
     direct_budget => "direct_budget", limits::MAX_DIRECT_EVALUATIONS;
     max_evaluations => "max_evaluations", limits::MAX_DIRECT_EVALUATIONS;
     max_iterations => "max_iterations", limits::MAX_DIRECT_EVALUATIONS;
-    n_restarts => "n_restarts", limits::MAX_FIT_STARTS;
     max_evaluations_per_start => "max_evaluations_per_start", limits::MAX_FIT_EVALUATIONS;
     episodes => "episodes", limits::MAX_EPISODES;
     episodes_per_theta => "episodes_per_theta", limits::MAX_EPISODES_PER_THETA;
@@ -322,4 +321,17 @@ pub(crate) fn optional_max_iterations(obj: &Bound<'_, PyAny>) -> PyResult<Option
     } else {
         max_iterations(obj).map(Some)
     }
+}
+
+/// The `n_restarts` argument: restarts beyond the first start, an integer in
+/// `0..MAX_FIT_STARTS` (scikit-learn's `n_restarts_optimizer`: 0 is one start).
+pub(crate) fn n_restarts(obj: &Bound<'_, PyAny>) -> PyResult<usize> {
+    let value = integer("n_restarts", obj)?;
+    let max = limits::MAX_FIT_STARTS as i128 - 1;
+    if !(0..=max).contains(&value) {
+        return Err(PyValueError::new_err(format!(
+            "n_restarts must be an integer in [0, {max}] (bbk_core::limits), got {value}"
+        )));
+    }
+    Ok(value as usize)
 }

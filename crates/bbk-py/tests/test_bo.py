@@ -149,6 +149,13 @@ def test_load_rejects_damaged_files(tmp_path: Path) -> None:
     state = json.loads(good.read_text())
     state["observations"][1]["theta"][0] = 7.5
     bad.write_text(json.dumps(state))
+    # Version 2: the checksum sees the change first.
+    with pytest.raises(ValueError, match="checksum"):
+        bbk.BayesOpt.load(bad)
+    # Without a checksum (version 1) the content checks name the problem.
+    del state["checksum"]
+    state["version"] = 1
+    bad.write_text(json.dumps(state))
     with pytest.raises(ValueError, match="theta"):
         bbk.BayesOpt.load(bad)
     state = json.loads(good.read_text())
@@ -478,6 +485,10 @@ def test_restored_exactly_is_false_for_another_versions_checkpoint(tmp_path: Pat
     assert bbk.BayesOpt.load(path).restored_exactly
     state = json.loads(path.read_text())
     state["bbk_version"] = "0.0.1"
+    # A file of another version carries that version's own checksum; Python cannot write serde_json's
+    # exact bytes, so this one is a version-1 file (no checksum) of another bbk version.
+    del state["checksum"]
+    state["version"] = 1
     path.write_text(json.dumps(state))
     other = bbk.BayesOpt.load(path)
     assert not other.restored_exactly and len(other) == 3

@@ -254,7 +254,8 @@ def test_bad_options():
         bbk.direct_minimize(f, [(0, 1)], max_evaluations=0)
     with pytest.raises(ValueError, match="max_iterations"):
         bbk.direct_minimize(f, [(0, 1)], max_iterations=0)
-    with pytest.raises(OverflowError):
+    # A negative count is a ValueError naming it (not an OverflowError).
+    with pytest.raises(ValueError, match="max_evaluations"):
         bbk.direct_minimize(f, [(0, 1)], max_evaluations=-1)
     with pytest.raises(ValueError, match="eps"):
         bbk.direct_minimize(f, [(0, 1)], eps=math.nan)

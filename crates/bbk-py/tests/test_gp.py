@@ -213,7 +213,7 @@ def test_non_contiguous_and_other_dtypes_work():
         (dict(noise_variance_bounds=(1.0, 0.1)), ValueError, "noise_variance_bounds"),
         (dict(signal_variance_bounds=(0.0, 1.0)), ValueError, "signal_variance_bounds"),
         (dict(max_evaluations_per_start=0), ValueError, "max_evaluations_per_start"),
-        (dict(n_restarts=-1), OverflowError, None),
+        (dict(n_restarts=-1), ValueError, "n_restarts"),
     ],
 )
 def test_bad_constructor_arguments(kwargs, error, match):

@@ -305,8 +305,6 @@ def policy_search(
     any_seed = seed is None
     if seed is None:
         seed = secrets.randbits(64)
-    limit = _episode_limit(env, max_episode_steps)
-    action_start = _action_start(env)
     domain = _bbk_domain(env)
     featurize: Callable[[Any], npt.ArrayLike]
     if features is not None:
@@ -334,6 +332,8 @@ def policy_search(
         else:
             bounds = [(-DEFAULT_PARAMETER_BOUND, DEFAULT_PARAMETER_BOUND)] * policy.num_parameters
     template = BayesOpt(policy, bounds, kernel=kernel, seed=seed, **options)
+    limit = _episode_limit(env, max_episode_steps)
+    action_start = _action_start(env)
 
     def on_episode(*fields: Any) -> bool:
         assert callback is not None
