@@ -551,3 +551,36 @@ fn twenty_kills_each_and_every_resumed_directory_is_the_uninterrupted_one() {
     println!("fault suite, kills: {held} of {cases} killed-and-resumed directories held");
     assert_eq!(held, cases);
 }
+
+#[test]
+fn force_starts_over_even_with_the_same_configuration() {
+    let out = fresh_dir("force");
+    let args = [
+        "experiment",
+        "--env",
+        "cartpole",
+        "--methods",
+        "random",
+        "--runs",
+        "1",
+        "--episodes",
+        "3",
+        "--quiet",
+        "--out",
+        path(&out),
+    ];
+    assert!(bbk(&args).status.success());
+    let run = out.join("runs/cartpole/random/0.csv");
+    let original = std::fs::read(&run).expect("run file");
+    // A run file of the right shape but foreign content: a rerun keeps it (it cannot tell) ...
+    let foreign =
+        "episode,return,length,terminated,best_return\n1,9,9,true,9\n2,9,9,true,9\n3,9,9,true,9\n";
+    std::fs::write(&run, foreign).expect("written");
+    assert!(bbk(&args).status.success());
+    assert_eq!(std::fs::read_to_string(&run).expect("run file"), foreign);
+    // ... and --force rebuilds the directory from scratch.
+    let mut forced = args.to_vec();
+    forced.push("--force");
+    assert!(bbk(&forced).status.success());
+    assert_eq!(std::fs::read(&run).expect("run file"), original);
+}
