@@ -23,64 +23,19 @@ fn path(p: &Path) -> &str {
 #[test]
 fn counts_beyond_their_limits_are_refused_before_anything_is_written() {
     let out = fresh_dir("limits");
-    let huge = u64::MAX.to_string();
-    for args in [
-        vec![
-            "experiment",
-            "--env",
-            "cartpole",
-            "--methods",
-            "random",
-            "--episodes",
-            &huge,
-        ],
-        vec![
-            "experiment",
-            "--env",
-            "cartpole",
-            "--methods",
-            "random",
-            "--episodes",
-            "1000000000000",
-        ],
-        vec![
-            "experiment",
-            "--env",
-            "cartpole",
-            "--methods",
-            "random",
-            "--runs",
-            "1000000000000",
-        ],
-        vec![
-            "experiment",
-            "--env",
-            "cartpole",
-            "--methods",
-            "random",
-            "--jobs",
-            &huge,
-        ],
+    let huge = u64::MAX;
+    for command in [
+        format!("experiment --env cartpole --methods random --episodes {huge}"),
+        "experiment --env cartpole --methods random --episodes 1000000000000".into(),
+        "experiment --env cartpole --methods random --runs 1000000000000".into(),
+        format!("experiment --env cartpole --methods random --jobs {huge}"),
         // Within the episode limit, but more evaluations than a GP can hold.
-        vec![
-            "experiment",
-            "--env",
-            "cartpole",
-            "--methods",
-            "behavior",
-            "--episodes",
-            "20000",
-        ],
-        vec!["run", "--env", "cartpole", "--episodes", "1000000000000"],
-        vec![
-            "run",
-            "--env",
-            "cartpole",
-            "--direct-budget",
-            "1000000000000",
-        ],
-        vec!["run", "--env", "cartpole", "--initial-points", &huge],
+        "experiment --env cartpole --methods behavior --episodes 20000".into(),
+        "run --env cartpole --episodes 1000000000000".into(),
+        "run --env cartpole --direct-budget 1000000000000".into(),
+        format!("run --env cartpole --initial-points {huge}"),
     ] {
+        let args: Vec<&str> = command.split_whitespace().collect();
         let mut argv = args.clone();
         argv.extend(["--quiet", "--out", path(&out)]);
         let started = Instant::now();
