@@ -240,3 +240,35 @@ def test_policy_search_killed_twenty_times_resumes_to_the_uninterrupted_search(t
     # No temporary file of a killed attempt is left beside the checkpoint.
     assert sorted(p.name for p in tmp_path.iterdir()) == ["search.json"], os.listdir(tmp_path)
     print(f"fault suite, policy_search(checkpoint=): held after {kills} kills")
+
+
+def test_save_and_load_touch_only_regular_files(tmp_path: Path) -> None:
+    import os
+    import time
+
+    bo = bbk.BayesOpt(bounds=[(-1, 1)] * 2, kernel="se", seed=2)
+    bo.tell(bo.ask(), 1.0)
+    # A device node, a FIFO, a symbolic link, a directory: save refuses each and replaces nothing.
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    target = tmp_path / "real.json"
+    target.write_text("keep me")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    for path in [Path("/dev/full"), fifo, link, tmp_path]:
+        with pytest.raises(OSError, match="not a regular file"):
+            bo.save(path)
+    assert target.read_text() == "keep me" and fifo.exists() and link.is_symlink()
+    assert Path("/dev/full").is_char_device()
+    # Load refuses them too, at once: no endless read of /dev/zero, no wait on a FIFO.
+    started = time.monotonic()
+    for path in [Path("/dev/zero"), fifo, link]:
+        with pytest.raises(OSError, match="not a regular file"):
+            bbk.BayesOpt.load(path)
+    assert time.monotonic() - started < 2.0
+    # A regular file too large to be a checkpoint is refused by its size, before it is read.
+    huge = tmp_path / "huge.json"
+    with open(huge, "wb") as f:
+        f.truncate(3 << 30)  # sparse: 3 GiB of nothing
+    with pytest.raises(ValueError, match="more than a checkpoint may hold"):
+        bbk.BayesOpt.load(huge)
