@@ -185,6 +185,40 @@ mod bit_exact {
     fn acrobot_bit_exact() {
         assert!(replay_exact(Acrobot) > 2000);
     }
+
+    /// Seeded resets whose first observation is numpy's float32 cos and sin, one ulp from the correctly
+    /// rounded values (`acrobot_uncommon_resets` in the data): the ordinary episodes above miss this.
+    #[test]
+    fn acrobot_first_observation_is_numpys_float32_trigonometry() {
+        let data = golden();
+        let resets = data["acrobot_uncommon_resets"].as_array().expect("resets");
+        assert!(resets.len() >= 40, "the data holds the uncommon resets");
+        let mut env = Episode::new(Acrobot);
+        for reset in resets {
+            let seed = reset["seed"].as_u64().expect("seed");
+            let obs = env.reset(Some(seed)).expect("reset").to_vec();
+            let want = f32s(&reset["start_observation"]);
+            assert_eq!(
+                bits64(env.state()),
+                bits64(&f64s(&reset["start_state"])),
+                "seed {seed}: start state"
+            );
+            assert_eq!(
+                bits32(&obs),
+                bits32(&want),
+                "seed {seed}: start observation"
+            );
+            // The case has teeth: the correctly rounded observation is not Gymnasium's.
+            let s = env.state();
+            let rounded =
+                [s[0].cos(), s[0].sin(), s[1].cos(), s[1].sin(), s[2], s[3]].map(|v| v as f32);
+            assert_ne!(
+                bits32(&rounded),
+                bits32(&want),
+                "seed {seed} is an ordinary reset"
+            );
+        }
+    }
 }
 
 #[test]

@@ -292,10 +292,12 @@ impl Dynamics for Acrobot {
             terminated,
         }
     }
-    /// After a reset Gymnasium's state is a float32 array, so `cos` and `sin` run in float32.
+    /// After a reset Gymnasium's state is a float32 array, so `cos` and `sin` run in float32, and
+    /// they are numpy's float32 functions, not the correctly rounded ones.
     fn observe_initial(&self, state: &[f64], observation: &mut [f32]) {
+        use super::numpy_float32::{cos, sin};
         let s: [f32; 4] = std::array::from_fn(|i| state[i] as f32);
-        let values = [s[0].cos(), s[0].sin(), s[1].cos(), s[1].sin(), s[2], s[3]];
+        let values = [cos(s[0]), sin(s[0]), cos(s[1]), sin(s[1]), s[2], s[3]];
         observation.copy_from_slice(&values);
     }
 }

@@ -3,6 +3,7 @@
 pub mod acrobot;
 pub mod cartpole;
 pub mod mountain_car;
+pub mod numpy_float32;
 
 pub use acrobot::Acrobot;
 pub use cartpole::CartPole;

@@ -77,6 +77,39 @@ cartpole_balance = lambda obs, t: 1 if obs[2] + 0.5 * obs[3] > 0 else 0
 mountain_pump = lambda obs, t: 2 if obs[1] >= 0 else 0
 acrobot_pump = lambda obs, t: 2 if obs[5] > 0 else 0
 
+def acrobot_uncommon_resets(seeds, count):
+    """Seeded Acrobot resets whose first observation is not the correctly rounded one.
+
+    After a reset Gymnasium's state is float32, so its first observation is numpy's float32 cos and sin,
+    which for about one start state in 500 differ by an ulp from the float64 functions rounded to
+    float32. These resets are recorded so that an implementation with the correctly rounded functions
+    fails the test.
+    """
+    env = gymnasium.make("Acrobot-v1")
+    found = []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        s = env.unwrapped.state
+        assert s.dtype == np.float32
+        wide = s.astype(np.float64)
+        rounded = np.array(
+            [np.cos(wide[0]), np.sin(wide[0]), np.cos(wide[1]), np.sin(wide[1]), wide[2], wide[3]],
+            dtype=np.float32,
+        )
+        if not np.array_equal(rounded.view(np.uint32), obs.view(np.uint32)):
+            found.append(
+                {
+                    "seed": seed,
+                    "start_state": [f64_bits(v) for v in wide],
+                    "start_observation": [f32_bits(v) for v in obs],
+                }
+            )
+            if len(found) == count:
+                break
+    print(f"Acrobot-v1: {len(found)} uncommon resets among seeds up to {seed}")
+    return found
+
+
 golden = {
     "generator": "crates/bbk-envs/tests/data/classic/make_golden.py",
     "gymnasium_version": gymnasium.__version__,
@@ -109,6 +142,7 @@ golden = {
             ],
         ),
     ],
+    "acrobot_uncommon_resets": acrobot_uncommon_resets(range(100_000), 40),
 }
 path = pathlib.Path(__file__).with_name("golden.json")
 path.write_text(json.dumps(golden, separators=(",", ":")))
