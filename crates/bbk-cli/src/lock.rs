@@ -10,6 +10,8 @@ use std::fs::{self, File, OpenOptions};
 use std::io::{Read, Seek, Write};
 use std::path::{Path, PathBuf};
 
+use bbk_core::session::TEMPORARY_MARK;
+
 use crate::UsageError;
 
 /// The lock file's name in an output directory.
@@ -21,6 +23,9 @@ pub struct DirLock {
     _file: File,
     /// The directory, when this process created it (and may remove it again if it refuses to write).
     created: Option<PathBuf>,
+    /// The lock file, when this process created it in a directory that existed: a refusal removes it,
+    /// so that a directory bbk would not write to is left as it was.
+    created_lock_file: Option<PathBuf>,
 }
 
 impl DirLock {
@@ -50,14 +55,20 @@ impl DirLock {
             UsageError(format!("{flag} {shown}: {what}"))
         };
         let path = dir.join(LOCK_FILE);
-        let mut file = match OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-        {
-            Ok(file) => file,
+        let open = |new: bool| {
+            OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create_new(new)
+                .truncate(false)
+                .open(&path)
+        };
+        let (mut file, new_lock_file) = match open(true) {
+            Ok(file) => (file, true),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => match open(false) {
+                Ok(file) => (file, false),
+                Err(e) => anyhow::bail!(refuse(format!("cannot open {LOCK_FILE}: {e}"), &created)),
+            },
             Err(e) => anyhow::bail!(refuse(format!("cannot create {LOCK_FILE}: {e}"), &created)),
         };
         match file.try_lock() {
@@ -83,23 +94,28 @@ impl DirLock {
             .set_len(0)
             .and_then(|()| file.rewind())
             .and_then(|()| writeln!(file, "{}", std::process::id()));
+        let created_lock_file = (new_lock_file && created.is_none()).then_some(path);
         Ok(Self {
             _file: file,
             created,
+            created_lock_file,
         })
     }
 
-    /// Removes the directory again if this process created it: for a refusal after the lock was taken
-    /// (a configuration that cannot be written), so that nothing is left behind.
+    /// Leaves the directory as this process found it, for a refusal after the lock was taken (a
+    /// non-empty directory, a configuration that cannot be written): removes the directory if this
+    /// process created it, else the lock file if this process created that.
     pub fn abandon(self) {
         if let Some(dir) = &self.created {
             let _ = fs::remove_dir_all(dir);
+        } else if let Some(lock_file) = &self.created_lock_file {
+            let _ = fs::remove_file(lock_file);
         }
     }
 }
 
 /// The entries of `dir` that are results or inputs of a run: everything but the lock file and the
-/// temporary files of atomic writes (`.NAME.tmp-PID`), which hold nothing anyone needs.
+/// temporary files of atomic writes (`.NAME.bbk-tmp-PID`), which hold nothing anyone needs.
 pub fn meaningful_entries(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for entry in fs::read_dir(dir)? {
@@ -114,12 +130,13 @@ pub fn meaningful_entries(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// Whether `name` is a temporary file of an atomic write (`.NAME.tmp-PID`).
+/// Whether `name` is a temporary file of bbk's atomic writer (`.NAME.bbk-tmp-PID`). Nothing else
+/// matches, so cleaning up never removes a file of the user's.
 pub fn is_temporary(name: &str) -> bool {
     name.starts_with('.')
-        && name
-            .rsplit_once(".tmp-")
-            .is_some_and(|(_, pid)| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+        && name.rsplit_once(TEMPORARY_MARK).is_some_and(|(file, pid)| {
+            file.len() > 1 && !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit())
+        })
 }
 
 /// Removes every temporary file of an atomic write under `dir` (recursively). Only called while holding

@@ -285,12 +285,16 @@ pub fn write_atomically(path: &Path, bytes: &[u8]) -> std::result::Result<(), Ch
     Ok(())
 }
 
+/// What marks the temporary files of [`write_atomically`]: `.{name}.bbk-tmp-{pid}`. It is distinctive so
+/// that code cleaning up after killed processes never mistakes a user's file for one.
+pub const TEMPORARY_MARK: &str = ".bbk-tmp-";
+
 /// The temporary file [`write_atomically`] writes `name` through in process `pid`:
-/// `.{name}.tmp-{pid}`.
+/// `.{name}.bbk-tmp-{pid}`.
 fn temporary_name(name: &std::ffi::OsStr, pid: u32) -> std::ffi::OsString {
     let mut tmp = std::ffi::OsString::from(".");
     tmp.push(name);
-    tmp.push(format!(".tmp-{pid}"));
+    tmp.push(format!("{TEMPORARY_MARK}{pid}"));
     tmp
 }
 
@@ -306,7 +310,7 @@ fn remove_stale_temporaries(dir: &Path, name: &std::ffi::OsStr) {
     let Some(name) = name.to_str() else {
         return;
     };
-    let prefix = format!(".{name}.tmp-");
+    let prefix = format!(".{name}{TEMPORARY_MARK}");
     let Ok(entries) = fs::read_dir(dir) else {
         return;
     };

@@ -57,7 +57,7 @@ use std::path::{Path, PathBuf};
 
 pub use checkpoint::{
     CHECKPOINT_FORMAT, CHECKPOINT_VERSION, Checkpoint, CheckpointIoError, MAX_CHECKPOINT_BYTES,
-    read_checkpoint, write_atomically,
+    TEMPORARY_MARK, read_checkpoint, write_atomically,
 };
 pub use episodes::{
     Budget, Episode, EpisodeEvaluator, EpisodeObserver, EpisodeRecord, EvaluationError, Flow,
