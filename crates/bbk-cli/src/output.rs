@@ -171,28 +171,22 @@ impl OutDir {
     /// row, so that it stays valid; the caller stops the search.
     pub fn episode(&mut self, record: &EpisodeRecord) -> anyhow::Result<()> {
         let row = csv_row(record) + "\n";
-        match self.episodes.write_all(row.as_bytes()) {
-            Ok(()) => {
-                self.whole_len += row.len() as u64;
-                Ok(())
-            }
-            Err(e) => {
-                // Cutting a file frees space, so this works on a full disk too.
-                let repaired = self.episodes.set_len(self.whole_len);
+        append_whole_row(&mut self.episodes, &mut self.whole_len, row.as_bytes()).map_err(
+            |AppendError { write, cut }| {
                 let path = self.dir.join("episodes.csv");
-                Err(anyhow::Error::new(e).context(match repaired {
-                    Ok(()) => format!(
+                anyhow::Error::new(write).context(match cut {
+                    None => format!(
                         "writing {} (it holds every episode before episode {})",
                         path.display(),
                         record.episode
                     ),
-                    Err(cut) => format!(
+                    Some(cut) => format!(
                         "writing {} (and cutting its torn last row failed too: {cut})",
                         path.display()
                     ),
-                }))
-            }
-        }
+                })
+            },
+        )
     }
 
     /// Writes `summary.json` atomically.
@@ -203,6 +197,44 @@ impl OutDir {
         let text = serde_json::to_string_pretty(summary)? + "\n";
         write_atomically(&self.dir, "summary.json", text.as_bytes())
             .with_context(|| format!("writing {}", self.dir.join("summary.json").display()))
+    }
+}
+
+/// A file rows are appended to: writes, and cutting back to a length.
+trait AppendFile: Write {
+    fn cut_to(&mut self, len: u64) -> std::io::Result<()>;
+}
+
+impl AppendFile for File {
+    fn cut_to(&mut self, len: u64) -> std::io::Result<()> {
+        self.set_len(len)
+    }
+}
+
+/// A failed append: the write's error, and the cut's if cutting the torn row back failed too.
+#[derive(Debug)]
+struct AppendError {
+    write: std::io::Error,
+    cut: Option<std::io::Error>,
+}
+
+/// Appends `row` to `file`, whose whole rows end at `whole_len`. A write can fail half-way (a full disk
+/// takes part of the row), so on error the file is cut back to `whole_len` and stays a valid CSV.
+/// Cutting frees space, so it works on a full disk too.
+fn append_whole_row<F: AppendFile>(
+    file: &mut F,
+    whole_len: &mut u64,
+    row: &[u8],
+) -> Result<(), AppendError> {
+    match file.write_all(row) {
+        Ok(()) => {
+            *whole_len += row.len() as u64;
+            Ok(())
+        }
+        Err(write) => Err(AppendError {
+            write,
+            cut: file.cut_to(*whole_len).err(),
+        }),
     }
 }
 
@@ -225,4 +257,81 @@ pub fn write_atomically(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result
         bbk_core::session::CheckpointIoError::Io { source, .. } => source,
         other => std::io::Error::other(other.to_string()),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A disk with room for `room` more bytes: a write takes what fits and then fails, as a full disk
+    /// does, leaving a torn row. `cut_fails` makes cutting fail too.
+    struct FillingDisk {
+        bytes: Vec<u8>,
+        room: usize,
+        cut_fails: bool,
+    }
+
+    impl Write for FillingDisk {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            if self.room == 0 {
+                return Err(std::io::Error::from(std::io::ErrorKind::StorageFull));
+            }
+            let n = buf.len().min(self.room);
+            self.bytes.extend_from_slice(&buf[..n]);
+            self.room -= n;
+            Ok(n)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl AppendFile for FillingDisk {
+        fn cut_to(&mut self, len: u64) -> std::io::Result<()> {
+            if self.cut_fails {
+                return Err(std::io::Error::other("cut refused"));
+            }
+            self.bytes.truncate(len as usize);
+            Ok(())
+        }
+    }
+
+    /// The episodes.csv path of a full disk: the row is torn half-way, and the file is cut back to its
+    /// last whole row (the binary's tests reach the checkpoint's path only: on a disk that fills, the
+    /// checkpoint, rewritten whole after every episode, always needs room before the row does).
+    #[test]
+    fn a_row_torn_by_a_full_disk_is_cut_back_to_the_last_whole_row() {
+        let header = b"episode,return\n".to_vec();
+        // Room for the first row and `room` bytes of the second (7 bytes): torn at every place.
+        for room in 0..=7 {
+            let mut disk = FillingDisk {
+                bytes: header.clone(),
+                room: 6 + room,
+                cut_fails: false,
+            };
+            let mut whole_len = header.len() as u64;
+            append_whole_row(&mut disk, &mut whole_len, b"1,-10\n").expect("fits");
+            let whole = [header.as_slice(), b"1,-10\n"].concat();
+            match append_whole_row(&mut disk, &mut whole_len, b"2,-9.5\n") {
+                Ok(()) => assert_eq!(room, 7, "wrote past the disk"),
+                Err(AppendError { write, cut }) => {
+                    assert!(room < 7);
+                    assert_eq!(write.kind(), std::io::ErrorKind::StorageFull);
+                    assert!(cut.is_none());
+                    assert_eq!(disk.bytes, whole, "room {room}: torn row left");
+                    assert_eq!(whole_len, whole.len() as u64);
+                }
+            }
+        }
+        // A cut that fails as well is reported, not hidden.
+        let mut disk = FillingDisk {
+            bytes: header.clone(),
+            room: 3,
+            cut_fails: true,
+        };
+        let mut whole_len = header.len() as u64;
+        let error = append_whole_row(&mut disk, &mut whole_len, b"1,-10\n").expect_err("full");
+        assert!(error.cut.is_some());
+        assert_eq!(whole_len, header.len() as u64);
+    }
 }
