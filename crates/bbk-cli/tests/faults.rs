@@ -1,6 +1,7 @@
 //! Faults and hostile input through the built binary: counts beyond their limits, two processes on
 //! one directory, what killed processes leave behind, damaged run files, and writes that fail.
 
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -202,6 +203,8 @@ fn one_process_per_output_directory() {
         path(&out),
     ]);
     assert!(output.status.success(), "{}", stderr(&output));
+    // Three experiments and a run refused beside a running experiment; the directory free after a kill.
+    common::report_fault_cases("a second process on a directory in use", 5, 5);
 }
 
 #[test]
@@ -231,10 +234,10 @@ fn what_killed_processes_leave_behind_never_blocks_or_counts() {
     let out = fresh_dir("unrenamed");
     std::fs::create_dir_all(&out).expect("created");
     std::fs::write(out.join(".bbk-lock"), "4000000\n").expect("written");
-    std::fs::write(out.join(".experiment.json.tmp-4000000"), "{\"bbk_ver").expect("written");
+    std::fs::write(out.join(".experiment.json.bbk-tmp-4000000"), "{\"bbk_ver").expect("written");
     let output = run(&out);
     assert!(output.status.success(), "{}", stderr(&output));
-    assert!(!out.join(".experiment.json.tmp-4000000").exists());
+    assert!(!out.join(".experiment.json.bbk-tmp-4000000").exists());
 
     // Killed while writing run files: their temporaries are removed, never read as runs, and the
     // runs are done.
@@ -242,10 +245,10 @@ fn what_killed_processes_leave_behind_never_blocks_or_counts() {
     assert!(run(&reference).status.success());
     let runs = out.join("runs/cartpole/random");
     std::fs::remove_file(runs.join("1.csv")).expect("removed");
-    std::fs::write(runs.join(".1.csv.tmp-4000001"), "episode,return\n1,").expect("written");
+    std::fs::write(runs.join(".1.csv.bbk-tmp-4000001"), "episode,return\n1,").expect("written");
     let output = run(&out);
     assert!(output.status.success(), "{}", stderr(&output));
-    assert!(!runs.join(".1.csv.tmp-4000001").exists());
+    assert!(!runs.join(".1.csv.bbk-tmp-4000001").exists());
     for run in ["0.csv", "1.csv"] {
         assert_eq!(
             std::fs::read(runs.join(run)).expect("run file"),
@@ -275,6 +278,12 @@ fn what_killed_processes_leave_behind_never_blocks_or_counts() {
     assert_eq!(
         std::fs::read(out.join("summary.csv")).expect("summary"),
         std::fs::read(reference.join("summary.csv")).expect("summary")
+    );
+    // An unrenamed configuration, a run file's temporary, a damaged run file.
+    common::report_fault_cases(
+        "what killed processes leave in an experiment directory",
+        3,
+        3,
     );
 }
 
@@ -340,6 +349,7 @@ fn a_write_error_stops_the_run_keeps_whole_files_and_still_reports() {
         std::fs::read(out.join("episodes.csv")).expect("episodes.csv"),
         std::fs::read(whole.join("episodes.csv")).expect("episodes.csv")
     );
+    common::report_fault_cases("a file-size limit under bbk-cli run", 1, 1);
 }
 
 #[test]
@@ -360,17 +370,279 @@ fn a_refused_out_leaves_no_directory_behind() {
     );
     assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
     assert!(!out.exists(), "left {}", out.display());
+    common::report_fault_cases("a refused --out", 1, 1);
+}
+
+/// Runs `sh -c script sh args…` in a private mount namespace, where it may mount a file system that
+/// nobody else sees and that is gone when it ends. As root `unshare --mount` is enough; otherwise an
+/// unprivileged user namespace provides the mount (`--map-root-user`).
+fn in_private_mount_namespace(script: &str, args: &[&str]) -> Output {
+    let mut last = None;
+    for namespaces in [
+        &["--mount"][..],
+        &["--user", "--map-root-user", "--mount"][..],
+    ] {
+        let output = Command::new("unshare")
+            .args(namespaces)
+            .args(["--propagation", "private", "sh", "-c", script, "sh"])
+            .args(args)
+            .output()
+            .expect("unshare (util-linux) runs");
+        // 97: the mount failed; unshare's own failure: its message names it.
+        let refused = output.status.code() == Some(97)
+            || String::from_utf8_lossy(&output.stderr).starts_with("unshare:");
+        if !refused {
+            return output;
+        }
+        last = Some(output);
+    }
+    panic!(
+        "this test mounts a small tmpfs and needs root or unprivileged user namespaces: {}",
+        last.map(|o| stderr(&o)).unwrap_or_default()
+    );
+}
+
+/// `bbk-cli args… --out DISK/out` with DISK a fresh tmpfs of `kib` KiB: a disk that fills up. What
+/// the process left on it is copied to `keep` (absent if it left nothing).
+fn on_small_disk(kib: u64, args: &[&str], keep: &Path) -> Output {
+    let disk = fresh_dir("disk");
+    std::fs::create_dir_all(&disk).expect("created");
+    let script = r#"disk=$1 keep=$2 size=$3; shift 3
+mount -t tmpfs -o "size=${size}k" bbk-full-disk "$disk" || exit 97
+"$@" --out "$disk/out"; status=$?
+if [ -e "$disk/out" ]; then cp -a "$disk/out" "$keep" || exit 98; fi
+exit $status"#;
+    let kib = kib.to_string();
+    let mut argv = vec![
+        path(&disk),
+        path(keep),
+        kib.as_str(),
+        env!("CARGO_BIN_EXE_bbk-cli"),
+    ];
+    argv.extend_from_slice(args);
+    in_private_mount_namespace(script, &argv)
+}
+
+/// The fault suite's full-disk part: `bbk-cli run --out` on tmpfs disks of growing size, so that the
+/// disk fills at a different moment each time: before the configuration is written, while
+/// `episodes.csv` grows, while a checkpoint is replaced, at the summary. Every case must leave whole
+/// files, say what happened, print the summary once the search ran, and resume (with room again) to
+/// the uninterrupted run's `episodes.csv`.
+#[test]
+fn a_disk_that_fills_at_any_moment_leaves_whole_files_that_resume() {
+    let args = [
+        "run",
+        "--env",
+        "cartpole",
+        "--kernel",
+        "se",
+        "--episodes",
+        "40",
+        "--seed",
+        "4",
+        "--direct-budget",
+        "100",
+        "--quiet",
+    ];
+    let reference = fresh_dir("disk-reference");
+    let mut argv = args.to_vec();
+    argv.extend(["--out", path(&reference)]);
+    assert!(bbk(&argv).status.success());
+    let want = std::fs::read(reference.join("episodes.csv")).expect("episodes.csv");
+
+    let sizes = [8, 12, 16, 20, 24, 32, 40, 48, 56, 64, 96];
+    let (mut held, mut failed_at, mut exits) = (0, BTreeSet::new(), BTreeSet::new());
+    for kib in sizes {
+        let keep = fresh_dir("disk-kept");
+        let output = on_small_disk(kib, &args, &keep);
+        let message = stderr(&output);
+        let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
+        let what = format!("{kib} KiB: exit {:?}: {message}", output.status.code());
+        exits.insert(output.status.code());
+        let ok = match output.status.code() {
+            // Refused before the search: a message, and no directory left behind.
+            Some(2) => !keep.exists() && !message.is_empty(),
+            // Stopped by the full disk: says so, reports, and leaves whole files that resume.
+            Some(1) | Some(0) => {
+                if output.status.code() == Some(1) {
+                    let file = ["episodes.csv", "checkpoint", "summary.json"]
+                        .into_iter()
+                        .find(|f| message.contains(f));
+                    failed_at.insert(file.unwrap_or("elsewhere"));
+                }
+                let reported = stdout.contains("best return");
+                let whole = common::files_are_whole(&keep);
+                let mut resume = args.to_vec();
+                resume.extend(["--out", path(&keep), "--resume"]);
+                let resumed = bbk(&resume);
+                let same = std::fs::read(keep.join("episodes.csv")).ok() == Some(want.clone());
+                if !(reported && whole.is_ok() && resumed.status.success() && same) {
+                    eprintln!(
+                        "{what}\nreported {reported}, whole {whole:?}, resumed {}, same {same}",
+                        stderr(&resumed)
+                    );
+                }
+                (output.status.code() == Some(0) || message.contains("stopped"))
+                    && reported
+                    && whole.is_ok()
+                    && resumed.status.success()
+                    && same
+            }
+            _ => false,
+        };
+        if ok {
+            held += 1;
+        } else {
+            eprintln!("did not hold: {what}");
+        }
+    }
+    common::report_fault_cases("full disk (tmpfs) under bbk-cli run", held, sizes.len());
+    assert_eq!(
+        held,
+        sizes.len(),
+        "{held} of {} disk sizes held",
+        sizes.len()
+    );
+    // The sizes cover a refused start, a search stopped by the full disk, and one that fits. The disk
+    // fills at the checkpoint: rewritten whole after every episode, it needs room before the row
+    // appended to episodes.csv does (that row's own path is `output.rs`'s
+    // `a_row_torn_by_a_full_disk_is_cut_back_to_the_last_whole_row`).
+    assert_eq!(
+        exits,
+        BTreeSet::from([Some(0), Some(1), Some(2)]),
+        "{failed_at:?}"
+    );
+    assert!(
+        failed_at.contains("checkpoint"),
+        "the disk filled at {failed_at:?}"
+    );
+}
+
+/// Two `bbk-cli experiment`s started at the same instant on one new directory, six times: one does the
+/// work, the other finds it done or is refused because the first holds the directory. Nothing else.
+#[test]
+fn two_experiments_started_at_once_never_mix_or_fail_oddly() {
+    let args = |out: &Path| {
+        [
+            "experiment",
+            "--env",
+            "cartpole",
+            "--methods",
+            "random",
+            "--runs",
+            "2",
+            "--episodes",
+            "4",
+            "--quiet",
+            "--out",
+            path(out),
+        ]
+        .map(String::from)
+    };
+    let reference = fresh_dir("at-once-reference");
+    let argv = args(&reference);
+    assert!(bbk(&argv.each_ref().map(String::as_str)).status.success());
+    let files = |dir: &Path| {
+        [
+            "summary.csv",
+            "experiment.json",
+            "runs/cartpole/random/0.csv",
+            "runs/cartpole/random/1.csv",
+        ]
+        .map(|f| std::fs::read(dir.join(f)).ok())
+    };
+    let tries = 6;
+    let mut held = 0;
+    for _ in 0..tries {
+        let out = fresh_dir("at-once");
+        let spawn = || {
+            Command::new(env!("CARGO_BIN_EXE_bbk-cli"))
+                .args(args(&out))
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .expect("starts")
+        };
+        let (a, b) = (spawn(), spawn());
+        let outcomes = [a, b].map(|c| c.wait_with_output().expect("output"));
+        let fine = outcomes.iter().all(|o| {
+            o.status.success()
+                || (o.status.code() == Some(2) && stderr(o).contains("is writing there"))
+        }) && outcomes.iter().any(|o| o.status.success());
+        if fine && files(&out) == files(&reference) {
+            held += 1;
+        } else {
+            for o in &outcomes {
+                eprintln!("exit {:?}: {}", o.status.code(), stderr(o));
+            }
+        }
+    }
+    common::report_fault_cases(
+        "two experiments started at once on one directory",
+        held,
+        tries,
+    );
+    assert_eq!(held, tries);
+}
+
+/// A refused directory is left exactly as it was found: no lock file, and a user's file that only
+/// looks like a temporary one (`.notes.tmp-42`) is neither removed nor mistaken for bbk's.
+#[test]
+fn a_refused_directory_is_left_as_it_was() {
+    for command in ["run", "experiment"] {
+        let out = fresh_dir("left-as-it-was");
+        std::fs::create_dir_all(&out).expect("created");
+        std::fs::write(out.join("mine.txt"), "a user's file").expect("written");
+        std::fs::write(out.join(".notes.tmp-42"), "also a user's").expect("written");
+        let mut argv = vec![command, "--env", "cartpole", "--quiet", "--out", path(&out)];
+        if command == "experiment" {
+            argv.extend(["--methods", "random"]);
+        }
+        let output = bbk(&argv);
+        assert_eq!(
+            output.status.code(),
+            Some(2),
+            "{command}: {}",
+            stderr(&output)
+        );
+        assert!(
+            stderr(&output).contains("not empty"),
+            "{command}: {}",
+            stderr(&output)
+        );
+        let mut left: Vec<String> = std::fs::read_dir(&out)
+            .expect("listed")
+            .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+            .collect();
+        left.sort();
+        assert_eq!(left, [".notes.tmp-42", "mine.txt"], "{command}");
+    }
+}
+
+/// What [`kill_until_done`] saw: how many kills, and after how many of them every file in the
+/// directory was whole.
+struct Kills {
+    kills: usize,
+    whole_after: usize,
 }
 
 /// Runs `bbk-cli args(resume)` again and again, killing it with SIGKILL after a growing delay
-/// (`first_ms`, then `step_ms` more each time), until one attempt finishes; returns the kills. `resume`
-/// is false only for the first attempt.
-fn kill_until_done(args: &dyn Fn(bool) -> Vec<String>, first_ms: u64, step_ms: u64) -> usize {
-    let mut kills = 0;
+/// (`first_ms`, then `step_ms` more each time), until one attempt finishes. After each kill, checks
+/// that every file in `out` is whole. `resume` is false only for the first attempt.
+fn kill_until_done(
+    out: &Path,
+    args: &dyn Fn(bool) -> Vec<String>,
+    first_ms: u64,
+    step_ms: u64,
+) -> Kills {
+    let mut seen = Kills {
+        kills: 0,
+        whole_after: 0,
+    };
     let mut delay = first_ms;
     loop {
         let mut child = Command::new(env!("CARGO_BIN_EXE_bbk-cli"))
-            .args(args(kills > 0))
+            .args(args(seen.kills > 0))
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -379,28 +651,34 @@ fn kill_until_done(args: &dyn Fn(bool) -> Vec<String>, first_ms: u64, step_ms: u
         match child.try_wait().expect("waits") {
             Some(status) => {
                 let output = child.wait_with_output().expect("output");
-                assert!(status.success(), "after {kills} kills: {}", stderr(&output));
-                return kills;
+                assert!(
+                    status.success(),
+                    "after {} kills: {}",
+                    seen.kills,
+                    stderr(&output)
+                );
+                return seen;
             }
             None => {
                 child.kill().expect("SIGKILL");
                 child.wait().expect("reaped");
-                kills += 1;
+                seen.kills += 1;
+                match common::files_are_whole(out) {
+                    Ok(()) => seen.whole_after += 1,
+                    Err(e) => eprintln!("after kill {}: {e}", seen.kills),
+                }
             }
         }
         delay += step_ms;
-        assert!(kills < 400, "never finished");
+        assert!(seen.kills < 400, "never finished");
     }
 }
 
 /// The fault suite's kill part: `bbk-cli experiment` and `bbk-cli run --resume` killed at least 20
-/// times each at moments spread over their whole run; every killed-and-resumed directory must end
-/// with the uninterrupted run's files. Prints how many cases held.
+/// times each at moments spread over their whole run. A case is one kill (after it every file must be
+/// whole) or one finished directory (it must hold the uninterrupted run's files).
 #[test]
 fn twenty_kills_each_and_every_resumed_directory_is_the_uninterrupted_one() {
-    let mut held = 0;
-    let mut cases = 0;
-
     // bbk-cli experiment: killed anywhere (configuration, run files, summary, figures).
     let experiment = |out: &Path| {
         let out = path(out).to_string();
@@ -430,9 +708,12 @@ fn twenty_kills_each_and_every_resumed_directory_is_the_uninterrupted_one() {
     let output = bbk(&argv.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(output.status.success(), "{}", stderr(&output));
     let killed = fresh_dir("kills-experiment");
-    let kills = kill_until_done(&experiment(&killed), 15, 12);
-    assert!(kills >= 20, "only {kills} kills of the experiment");
-    cases += 1;
+    let seen = kill_until_done(&killed, &experiment(&killed), 15, 8);
+    assert!(
+        seen.kills >= 20,
+        "only {} kills of the experiment",
+        seen.kills
+    );
     let files = |dir: &Path| {
         ["summary.csv", "acrobot.svg", "experiment.json"]
             .iter()
@@ -444,9 +725,9 @@ fn twenty_kills_each_and_every_resumed_directory_is_the_uninterrupted_one() {
             }))
             .collect::<Vec<_>>()
     };
-    if files(&killed) == files(&whole) {
-        held += 1;
-    }
+    let same = files(&killed) == files(&whole);
+    let experiment_held = seen.whole_after + usize::from(same);
+    common::report_fault_cases("kill bbk-cli experiment", experiment_held, seen.kills + 1);
 
     // bbk-cli run, then --resume, killed anywhere.
     let run = |out: &Path| {
@@ -486,9 +767,12 @@ fn twenty_kills_each_and_every_resumed_directory_is_the_uninterrupted_one() {
             .success()
     );
     let killed = fresh_dir("kills-run");
-    let kills = kill_until_done(&run(&killed), 10, 6);
-    assert!(kills >= 20, "only {kills} kills of the run");
-    cases += 1;
+    let run_seen = kill_until_done(&killed, &run(&killed), 10, 6);
+    assert!(
+        run_seen.kills >= 20,
+        "only {} kills of the run",
+        run_seen.kills
+    );
     let files = |dir: &Path| {
         let mut summary: serde_json::Value =
             serde_json::from_slice(&std::fs::read(dir.join("summary.json")).expect("summary"))
@@ -500,11 +784,27 @@ fn twenty_kills_each_and_every_resumed_directory_is_the_uninterrupted_one() {
             summary,
         )
     };
-    if files(&killed) == files(&whole) {
-        held += 1;
-    }
-    println!("fault suite, kills: {held} of {cases} killed-and-resumed directories held");
-    assert_eq!(held, cases);
+    let run_same = files(&killed) == files(&whole);
+    let run_held = run_seen.whole_after + usize::from(run_same);
+    common::report_fault_cases("kill bbk-cli run --resume", run_held, run_seen.kills + 1);
+    assert!(
+        same,
+        "the killed experiment's files differ from the uninterrupted one's"
+    );
+    assert!(
+        run_same,
+        "the killed run's files differ from the uninterrupted one's"
+    );
+    assert_eq!(
+        experiment_held,
+        seen.kills + 1,
+        "a kill left a file that is not whole"
+    );
+    assert_eq!(
+        run_held,
+        run_seen.kills + 1,
+        "a kill left a file that is not whole"
+    );
 }
 
 #[test]

@@ -460,7 +460,8 @@ fn a_run_killed_at_any_moment_resumes_to_the_uninterrupted_files() {
     // Kill -9 after a growing delay, then resume (itself killed) until a resume finishes.
     let killed = fresh_dir("killed");
     let mut kills = 0;
-    let mut delay_ms = 40;
+    // An optimised build runs the whole search in about 0.1 s: start early, grow slowly.
+    let mut delay_ms = 5;
     let mut resume = false;
     loop {
         let mut child = Command::new(env!("CARGO_BIN_EXE_bbk-cli"))
@@ -483,7 +484,7 @@ fn a_run_killed_at_any_moment_resumes_to_the_uninterrupted_files() {
         }
         // After the first attempt the directory exists (or not, if killed before creating it).
         resume = killed.join("config.json").exists();
-        delay_ms += 70;
+        delay_ms += 15;
         assert!(kills < 200, "the run never finished");
     }
     assert!(

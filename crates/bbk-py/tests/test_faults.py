@@ -12,6 +12,9 @@ import pytest
 
 import bbk
 
+# The fault suite's report (conftest.py's fixture `fault_report`): part, cases held, cases.
+Report = Callable[[str, int, int], None]
+
 
 @pytest.mark.parametrize(
     ("call", "name"),
@@ -101,7 +104,7 @@ def saved(tmp_path: Path) -> Path:
     return path
 
 
-def test_a_checkpoint_changed_after_it_was_written_never_loads(tmp_path: Path) -> None:
+def test_a_checkpoint_changed_after_it_was_written_never_loads(tmp_path: Path, fault_report: Report) -> None:
     path = saved(tmp_path)
     assert bbk.BayesOpt.load(path).restored_exactly
     text = path.read_text()
@@ -126,9 +129,10 @@ def test_a_checkpoint_changed_after_it_was_written_never_loads(tmp_path: Path) -
     pretty = tmp_path / "pretty.json"
     pretty.write_text(json.dumps(document, indent=2))
     assert bbk.BayesOpt.load(pretty).restored_exactly
+    fault_report("a checkpoint changed after bbk wrote it (edited, flipped, stripped, reformatted)", 4, 4)
 
 
-def test_a_version_1_checkpoint_loads_but_is_not_known_to_be_exact(tmp_path: Path) -> None:
+def test_a_version_1_checkpoint_loads_but_is_not_known_to_be_exact(tmp_path: Path, fault_report: Report) -> None:
     document = json.loads(saved(tmp_path).read_text())
     del document["checksum"]
     document["version"] = 1
@@ -136,12 +140,53 @@ def test_a_version_1_checkpoint_loads_but_is_not_known_to_be_exact(tmp_path: Pat
     old.write_text(json.dumps(document))
     loaded = bbk.BayesOpt.load(old)
     assert len(loaded) == 3 and not loaded.restored_exactly
+    fault_report("a version-1 checkpoint (no checksum)", 1, 1)
 
 
-def test_ctrl_c_interrupts_a_long_ask_and_leaves_the_optimiser_unchanged(tmp_path: Path) -> None:
+def test_a_checkpoint_beyond_a_limit_is_refused_at_once(tmp_path: Path, fault_report: Report) -> None:
+    import time
+
+    document = json.loads(saved(tmp_path).read_text())
+    del document["checksum"]
+    document["version"] = 1
+    cases = 0
+    # A DIRECT budget of 10^12 once made load hang; a refit of 10^9 starts, likewise.
+    for field, value in [("inner", {"variant": "direct-l", "budget": 10**12}), ("refit", {"every": {"every": 1, "starts": 10**9, "evaluations_per_start": 500}})]:
+        changed = json.loads(json.dumps(document))
+        changed["spec"][field] = value
+        path = tmp_path / f"limit-{field}.json"
+        path.write_text(json.dumps(changed))
+        started = time.monotonic()
+        with pytest.raises(ValueError, match="exceeds the maximum"):
+            bbk.BayesOpt.load(path)
+        assert time.monotonic() - started < 2.0
+        cases += 1
+    fault_report("a checkpoint holding a count beyond its limit", cases, 2)
+
+
+def interrupted_after(delay: float, call: Callable[[], object]) -> float:
+    """Calls ``call`` with a SIGALRM handler that raises KeyboardInterrupt (as Ctrl-C does) armed to
+    fire after ``delay`` seconds; the call must raise it. Returns the seconds from the signal to the
+    exception."""
     import signal
     import time
 
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, delay)
+        started = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            call()
+        return time.monotonic() - started - delay
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def test_ctrl_c_interrupts_a_long_ask_and_leaves_the_optimiser_unchanged(tmp_path: Path, fault_report: Report) -> None:
     # A DIRECT budget of a million evaluations: an ask of many seconds.
     bo = bbk.BayesOpt(bounds=[(-1, 1)] * 4, kernel="se", seed=5, initial_points=3, direct_budget=10**6)
     for _ in range(12):
@@ -149,29 +194,70 @@ def test_ctrl_c_interrupts_a_long_ask_and_leaves_the_optimiser_unchanged(tmp_pat
         bo.tell(theta, float(-np.sum(np.square(theta))))
     before = tmp_path / "before.json"
     bo.save(before)
-
-    def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGALRM, interrupt)
-    try:
-        signal.setitimer(signal.ITIMER_REAL, 0.3)
-        started = time.monotonic()
-        with pytest.raises(KeyboardInterrupt):
-            bo.ask()
-        elapsed = time.monotonic() - started
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
-    assert elapsed < 3.0, f"the ask took {elapsed:.1f} s to notice the signal"
+    late = interrupted_after(0.3, bo.ask)
+    assert late < 2.0, f"the ask took {late:.1f} s to notice the signal"
     # Unchanged: the same checkpoint bytes (observations, model, pending set, generator).
     after = tmp_path / "after.json"
     bo.save(after)
     assert after.read_bytes() == before.read_bytes()
     assert len(bo.pending) == 0
+    fault_report("Ctrl-C during ask()", 1, 1)
 
 
-def test_arguments_that_do_not_apply_to_the_kernel_and_missing_fields_are_errors(tmp_path: Path) -> None:
+def test_ctrl_c_interrupts_a_long_load(tmp_path: Path, fault_report: Report) -> None:
+    # A version-1 checkpoint (no checksum, so it can be written here) of 9 000 observations told after
+    # one fit: restoring appends each to the factorisation, O(n²) apiece, many seconds in all.
+    bo = bbk.BayesOpt(bounds=[(-1, 1)] * 2, kernel="se", seed=3)
+    bo.tell(bo.ask(), 0.0)
+    path = tmp_path / "large.json"
+    bo.save(path)
+    document = json.loads(path.read_text())
+    del document["checksum"]
+    document["version"] = 1
+    rng = np.random.default_rng(4)
+    document["observations"] = [
+        {"theta": list(theta), "value": float(-np.sum(np.square(theta))), "trajectories": None}
+        for theta in rng.uniform(-1, 1, (9000, 2))
+    ]
+    document["model"]["refitted_at"] = 1
+    path.write_text(json.dumps(document))
+    late = interrupted_after(0.5, lambda: bbk.BayesOpt.load(path))
+    assert late < 2.0, f"the load took {late:.1f} s to notice the signal"
+    # Nothing is left armed: the next load runs to its end.
+    small = tmp_path / "small.json"
+    bo.save(small)
+    assert len(bbk.BayesOpt.load(small)) == 1
+    fault_report("Ctrl-C during BayesOpt.load()", 1, 1)
+
+
+def test_ctrl_c_interrupts_a_long_gp_fit_and_keeps_the_previous_model(fault_report: Report) -> None:
+    rng = np.random.default_rng(6)
+    X = rng.uniform(-1, 1, (1500, 3))
+    y = np.sin(3 * X).sum(axis=1)
+    gp = bbk.GaussianProcess("se", n_restarts=200, max_evaluations_per_start=1000, seed=1)
+    gp.fit(X[:20], y[:20], optimize=False)
+    before = gp.predict(X[:5])
+    late = interrupted_after(0.5, lambda: gp.fit(X, y, optimize=True))
+    assert late < 2.0, f"the fit took {late:.1f} s to notice the signal"
+    np.testing.assert_array_equal(gp.predict(X[:5]), before)
+    fault_report("Ctrl-C during GaussianProcess.fit()", 1, 1)
+
+
+def test_ctrl_c_interrupts_policy_search_and_its_checkpoint_stays_whole(tmp_path: Path, fault_report: Report) -> None:
+    checkpoint = tmp_path / "search.json"
+    env = bbk.envs.make("cartpole")
+    # Asks of a million DIRECT evaluations after the initial design: the signal comes during one.
+    call = lambda: bbk.policy_search(env, episodes=40, seed=7, checkpoint=checkpoint, direct_budget=10**6)
+    late = interrupted_after(1.0, call)
+    assert late < 2.0, f"policy_search took {late:.1f} s to notice the signal"
+    restored = bbk.BayesOpt.load(checkpoint)
+    assert len(restored) >= 1 and restored.restored_exactly
+    fault_report("Ctrl-C during policy_search()", 1, 1)
+
+
+def test_arguments_that_do_not_apply_to_the_kernel_and_missing_fields_are_errors(
+    tmp_path: Path, fault_report: Report
+) -> None:
     with pytest.raises(ValueError, match="alpha applies to"):
         bbk.BayesOpt(bounds=[(-1, 1)] * 2, kernel="se", alpha=2.0)
     with pytest.raises(ValueError, match="rho applies to"):
@@ -187,6 +273,7 @@ def test_arguments_that_do_not_apply_to_the_kernel_and_missing_fields_are_errors
     path.write_text(json.dumps(document))
     with pytest.raises(ValueError, match="alpha"):
         bbk.BayesOpt.load(path)
+    fault_report("a checkpoint with a field missing (the behaviour kernel's alpha)", 1, 1)
 
 
 KILLED_SEARCH = """
@@ -197,7 +284,9 @@ print(json.dumps([[r.episode, r.episode_return, r.length] for r in result.record
 """
 
 
-def test_policy_search_killed_twenty_times_resumes_to_the_uninterrupted_search(tmp_path: Path) -> None:
+def test_policy_search_killed_twenty_times_resumes_to_the_uninterrupted_search(
+    tmp_path: Path, fault_report: Report
+) -> None:
     import os
     import random
     import subprocess
@@ -207,6 +296,7 @@ def test_policy_search_killed_twenty_times_resumes_to_the_uninterrupted_search(t
     checkpoint = tmp_path / "search.json"
     moments = random.Random(12)
     kills = 0
+    whole_after = 0
     output = None
     while output is None:
         child = subprocess.Popen(
@@ -228,6 +318,11 @@ def test_policy_search_killed_twenty_times_resumes_to_the_uninterrupted_search(t
             child.kill()
             child.wait()
             kills += 1
+            # Each kill leaves the last checkpoint written whole: it loads, and exactly.
+            try:
+                whole_after += bbk.BayesOpt.load(checkpoint).restored_exactly if checkpoint.exists() else 1
+            except (ValueError, OSError) as e:
+                print(f"after kill {kills}: {e}")
         else:
             stdout, stderr = child.communicate()
             assert child.returncode == 0, stderr
@@ -236,13 +331,16 @@ def test_policy_search_killed_twenty_times_resumes_to_the_uninterrupted_search(t
     assert kills >= 20, f"only {kills} kills"
     whole = bbk.policy_search(bbk.envs.make("cartpole"), episodes=40, seed=7)
     expected = [[r.episode, r.episode_return, r.length] for r in whole.records]
-    assert json.loads(output) == expected, f"after {kills} kills"
     # No temporary file of a killed attempt is left beside the checkpoint.
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["search.json"], os.listdir(tmp_path)
-    print(f"fault suite, policy_search(checkpoint=): held after {kills} kills")
+    clean = sorted(p.name for p in tmp_path.iterdir()) == ["search.json"]
+    same = json.loads(output) == expected
+    fault_report("kill policy_search(checkpoint=)", whole_after + (same and clean), kills + 1)
+    assert same, f"after {kills} kills"
+    assert clean, os.listdir(tmp_path)
+    assert whole_after == kills, f"{kills - whole_after} kills left a checkpoint that does not load exactly"
 
 
-def test_save_and_load_touch_only_regular_files(tmp_path: Path) -> None:
+def test_save_and_load_touch_only_regular_files(tmp_path: Path, fault_report: Report) -> None:
     import os
     import time
 
@@ -272,3 +370,6 @@ def test_save_and_load_touch_only_regular_files(tmp_path: Path) -> None:
         f.truncate(3 << 30)  # sparse: 3 GiB of nothing
     with pytest.raises(ValueError, match="more than a checkpoint may hold"):
         bbk.BayesOpt.load(huge)
+    # Refused by save: a device, a FIFO, a symlink, a directory; by load: /dev/zero, a FIFO, a
+    # symlink, a 3 GiB file.
+    fault_report("save and load of what is not a regular checkpoint file", 8, 8)

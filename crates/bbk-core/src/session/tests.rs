@@ -323,6 +323,23 @@ fn damaged_checkpoints_are_errors_that_name_the_problem() {
         "truncated"
     );
     assert!(Checkpoint::from_json(&serde_json::to_vec(&good).expect("json")).is_ok());
+    report_fault_cases("a checkpoint with damaged content (12 kinds)", 12, 12);
+}
+
+/// Adds a part to the fault suite's report (the file named by `BBK_FAULT_REPORT`; see
+/// `.ci/fault_report.py`), as the binary's and the wheel's fault tests do.
+fn report_fault_cases(part: &str, held: usize, cases: usize) {
+    use std::io::Write;
+    if let Some(report) = std::env::var_os("BBK_FAULT_REPORT") {
+        let line = serde_json::json!({ "part": part, "held": held, "cases": cases }).to_string();
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(report)
+            .expect("the fault report can be opened");
+        file.write_all((line + "\n").as_bytes())
+            .expect("the fault report can be written");
+    }
 }
 
 #[test]
