@@ -6,7 +6,7 @@
 
 use std::hint::black_box;
 
-use bbk_core::gp::{FitOptions, GpConfig};
+use bbk_core::gp::{FitMethod, FitOptions, GpConfig};
 use bbk_core::kernel::{Points, SquaredExponential};
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
 use rand::{RngExt, SeedableRng};
@@ -93,23 +93,30 @@ fn append_versus_refit(c: &mut Criterion) {
     group.finish();
 }
 
+/// ML-II with 5 starts by each search: the simplex (the default) at n = 50 and 200, L-BFGS with the
+/// analytic gradient at n = 50, 200 and 500 (the simplex at 500 takes about 10 s a fit).
 fn marginal_likelihood_fit(c: &mut Criterion) {
     let mut group = c.benchmark_group("gp_ml2_fit_5_starts");
     group.sample_size(10);
-    for n in [50, 200] {
-        let x = random_points(n, 4);
-        let y = targets(&x);
-        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
-            b.iter(|| {
-                let mut rng = rand_pcg::Pcg64::seed_from_u64(9);
-                let options = FitOptions::default();
-                black_box(
-                    config()
-                        .fit_hyperparameters(x.clone(), &y, &options, &mut rng)
-                        .expect("fit"),
-                )
-            })
-        });
+    for (method, name, sizes) in [
+        (FitMethod::NelderMead, "nelder_mead", &[50, 200][..]),
+        (FitMethod::Gradient, "lbfgs", &[50, 200, 500][..]),
+    ] {
+        for &n in sizes {
+            let x = random_points(n, 4);
+            let y = targets(&x);
+            group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
+                b.iter(|| {
+                    let mut rng = rand_pcg::Pcg64::seed_from_u64(9);
+                    let options = FitOptions::default().with_method(method);
+                    black_box(
+                        config()
+                            .fit_hyperparameters(x.clone(), &y, &options, &mut rng)
+                            .expect("fit"),
+                    )
+                })
+            });
+        }
     }
     group.finish();
 }

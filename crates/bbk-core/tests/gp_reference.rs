@@ -176,3 +176,64 @@ fn maximum_likelihood_fit_is_at_least_as_good_as_sklearn() {
     // Same hyper-parameters to 2 % give the same latent predictions to a few 1e-3 of the spread.
     assert_predictions_match("fitted", &fit.gp, case, 5e-3);
 }
+
+/// The log marginal likelihood's gradient against scikit-learn's `log_marginal_likelihood(theta,
+/// eval_gradient=True)` for C·RBF + White and C·Matérn + White. sklearn's theta is (log C, log ℓ_d, log
+/// noise); bbk's SE is parameterised by precisions ρ_d = ℓ_d⁻², so ∂/∂log ρ_d = −½ ∂/∂log ℓ_d. Both
+/// are analytic in double precision through different routines (sklearn scales the points and calls
+/// scipy's `cdist`, then LAPACK's Cholesky), so they agree to rounding amplified by the covariance's
+/// condition number: 1e-7 relative (1e-9 absolute), which a wrong term (off by far more) cannot meet.
+#[test]
+fn likelihood_gradient_matches_sklearn() {
+    let data = reference();
+    let cases = data["gradients"].as_array().expect("gradient cases");
+    assert_eq!(cases.len(), 3);
+    for case in cases {
+        let name = case["name"].as_str().expect("name");
+        let x = points(&case["x"]);
+        let y = floats(&case["y"]);
+        let scales = floats(&case["scales"]);
+        let signal = case["signal_variance"].as_f64().expect("number");
+        let noise = case["noise_variance"].as_f64().expect("number");
+        let want_value = case["log_marginal_likelihood"].as_f64().expect("number");
+        let theirs = floats(&case["gradient"]);
+        let d = scales.len();
+        let (value, gradient, kernel_factor) = match case["kernel"].as_str() {
+            Some("se") => {
+                let config = GpConfig::new(SquaredExponential::new(&scales).expect("valid"))
+                    .with_signal_variance(signal)
+                    .and_then(|c| c.with_noise_variance(noise))
+                    .expect("valid");
+                let (v, g) = config
+                    .log_marginal_likelihood_with_gradient(&x, &y)
+                    .expect("evaluates");
+                (v, g.expect("SE has a gradient"), -0.5)
+            }
+            _ => {
+                let config = GpConfig::new(Matern52::new(&scales).expect("valid"))
+                    .with_signal_variance(signal)
+                    .and_then(|c| c.with_noise_variance(noise))
+                    .expect("valid");
+                let (v, g) = config
+                    .log_marginal_likelihood_with_gradient(&x, &y)
+                    .expect("evaluates");
+                (v, g.expect("Matérn has a gradient"), 1.0)
+            }
+        };
+        assert!(
+            (value - want_value).abs() <= 1e-7 * want_value.abs().max(1.0),
+            "{name}: log likelihood {value} vs sklearn {want_value}"
+        );
+        // Ours in sklearn's order and parameterisation: signal, kernel scales, noise.
+        let mut ours = vec![gradient[d]];
+        ours.extend(gradient[..d].iter().map(|g| g / kernel_factor));
+        ours.push(gradient[d + 1]);
+        assert_eq!(ours.len(), theirs.len(), "{name}");
+        for (k, (a, b)) in ours.iter().zip(&theirs).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-7 * b.abs() + 1e-9,
+                "{name}: gradient[{k}] {a} vs sklearn {b}"
+            );
+        }
+    }
+}

@@ -1,20 +1,44 @@
 //! Hyper-parameter fitting by maximum marginal likelihood (type-II maximum likelihood).
 //!
 //! The free hyper-parameters (kernel's, signal variance, noise variance; fixed ones excluded) are
-//! searched in log space inside their bounds. Each start runs a bounded Nelder–Mead simplex search
-//! (adaptive coefficients of Gao & Han 2012, vertices projected onto the box); the first start is the
-//! configuration's current values, the others are drawn uniformly in the log-space box from the caller's
-//! generator, so a seed determines the result. A trial whose covariance cannot be factorised counts as a
-//! log likelihood of −∞: it loses every comparison and never aborts the search.
+//! searched in log space inside their bounds, from several starts: the first is the configuration's
+//! current values, the others are drawn uniformly in the log-space box from the caller's generator, so
+//! a seed determines the result.
 //!
-//! The search is derivative-free so that it works unchanged for every kernel, including the behaviour
-//! kernel whose divergence estimates have no convenient gradient.
+//! Each start runs a bounded Nelder–Mead simplex search ([`FitMethod::NelderMead`], the default;
+//! adaptive coefficients of Gao & Han 2012, vertices projected onto the box), or L-BFGS in the box
+//! ([`FitMethod::Gradient`]) with the likelihood's analytic gradient,
+//! `½ Σ_ij (ααᵀ − C⁻¹)_ij ∂C_ij/∂log θ`. Every kernel here has derivatives
+//! ([`Kernel::gram_gradient_contractions`]), the behaviour kernel's from its stored divergences
+//! (`∂K/∂log α = −α·D∘K`); one without them gets the simplex. A trial whose covariance cannot be
+//! factorised counts as a log likelihood of −∞: it loses every comparison and never aborts the search.
 
+use faer::Mat;
 use rand::{Rng, RngExt};
 
+use super::lbfgs::{LbfgsSettings, minimize_in_box};
 use super::{Gp, GpConfig};
 use crate::error::{Error, Result};
-use crate::kernel::Kernel;
+use crate::kernel::{Dataset, Kernel};
+use crate::linalg::Repair;
+
+/// How each start searches the marginal likelihood.
+///
+/// On the same data the two reach the same optimum from most starts, the gradient search with 5–10×
+/// fewer likelihood evaluations (each costs about twice as much: it also forms `C⁻¹`); from some starts
+/// either finds the better local optimum. The default stays the simplex, whose optima every committed
+/// result was made with, until measurements of whole searches choose between them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FitMethod {
+    /// L-BFGS in the box with the likelihood's analytic gradient
+    /// ([`GpConfig::log_marginal_likelihood_with_gradient`]) for kernels that have derivatives
+    /// ([`Kernel::gram_gradient_contractions`]); Nelder–Mead for the others. Where the covariance
+    /// needed eigenvalue clipping the gradient goes through the clip.
+    Gradient,
+    /// The derivative-free Nelder–Mead simplex for every kernel.
+    #[default]
+    NelderMead,
+}
 
 /// Settings of the marginal-likelihood search.
 #[derive(Debug, Clone, PartialEq)]
@@ -22,16 +46,18 @@ pub struct FitOptions {
     starts: usize,
     max_evaluations_per_start: usize,
     tolerance: f64,
+    method: FitMethod,
 }
 
 impl Default for FitOptions {
-    /// 5 starts of at most 500 likelihood evaluations, converged when the simplex's likelihood values agree
-    /// to 1e-8.
+    /// 5 starts of at most 500 likelihood evaluations by the simplex ([`FitMethod::NelderMead`]),
+    /// converged when its values agree to 1e-8.
     fn default() -> Self {
         Self {
             starts: 5,
             max_evaluations_per_start: 500,
             tolerance: 1e-8,
+            method: FitMethod::NelderMead,
         }
     }
 }
@@ -55,13 +81,42 @@ impl FitOptions {
         Ok(self)
     }
 
-    /// Convergence tolerance on the spread of log-likelihood values in the simplex (> 0).
+    /// Convergence tolerance (> 0): on the relative gain of an L-BFGS step, or on the spread of
+    /// log-likelihood values in the simplex.
     pub fn with_tolerance(mut self, tolerance: f64) -> Result<Self> {
         crate::error::ensure_positive("tolerance", tolerance)?;
         self.tolerance = tolerance;
         Ok(self)
     }
+
+    /// How each start searches.
+    pub fn with_method(mut self, method: FitMethod) -> Self {
+        self.method = method;
+        self
+    }
+
+    /// The number of starts.
+    pub fn starts(&self) -> usize {
+        self.starts
+    }
+
+    /// Likelihood evaluations allowed per start.
+    pub fn max_evaluations_per_start(&self) -> usize {
+        self.max_evaluations_per_start
+    }
+
+    /// How each start searches.
+    pub fn method(&self) -> FitMethod {
+        self.method
+    }
 }
+
+/// The largest entry of the projected gradient (in log space) at which an L-BFGS start has converged,
+/// scipy's default `pgtol`.
+const GRADIENT_TOLERANCE: f64 = 1e-5;
+
+/// Correction pairs L-BFGS keeps (scipy's default `maxcor`).
+const LBFGS_MEMORY: usize = 10;
 
 /// What the search did.
 #[derive(Debug, Clone, PartialEq)]
@@ -116,7 +171,10 @@ impl<K: Kernel> GpConfig<K> {
         };
         let mut trial = self.clone();
         let mut evaluations = 0usize;
-        let mut negative_lml = |x: &[f64]| -> f64 {
+        // Set when an L-BFGS evaluation had no gradient (the covariance needed eigenvalue clipping).
+        let gradient_missing = std::cell::Cell::new(false);
+        // −log likelihood at the free values `x`, and with `gradient` its gradient over them.
+        let mut negative_lml = |x: &[f64], gradient: Option<&mut [f64]>| -> f64 {
             evaluations += 1;
             let mut logs = base.clone();
             for (&i, &v) in free.iter().zip(x) {
@@ -125,16 +183,34 @@ impl<K: Kernel> GpConfig<K> {
             if trial.set_log_hyperparameters(&logs).is_err() {
                 return f64::INFINITY;
             }
-            match log_likelihood(&trial, &data, &standardized) {
-                Some(v) => -v,
-                None => f64::INFINITY,
+            let want_gradient = gradient.is_some();
+            match likelihood_and_gradient(&trial, &data, &standardized, want_gradient) {
+                Ok((value, all)) => {
+                    match (gradient, all) {
+                        (Some(out), Some(all)) => {
+                            for (o, &i) in out.iter_mut().zip(&free) {
+                                *o = -all[i];
+                            }
+                        }
+                        (Some(out), None) => {
+                            out.fill(0.0);
+                            gradient_missing.set(true);
+                        }
+                        _ => {}
+                    }
+                    -value
+                }
+                Err(_) => f64::INFINITY,
             }
         };
+        let use_gradient = options.method == FitMethod::Gradient
+            && !free.is_empty()
+            && has_gradient(&self.kernel, &data);
 
         let mut best: Option<(f64, Vec<f64>, usize)> = None;
         let mut start_values = Vec::with_capacity(options.starts);
         if free.is_empty() {
-            let value = negative_lml(&[]);
+            let value = negative_lml(&[], None);
             start_values.push(-value);
             if value.is_finite() {
                 best = Some((value, Vec::new(), 0));
@@ -160,14 +236,50 @@ impl<K: Kernel> GpConfig<K> {
                         })
                         .collect()
                 };
-                let (x, value) = nelder_mead_in_box(
-                    &mut negative_lml,
-                    &x0,
-                    &lower,
-                    &upper,
-                    options.max_evaluations_per_start,
-                    options.tolerance,
-                )?;
+                let (x, value) = if use_gradient {
+                    let settings = LbfgsSettings {
+                        max_evaluations: options.max_evaluations_per_start,
+                        relative_tolerance: options.tolerance,
+                        gradient_tolerance: GRADIENT_TOLERANCE,
+                        memory: LBFGS_MEMORY,
+                    };
+                    gradient_missing.set(false);
+                    let mut with_gradient = |x: &[f64], g: &mut [f64]| negative_lml(x, Some(g));
+                    let result =
+                        minimize_in_box(&mut with_gradient, &x0, &lower, &upper, settings)?;
+                    if gradient_missing.get() {
+                        // Where the covariance needed clipping the likelihood has no gradient: the
+                        // simplex continues from where L-BFGS got to, with the evaluations left.
+                        let left = options
+                            .max_evaluations_per_start
+                            .saturating_sub(result.evaluations)
+                            .max(2 * lower.len() + 2);
+                        let (x, value) = nelder_mead_in_box(
+                            &mut |x: &[f64]| negative_lml(x, None),
+                            &result.x,
+                            &lower,
+                            &upper,
+                            left,
+                            options.tolerance,
+                        )?;
+                        if value < result.value {
+                            (x, value)
+                        } else {
+                            (result.x, result.value)
+                        }
+                    } else {
+                        (result.x, result.value)
+                    }
+                } else {
+                    nelder_mead_in_box(
+                        &mut |x: &[f64]| negative_lml(x, None),
+                        &x0,
+                        &lower,
+                        &upper,
+                        options.max_evaluations_per_start,
+                        options.tolerance,
+                    )?
+                };
                 start_values.push(-value);
                 if value.is_finite() && best.as_ref().is_none_or(|(b, _, _)| value < *b) {
                     best = Some((value, x, start));
@@ -196,18 +308,172 @@ impl<K: Kernel> GpConfig<K> {
     }
 }
 
-/// Log marginal likelihood of standardised residuals `r`, or `None` when the covariance is not
-/// factorisable (the repair ladder is still applied, as it would be by `fit`, so an eigenvalue-clipped
-/// covariance is scored by the likelihood of the clipped matrix).
-fn log_likelihood<K: Kernel>(config: &GpConfig<K>, data: &K::Data, r: &[f64]) -> Option<f64> {
-    let gram = config.covariance(data);
-    let factor = config.factorise(gram.as_ref()).ok()?;
+impl<K: Kernel> GpConfig<K> {
+    /// The log marginal likelihood of `y` (as [`super::Gp::log_marginal_likelihood`]) and its gradient
+    /// with respect to the log of every hyper-parameter, in the order of
+    /// [`GpConfig::hyperparameters`] (fixed ones included). `None` for the gradient when the kernel has
+    /// no analytic derivatives ([`Kernel::gram_gradient_contractions`]).
+    ///
+    /// With `C = σ_f²K + σ_n²I`, `α = C⁻¹r` and `W = ααᵀ − C⁻¹`, the derivative along `log θ` is
+    /// `½ Σ_ij W_ij ∂C_ij/∂log θ`: `½σ_f² Σ W∘∂K/∂log θ` for the kernel's, `½σ_f² Σ W∘K` for the
+    /// signal variance and `½σ_n² tr W` for the noise. One factorisation and one inverse, O(n³).
+    ///
+    /// # Errors
+    /// The errors of [`GpConfig::fit`].
+    pub fn log_marginal_likelihood_with_gradient(
+        &self,
+        data: &K::Data,
+        y: &[f64],
+    ) -> Result<(f64, Option<Vec<f64>>)> {
+        super::validate_training(&self.kernel, data, y)?;
+        let s = super::Standardization::of(y);
+        let m = self.mean.value();
+        let r: Vec<f64> = y.iter().map(|v| (v - s.offset) / s.scale - m).collect();
+        likelihood_and_gradient(self, data, &r, true)
+    }
+}
+
+/// The log marginal likelihood of standardised residuals `r` and, when `gradient` is asked for and
+/// the kernel has derivatives, its gradient in log space over every hyper-parameter (the kernel's,
+/// then signal and noise variance).
+///
+/// # Errors
+/// The factorisation's, and [`Error::NonFinite`] for a likelihood or gradient that is not finite.
+fn likelihood_and_gradient<K: Kernel>(
+    config: &GpConfig<K>,
+    data: &K::Data,
+    r: &[f64],
+    gradient: bool,
+) -> Result<(f64, Option<Vec<f64>>)> {
+    let n = r.len();
+    let mut gram = Mat::<f64>::zeros(n, n);
+    config.kernel.gram(data, gram.as_mut());
+    let covariance = config.covariance_from_gram(&gram);
+    let factor = config.factorise(covariance.as_ref())?;
     let alpha = factor.solve_vec(r);
     let fit: f64 = r.iter().zip(&alpha).map(|(a, b)| a * b).sum();
     let value = -0.5 * fit
         - 0.5 * factor.log_determinant()
-        - 0.5 * r.len() as f64 * (2.0 * std::f64::consts::PI).ln();
-    value.is_finite().then_some(value)
+        - 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+    crate::error::ensure_finite("log marginal likelihood", &[value])?;
+    if !gradient {
+        return Ok((value, None));
+    }
+    // W = ααᵀ − C⁻¹ (of the factorised matrix, so jitter is accounted for).
+    let mut w = Mat::<f64>::identity(n, n);
+    factor.solve_in_place(w.as_mut());
+    for j in 0..n {
+        for i in 0..n {
+            w[(i, j)] = alpha[i] * alpha[j] - w[(i, j)];
+        }
+    }
+    // The repair ladder adds multiples of the mean diagonal m = mean(diag A): jitter `relative·m`, and
+    // a clip floor `floor_relative·m` for the clipped eigenvalues. Their share of the gradient is
+    // `on_mean_diagonal · ∂m/∂log θ`.
+    let trace_before: f64 = (0..n).map(|i| w[(i, i)]).sum();
+    let mean_diagonal = (0..n).map(|i| covariance[(i, i)]).sum::<f64>() / n as f64;
+    let on_mean_diagonal = match factor.repair() {
+        Repair::None => 0.0,
+        Repair::Jitter { relative } => 0.5 * trace_before * relative,
+        Repair::EigenvalueClip {
+            floor,
+            relative_jitter,
+            ..
+        } => {
+            let (through, at_floor) =
+                through_eigenvalue_clip(covariance.as_ref(), w.as_ref(), floor)?;
+            w = through;
+            0.5 * at_floor * floor / mean_diagonal + 0.5 * trace_before * relative_jitter
+        }
+    };
+    let kernel_count = config.kernel.hyperparameters().len();
+    let mut out = vec![0.0; kernel_count + 2];
+    if !config
+        .kernel
+        .gram_gradient_contractions(data, w.as_ref(), &mut out[..kernel_count])
+    {
+        return Ok((value, None));
+    }
+    let (signal, noise) = (config.signal_variance(), config.noise_variance());
+    out[..kernel_count]
+        .iter_mut()
+        .for_each(|g| *g *= 0.5 * signal);
+    let mut weighted_gram = 0.0;
+    let mut trace = 0.0;
+    for j in 0..n {
+        for i in 0..n {
+            weighted_gram += w[(i, j)] * gram[(i, j)];
+        }
+        trace += w[(j, j)];
+    }
+    out[kernel_count] = 0.5 * signal * weighted_gram;
+    out[kernel_count + 1] = 0.5 * noise * trace;
+    if on_mean_diagonal != 0.0 {
+        // ∂m/∂log θ: σ_f² times the kernel's mean-diagonal derivative (its contraction with I/n), σ_f²
+        // times mean(diag K) for the signal variance, σ_n² for the noise.
+        let mut diagonal = vec![0.0; kernel_count];
+        let identity = Mat::<f64>::from_fn(n, n, |i, j| if i == j { 1.0 / n as f64 } else { 0.0 });
+        config
+            .kernel
+            .gram_gradient_contractions(data, identity.as_ref(), &mut diagonal);
+        let mean_gram_diagonal = (0..n).map(|i| gram[(i, i)]).sum::<f64>() / n as f64;
+        for (o, d) in out.iter_mut().zip(&diagonal) {
+            *o += on_mean_diagonal * signal * d;
+        }
+        out[kernel_count] += on_mean_diagonal * signal * mean_gram_diagonal;
+        out[kernel_count + 1] += on_mean_diagonal * noise;
+    }
+    crate::error::ensure_finite("log marginal likelihood gradient", &out)?;
+    Ok((value, Some(out)))
+}
+
+/// The weights of `dA` in `d log p` when the likelihood was evaluated at the clipped `Â = U f(Λ) Uᵀ`
+/// (`f = max(·, floor)`, [`crate::linalg::repair_psd`]) of the covariance `A = U Λ Uᵀ`, given the
+/// weights `w` of `dÂ`. By the Daleckii–Krein formula `dÂ = U (F ∘ Uᵀ dA U) Uᵀ` with the divided
+/// differences `F_ij = (f(λ_i) − f(λ_j))/(λ_i − λ_j)` (`f'(λ_i)` where they coincide), so the weights of
+/// `dA` are `U (F ∘ UᵀwU) Uᵀ`. The clipped eigenvalues sit at the floor, which moves with the
+/// hyper-parameters too: also returns `Σ_{λ_i < floor} (UᵀwU)_ii`, the weight of `d floor`. One more
+/// eigendecomposition, O(n³), only when clipping happened.
+fn through_eigenvalue_clip(
+    covariance: faer::MatRef<'_, f64>,
+    w: faer::MatRef<'_, f64>,
+    floor: f64,
+) -> Result<(Mat<f64>, f64)> {
+    let evd = covariance
+        .self_adjoint_eigen(faer::Side::Lower)
+        .map_err(|_| Error::InvalidParameter {
+            name: "covariance",
+            value: covariance.nrows() as f64,
+            reason: "the self-adjoint eigendecomposition did not converge",
+        })?;
+    let (u, lambda) = (evd.U(), evd.S().column_vector());
+    let clip = |l: f64| l.max(floor);
+    let mut m = u.transpose() * w * u;
+    let at_floor: f64 = (0..m.nrows())
+        .filter(|&i| lambda[i] < floor)
+        .map(|i| m[(i, i)])
+        .sum();
+    for j in 0..m.ncols() {
+        for i in 0..m.nrows() {
+            let (a, b) = (lambda[i], lambda[j]);
+            let divided = if (a - b).abs() > 1e-12 * a.abs().max(b.abs()).max(floor) {
+                (clip(a) - clip(b)) / (a - b)
+            } else if a > floor {
+                1.0
+            } else {
+                0.0
+            };
+            m[(i, j)] *= divided;
+        }
+    }
+    Ok((u * &m * u.transpose(), at_floor))
+}
+
+/// Whether `kernel` has analytic derivatives on `data` ([`Kernel::gram_gradient_contractions`]).
+fn has_gradient<K: Kernel>(kernel: &K, data: &K::Data) -> bool {
+    let n = data.len();
+    let mut out = vec![0.0; kernel.hyperparameters().len()];
+    kernel.gram_gradient_contractions(data, Mat::<f64>::zeros(n, n).as_ref(), &mut out)
 }
 
 /// Minimises `f` over the box `[lower, upper]` by Nelder–Mead from `x0`, projecting every vertex onto the

@@ -30,6 +30,7 @@
 //! ```
 
 pub mod hyper;
+mod lbfgs;
 
 use faer::Mat;
 use faer::reborrow::ReborrowMut;
@@ -38,7 +39,7 @@ use crate::error::{Error, Result, ensure_finite, ensure_positive};
 use crate::kernel::{Dataset, HyperParameter, Kernel};
 use crate::linalg::{Cholesky, EigenvalueClip, JitterLadder, Repair};
 
-pub use hyper::{FitOptions, FitReport, HyperFit};
+pub use hyper::{FitMethod, FitOptions, FitReport, HyperFit};
 
 /// Prior mean of the standardised targets.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -243,14 +244,25 @@ impl<K: Kernel> GpConfig<K> {
         let n = data.len();
         let mut gram = Mat::<f64>::zeros(n, n);
         self.kernel.gram(data, gram.as_mut());
+        self.scale_into_covariance(&mut gram);
+        gram
+    }
+
+    /// `σ_f² K + σ_n² I` from the kernel's Gram matrix `K`.
+    fn covariance_from_gram(&self, gram: &Mat<f64>) -> Mat<f64> {
+        let mut covariance = gram.clone();
+        self.scale_into_covariance(&mut covariance);
+        covariance
+    }
+
+    fn scale_into_covariance(&self, gram: &mut Mat<f64>) {
         let (s, noise) = (self.signal_variance(), self.noise_variance());
-        for j in 0..n {
-            for i in 0..n {
+        for j in 0..gram.ncols() {
+            for i in 0..gram.nrows() {
                 gram[(i, j)] *= s;
             }
             gram[(j, j)] += noise;
         }
-        gram
     }
 }
 

@@ -54,7 +54,7 @@
 //! # Ok::<(), bbk_core::Error>(())
 //! ```
 
-use faer::MatMut;
+use faer::{MatMut, MatRef};
 use rayon::prelude::*;
 
 use super::{HyperParameter, Kernel, Points, validate_log_bounds};
@@ -468,6 +468,29 @@ impl<P: TrajectoryPolicy> Kernel for BehaviorKernel<P> {
 
     fn query_diagonal(&self, _query: &Points, out: &mut [f64]) {
         out.fill(1.0);
+    }
+
+    /// `∂k/∂log α = −α·D·k`, from the stored divergences (no candidate is evaluated). A pair at infinite
+    /// divergence has `k = 0` and contributes nothing.
+    fn gram_gradient_contractions(
+        &self,
+        data: &BehaviorData<P>,
+        weights: MatRef<'_, f64>,
+        out: &mut [f64],
+    ) -> bool {
+        let alpha = self.alpha();
+        let mut sum = 0.0;
+        for i in 0..data.len() {
+            for j in 0..i {
+                let d = data.divergence(i, j);
+                let k = self.correlation(d);
+                if k > 0.0 {
+                    sum += 2.0 * weights[(i, j)] * d * k;
+                }
+            }
+        }
+        out[0] = -alpha * sum;
+        true
     }
 
     fn label(&self) -> &'static str {

@@ -5,7 +5,7 @@
 //! documentation](super#hyper-parameter-names).
 
 use faer::reborrow::ReborrowMut;
-use faer::{Mat, MatMut};
+use faer::{Mat, MatMut, MatRef};
 
 use super::{HyperParameter, Kernel, validate_log_bounds};
 use crate::error::{Error, Result, ensure_positive};
@@ -157,6 +157,27 @@ impl<K: Kernel> Kernel for Scaled<K> {
     fn label(&self) -> &'static str {
         self.inner.label()
     }
+    /// `∂(v·k)/∂log v = v·k`; the inner kernel's derivatives are scaled by `v`.
+    fn gram_gradient_contractions(
+        &self,
+        data: &Self::Data,
+        weights: MatRef<'_, f64>,
+        out: &mut [f64],
+    ) -> bool {
+        let v = self.variance();
+        if !self
+            .inner
+            .gram_gradient_contractions(data, weights, &mut out[1..])
+        {
+            return false;
+        }
+        out[1..].iter_mut().for_each(|o| *o *= v);
+        let n = weights.nrows();
+        let mut gram = Mat::<f64>::zeros(n, n);
+        self.inner.gram(data, gram.as_mut());
+        out[0] = v * frobenius_dot(weights, gram.as_ref());
+        true
+    }
     /// `variance`, then the inner kernel's names as they are, or prefixed with `inner.` if one of them
     /// is `variance` too (a scaled scaled kernel).
     fn hyperparameters(&self) -> Vec<HyperParameter> {
@@ -210,15 +231,64 @@ fn scale(mut out: MatMut<'_, f64>, factor: f64) {
 /// How two kernels' values are combined, elementwise.
 trait Combine {
     fn combine(a: f64, b: f64) -> f64;
+    /// Whether each side's derivatives are multiplied by the other side's value (a product), or
+    /// taken as they are (a sum).
+    const PRODUCT: bool;
+}
+
+/// `Σ_ij a[i, j] · b[i, j]`.
+fn frobenius_dot(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {
+    let mut sum = 0.0;
+    for j in 0..a.ncols() {
+        for i in 0..a.nrows() {
+            sum += a[(i, j)] * b[(i, j)];
+        }
+    }
+    sum
+}
+
+/// The contractions of a sum or product. For a product `k = a·b`, `∂k/∂θ_a = (∂a/∂θ_a)·b`, so the left
+/// side's derivatives are contracted with `weights ∘ B` and the right side's with `weights ∘ A`.
+fn combined_contractions<C: Combine, A: Kernel, B: Kernel<Data = A::Data>>(
+    left: &A,
+    right: &B,
+    data: &A::Data,
+    weights: MatRef<'_, f64>,
+    out: &mut [f64],
+) -> bool {
+    let split = left.hyperparameters().len();
+    let (out_left, out_right) = out.split_at_mut(split);
+    if !C::PRODUCT {
+        return left.gram_gradient_contractions(data, weights, out_left)
+            && right.gram_gradient_contractions(data, weights, out_right);
+    }
+    let n = weights.nrows();
+    let weighted = |mut m: Mat<f64>| {
+        for j in 0..n {
+            for i in 0..n {
+                m[(i, j)] *= weights[(i, j)];
+            }
+        }
+        m
+    };
+    let mut right_gram = Mat::<f64>::zeros(n, n);
+    right.gram(data, right_gram.as_mut());
+    if !left.gram_gradient_contractions(data, weighted(right_gram).as_ref(), out_left) {
+        return false;
+    }
+    let mut left_gram = Mat::<f64>::zeros(n, n);
+    left.gram(data, left_gram.as_mut());
+    right.gram_gradient_contractions(data, weighted(left_gram).as_ref(), out_right)
 }
 
 macro_rules! binary_kernel {
-    ($ty:ident, $op:tt, $label:literal) => {
+    ($ty:ident, $op:tt, $label:literal, $product:literal) => {
         impl<A, B> Combine for $ty<A, B> {
             #[inline]
             fn combine(a: f64, b: f64) -> f64 {
                 a $op b
             }
+            const PRODUCT: bool = $product;
         }
 
         impl<A, B> Kernel for $ty<A, B>
@@ -267,6 +337,14 @@ macro_rules! binary_kernel {
             fn label(&self) -> &'static str {
                 $label
             }
+            fn gram_gradient_contractions(
+                &self,
+                data: &Self::Data,
+                weights: MatRef<'_, f64>,
+                out: &mut [f64],
+            ) -> bool {
+                combined_contractions::<Self, A, B>(&self.left, &self.right, data, weights, out)
+            }
             fn hyperparameters(&self) -> Vec<HyperParameter> {
                 side_by_side(&self.left, &self.right)
             }
@@ -299,8 +377,8 @@ macro_rules! binary_kernel {
     };
 }
 
-binary_kernel!(Sum, +, "sum");
-binary_kernel!(Product, *, "product");
+binary_kernel!(Sum, +, "sum", false);
+binary_kernel!(Product, *, "product", true);
 
 fn combine_into<C: Combine>(mut out: MatMut<'_, f64>, other: &Mat<f64>) {
     for j in 0..out.ncols() {

@@ -96,7 +96,7 @@ pub use on_parameters::{OnParameters, ParameterRows};
 pub use points::Points;
 pub use stationary::{Matern52, SquaredExponential};
 
-use faer::MatMut;
+use faer::{MatMut, MatRef};
 
 use crate::error::Result;
 
@@ -197,6 +197,24 @@ pub trait Kernel: Clone + Send + Sync + std::fmt::Debug {
 
     /// Fills `out[a] = k(q_a, q_a)`, the prior variance of each query.
     fn query_diagonal(&self, query: &Self::Query, out: &mut [f64]);
+
+    /// The Gram matrix's derivatives contracted with a symmetric `n × n` matrix `weights`:
+    /// `out[p] = Σ_ij weights[i, j] · ∂k(x_i, x_j)/∂(log θ_p)` for every hyper-parameter `p` (fixed ones
+    /// included), in the order of [`Kernel::hyperparameters`]. This is all the gradient of the log
+    /// marginal likelihood needs (with `weights = ααᵀ − K⁻¹`), without one `n × n` matrix per
+    /// hyper-parameter.
+    ///
+    /// Returns false when the kernel has no analytic derivatives (the default); `out` is then
+    /// unspecified and [`crate::gp::GpConfig::fit_hyperparameters`] searches without gradients.
+    fn gram_gradient_contractions(
+        &self,
+        data: &Self::Data,
+        weights: MatRef<'_, f64>,
+        out: &mut [f64],
+    ) -> bool {
+        let _ = (data, weights, out);
+        false
+    }
 
     /// All hyper-parameters, in a fixed order.
     fn hyperparameters(&self) -> Vec<HyperParameter>;

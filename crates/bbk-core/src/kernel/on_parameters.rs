@@ -126,6 +126,15 @@ where
     fn query_diagonal(&self, query: &Points, out: &mut [f64]) {
         self.inner.query_diagonal(query, out);
     }
+    fn gram_gradient_contractions(
+        &self,
+        data: &D,
+        weights: faer::MatRef<'_, f64>,
+        out: &mut [f64],
+    ) -> bool {
+        self.inner
+            .gram_gradient_contractions(data.parameter_rows(), weights, out)
+    }
     fn hyperparameters(&self) -> Vec<HyperParameter> {
         self.inner.hyperparameters()
     }

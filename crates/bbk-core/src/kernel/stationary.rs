@@ -1,6 +1,6 @@
 //! Stationary kernels with automatic relevance determination (one scale per input dimension).
 
-use faer::MatMut;
+use faer::{MatMut, MatRef};
 
 use super::{HyperParameter, Kernel, Points};
 use crate::error::{Error, Result, ensure_len, ensure_positive};
@@ -15,8 +15,12 @@ pub trait Profile: Copy + Clone + Default + Send + Sync + std::fmt::Debug + 'sta
     const DEFAULT_BOUNDS: (f64, f64);
     /// The weight `w_d` of the weighted squared distance, from the parameter.
     fn weight(parameter: f64) -> f64;
+    /// `∂w_d/∂(log parameter)`, from the parameter.
+    fn weight_log_derivative(parameter: f64) -> f64;
     /// The correlation at weighted squared distance `r2 ≥ 0`.
     fn correlation(r2: f64) -> f64;
+    /// `∂k/∂r²` at `r2 ≥ 0` (finite at 0).
+    fn correlation_slope(r2: f64) -> f64;
 }
 
 /// `k = exp(−½ r²)` with `r² = Σ ρ_d Δ_d²`: the paper's squared exponential with precisions `ρ_d`.
@@ -33,8 +37,16 @@ impl Profile for SquaredExponentialProfile {
         rho
     }
     #[inline]
+    fn weight_log_derivative(rho: f64) -> f64 {
+        rho
+    }
+    #[inline]
     fn correlation(r2: f64) -> f64 {
         (-0.5 * r2).exp()
+    }
+    #[inline]
+    fn correlation_slope(r2: f64) -> f64 {
+        -0.5 * (-0.5 * r2).exp()
     }
 }
 
@@ -50,6 +62,20 @@ impl Profile for Matern52Profile {
     #[inline]
     fn weight(length_scale: f64) -> f64 {
         1.0 / (length_scale * length_scale)
+    }
+    /// `w = ℓ⁻²`, so `∂w/∂log ℓ = −2ℓ⁻²`.
+    #[inline]
+    fn weight_log_derivative(length_scale: f64) -> f64 {
+        -2.0 / (length_scale * length_scale)
+    }
+    /// With `s = √(5r²)`: `dk/ds = −s(1 + s)e^{−s}/3` and `ds/dr² = 5/(2s)`, so `dk/dr² = −5(1 + s)e^{−s}/6`.
+    #[inline]
+    fn correlation_slope(r2: f64) -> f64 {
+        let s = (5.0 * r2).sqrt();
+        if s >= 800.0 {
+            return 0.0;
+        }
+        -5.0 / 6.0 * (1.0 + s) * (-s).exp()
     }
     #[inline]
     fn correlation(r2: f64) -> f64 {
@@ -215,6 +241,35 @@ impl<P: Profile> Kernel for Stationary<P> {
 
     fn query_diagonal(&self, _query: &Points, out: &mut [f64]) {
         out.fill(P::correlation(0.0));
+    }
+
+    /// `∂k/∂log θ_d = k'(r²) · Δ_d² · ∂w_d/∂log θ_d`, summed over the pairs below the diagonal (twice,
+    /// by symmetry; the diagonal's Δ is 0). O(n² d), no n × n temporary.
+    fn gram_gradient_contractions(
+        &self,
+        data: &Points,
+        weights: MatRef<'_, f64>,
+        out: &mut [f64],
+    ) -> bool {
+        let d = self.dim();
+        out[..d].fill(0.0);
+        for j in 0..data.len() {
+            let xj = data.row(j);
+            for i in j + 1..data.len() {
+                let xi = data.row(i);
+                let slope = P::correlation_slope(weighted_squared_distance(xi, xj, &self.weights));
+                let w = 2.0 * weights[(i, j)] * slope;
+                if w != 0.0 {
+                    for ((o, a), b) in out[..d].iter_mut().zip(xi).zip(xj) {
+                        *o += w * (a - b) * (a - b);
+                    }
+                }
+            }
+        }
+        for (o, p) in out[..d].iter_mut().zip(&self.parameters) {
+            *o *= P::weight_log_derivative(p.value());
+        }
+        true
     }
 
     fn label(&self) -> &'static str {

@@ -91,6 +91,35 @@ def fitted_case(name, n, m, dim, restarts):
     }
 
 
+def gradient_case(name, kernel_name, scales, signal, noise, n, dim, seed):
+    """sklearn's log marginal likelihood and its gradient in log space (eval_gradient=True) for
+    C * base + White, at given hyper-parameters, on normalised targets. sklearn's theta is
+    log(constant), log(length scales), log(noise level); bbk's SE uses precisions rho = 1/length**2,
+    so d/dlog(rho) = -1/2 d/dlog(length)."""
+    local = np.random.default_rng(seed)
+    x = local.uniform(-2.0, 2.0, size=(n, dim))
+    y = returns_like(x) + local.normal(0.0, 30.0, size=n)
+    if kernel_name == "se":
+        base = RBF(length_scale=1.0 / np.sqrt(np.asarray(scales)))
+    else:
+        base = Matern(length_scale=np.asarray(scales), nu=2.5)
+    kernel = ConstantKernel(signal) * base + WhiteKernel(noise)
+    gp = GaussianProcessRegressor(kernel, normalize_y=True, optimizer=None).fit(x, y)
+    value, gradient = gp.log_marginal_likelihood(gp.kernel_.theta, eval_gradient=True)
+    return {
+        "name": name,
+        "kernel": kernel_name,
+        "scales": list(scales),
+        "signal_variance": signal,
+        "noise_variance": noise,
+        "x": x.tolist(),
+        "y": y.tolist(),
+        "theta_names": [h.name for h in gp.kernel_.hyperparameters],
+        "log_marginal_likelihood": float(value),
+        "gradient": gradient.tolist(),
+    }
+
+
 cases = {
     "generator": "crates/bbk-core/tests/data/gp/make_reference.py",
     "sklearn_version": sklearn.__version__,
@@ -101,6 +130,12 @@ cases = {
         fixed_case("matern52_3d", "matern52", [0.6, 1.2, 2.0], 2.3, 1e-4, 25, 12, 3),
     ],
     "fitted": [fitted_case("se_2d_fitted", 30, 10, 2, 20)],
+    # Each with its own generator, so that adding them left the cases above unchanged.
+    "gradients": [
+        gradient_case("se_3d_gradient", "se", [2.0, 0.5, 0.1], 1.7, 1e-2, 25, 3, 1),
+        gradient_case("matern52_2d_gradient", "matern52", [0.6, 1.5], 0.8, 3e-3, 30, 2, 2),
+        gradient_case("se_5d_small_noise", "se", [0.3, 1.0, 3.0, 0.2, 1.2], 2.5, 1e-5, 60, 5, 3),
+    ],
 }
 out = pathlib.Path(__file__).with_name("reference.json")
 out.write_text(json.dumps(cases, indent=1))

@@ -1,0 +1,221 @@
+//! The log marginal likelihood's analytic gradient against central finite differences, for every
+//! kernel and combination: squared exponential and Matérn 5/2 (per-dimension scales), a scaled kernel,
+//! sums and products, the behaviour kernel (α, from its stored divergences) and behaviour ⊗ SE, with the
+//! signal and noise variances. scikit-learn's gradient is the other reference (`gp_reference.rs`).
+//!
+//! Tolerance: central differences with step h = 1e-5 in log space have truncation error O(h²·f''') ≈
+//! 1e-10 relative and rounding error O(ε·|f|/h) ≈ 1e-10 absolute here, so agreement to 1e-6 relative
+//! (plus 1e-7 absolute) leaves a wide margin and still catches a wrong factor or a missing term.
+
+use bbk_core::gp::GpConfig;
+use bbk_core::kernel::{
+    BehaviorData, BehaviorKernel, BehaviorPlusSe, BehaviorTimesSe, Dataset, Estimator,
+    EvaluatedPolicy, Kernel, Matern52, Points, Product, Scaled, SquaredExponential, Sum,
+};
+use bbk_core::policy::Policy;
+use proptest::prelude::*;
+use rand::{RngExt, SeedableRng};
+
+fn check<K: Kernel>(name: &str, config: &GpConfig<K>, data: &K::Data, y: &[f64]) {
+    check_with(name, config, data, y, 1e-5, 1e-6);
+}
+
+/// [`check`] with central-difference step `h` and relative tolerance `tolerance`.
+fn check_with<K: Kernel>(
+    name: &str,
+    config: &GpConfig<K>,
+    data: &K::Data,
+    y: &[f64],
+    h: f64,
+    tolerance: f64,
+) {
+    let (_, gradient) = config
+        .log_marginal_likelihood_with_gradient(data, y)
+        .expect("evaluates");
+    let gradient = gradient.unwrap_or_else(|| panic!("{name}: no gradient"));
+    let logs: Vec<f64> = config
+        .hyperparameters()
+        .iter()
+        .map(|p| p.log_value)
+        .collect();
+    assert_eq!(gradient.len(), logs.len(), "{name}");
+    for (p, g) in gradient.iter().enumerate() {
+        let at = |delta: f64| {
+            let mut shifted = config.clone();
+            let mut l = logs.clone();
+            l[p] += delta;
+            shifted.set_log_hyperparameters(&l).expect("valid");
+            shifted
+                .log_marginal_likelihood_with_gradient(data, y)
+                .expect("evaluates")
+                .0
+        };
+        let numeric = (at(h) - at(-h)) / (2.0 * h);
+        assert!(
+            (g - numeric).abs() <= tolerance * numeric.abs() + 1e-7,
+            "{name}: ∂/∂log {} analytic {g} vs numeric {numeric}",
+            config.hyperparameters()[p].name
+        );
+    }
+}
+
+fn with_variances<K: Kernel>(config: GpConfig<K>, signal: f64, noise: f64) -> GpConfig<K> {
+    config
+        .with_signal_variance(signal)
+        .and_then(|c| c.with_noise_variance(noise))
+        .expect("valid")
+}
+
+fn random_points(rng: &mut rand_pcg::Pcg64, n: usize, d: usize) -> (Points, Vec<f64>) {
+    let rows: Vec<Vec<f64>> = (0..n)
+        .map(|_| (0..d).map(|_| rng.random_range(-2.0..2.0)).collect())
+        .collect();
+    let y = rows
+        .iter()
+        .map(|r| {
+            (1.3 * r[0]).sin() * 40.0 + r.iter().sum::<f64>() * 5.0 + rng.random_range(-1.0..1.0)
+        })
+        .collect();
+    (Points::from_rows(&rows).expect("valid"), y)
+}
+
+/// Evaluated logistic policies over random two-feature states: 10 policies, 3 trajectories of 6 steps
+/// each, their actions drawn from the policy.
+fn behaviour_data(rng: &mut rand_pcg::Pcg64, estimator: Estimator) -> (BehaviorData, Vec<f64>) {
+    let mut data = BehaviorData::new(Policy::logistic(2).expect("valid"), estimator);
+    let mut y = Vec::new();
+    for _ in 0..10 {
+        let theta: Vec<f64> = (0..2).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let features: Vec<f64> = (0..36).map(|_| rng.random_range(-1.0..1.0)).collect();
+        // Actions drawn from the policy itself (logistic: P(a = 1 | x) = σ(θ·x)), as an episode would.
+        let actions: Vec<usize> = features
+            .chunks(2)
+            .map(|x| {
+                let p = 1.0 / (1.0 + (-(theta[0] * x[0] + theta[1] * x[1])).exp());
+                usize::from(rng.random_range(0.0..1.0) < p)
+            })
+            .collect();
+        data.push(EvaluatedPolicy {
+            theta: &theta,
+            features: &features,
+            actions: &actions,
+            lengths: &[6, 6, 6],
+        })
+        .expect("valid");
+        y.push(theta[0] * 3.0 - theta[1] * theta[1] + rng.random_range(-0.5..0.5));
+    }
+    (data, y)
+}
+
+#[test]
+fn every_vector_kernel_and_combination() {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+    let (x, y) = random_points(&mut rng, 18, 3);
+    let se = SquaredExponential::new(&[0.7, 2.0, 0.3]).expect("valid");
+    let matern = Matern52::new(&[1.1, 0.4, 2.5]).expect("valid");
+    check(
+        "se",
+        &with_variances(GpConfig::new(se.clone()), 1.7, 0.05),
+        &x,
+        &y,
+    );
+    check(
+        "matern",
+        &with_variances(GpConfig::new(matern.clone()), 1.7, 0.05),
+        &x,
+        &y,
+    );
+    check(
+        "scaled se",
+        &with_variances(
+            GpConfig::new(Scaled::new(se.clone(), 0.6).expect("valid")),
+            1.7,
+            0.05,
+        ),
+        &x,
+        &y,
+    );
+    check(
+        "se + matern",
+        &with_variances(
+            GpConfig::new(Sum::new(se.clone(), matern.clone())),
+            1.7,
+            0.05,
+        ),
+        &x,
+        &y,
+    );
+    check(
+        "se × scaled matern",
+        &with_variances(
+            GpConfig::new(Product::new(
+                se.clone(),
+                Scaled::new(matern.clone(), 2.0).expect("valid"),
+            )),
+            1.7,
+            0.05,
+        ),
+        &x,
+        &y,
+    );
+}
+
+/// The behaviour kernel's Gram matrix is indefinite in general (its divergences are estimates): at
+/// α = 0.05 the noise still makes the covariance positive definite, at α = 0.8 it needs eigenvalue
+/// clipping, and the gradient goes through the clip (Daleckii–Krein). A clipped covariance has
+/// eigenvalues at the floor (1e-8 of the diagonal), which makes the likelihood ill-conditioned: central
+/// differences wander by 2 % at h = 1e-5 and settle near h = 1e-3, where their truncation error is
+/// about 1e-4, so that case is checked at h = 1e-3 to 1e-3.
+#[test]
+fn the_behaviour_kernel_and_its_combinations() {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(12);
+    for estimator in [Estimator::Paper, Estimator::ExactKl] {
+        let (data, y) = behaviour_data(&mut rng, estimator);
+        for (alpha, h, tolerance) in [(0.05, 1e-5, 1e-6), (0.8, 1e-3, 1e-3)] {
+            let behaviour = BehaviorKernel::new(alpha, estimator).expect("valid");
+            let se = SquaredExponential::new(&[0.5, 1.5]).expect("valid");
+            let name = |what: &str| format!("{what} ({estimator:?}, α = {alpha})");
+            let plain = with_variances(GpConfig::new(behaviour.clone()), 1.0, 0.1);
+            check_with(&name("behaviour"), &plain, &data, &y, h, tolerance);
+            let product = with_variances(
+                GpConfig::new(BehaviorTimesSe::from_parts(behaviour.clone(), se.clone())),
+                1.0,
+                0.1,
+            );
+            check_with(&name("behaviour × se"), &product, &data, &y, h, tolerance);
+            let sum = with_variances(
+                GpConfig::new(BehaviorPlusSe::from_parts(behaviour, se)),
+                1.0,
+                0.1,
+            );
+            check_with(&name("behaviour + se"), &sum, &data, &y, h, tolerance);
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 32, ..ProptestConfig::default() })]
+
+    /// Random points, scales and variances: the SE and Matérn gradients match finite differences.
+    #[test]
+    fn stationary_gradients_match_finite_differences(
+        seed in 0u64..1000,
+        log_scales in proptest::collection::vec(-1.5f64..1.5, 2),
+        log_signal in -1.0f64..1.0,
+        log_noise in -5.0f64..-1.0,
+    ) {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+        let (x, y) = random_points(&mut rng, 12, 2);
+        let scales: Vec<f64> = log_scales.iter().map(|l: &f64| l.exp()).collect();
+        let se = GpConfig::new(SquaredExponential::new(&scales).expect("valid"))
+            .with_signal_variance(log_signal.exp())
+            .and_then(|c| c.with_noise_variance(log_noise.exp()))
+            .expect("valid");
+        check("se", &se, &x, &y);
+        let matern = GpConfig::new(Matern52::new(&scales).expect("valid"))
+            .with_signal_variance(log_signal.exp())
+            .and_then(|c| c.with_noise_variance(log_noise.exp()))
+            .expect("valid");
+        check("matern", &matern, &x, &y);
+    }
+}
