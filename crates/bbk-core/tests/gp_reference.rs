@@ -177,6 +177,24 @@ fn maximum_likelihood_fit_is_at_least_as_good_as_sklearn() {
     assert_predictions_match("fitted", &fit.gp, case, 5e-3);
 }
 
+/// The log marginal likelihood and its gradient at the given variances.
+fn evaluate<K: Kernel<Data = Points>>(
+    kernel: bbk_core::Result<K>,
+    signal: f64,
+    noise: f64,
+    x: &Points,
+    y: &[f64],
+) -> (f64, Vec<f64>) {
+    let config = GpConfig::new(kernel.expect("valid"))
+        .with_signal_variance(signal)
+        .and_then(|c| c.with_noise_variance(noise))
+        .expect("valid");
+    let (value, gradient) = config
+        .log_marginal_likelihood_with_gradient(x, y)
+        .expect("evaluates");
+    (value, gradient.expect("the kernel has a gradient"))
+}
+
 /// The log marginal likelihood's gradient against scikit-learn's `log_marginal_likelihood(theta,
 /// eval_gradient=True)` for C·RBF + White and C·Matérn + White. sklearn's theta is (log C, log ℓ_d, log
 /// noise); bbk's SE is parameterised by precisions ρ_d = ℓ_d⁻², so ∂/∂log ρ_d = −½ ∂/∂log ℓ_d. Both
@@ -198,27 +216,13 @@ fn likelihood_gradient_matches_sklearn() {
         let want_value = case["log_marginal_likelihood"].as_f64().expect("number");
         let theirs = floats(&case["gradient"]);
         let d = scales.len();
-        let (value, gradient, kernel_factor) = match case["kernel"].as_str() {
-            Some("se") => {
-                let config = GpConfig::new(SquaredExponential::new(&scales).expect("valid"))
-                    .with_signal_variance(signal)
-                    .and_then(|c| c.with_noise_variance(noise))
-                    .expect("valid");
-                let (v, g) = config
-                    .log_marginal_likelihood_with_gradient(&x, &y)
-                    .expect("evaluates");
-                (v, g.expect("SE has a gradient"), -0.5)
-            }
-            _ => {
-                let config = GpConfig::new(Matern52::new(&scales).expect("valid"))
-                    .with_signal_variance(signal)
-                    .and_then(|c| c.with_noise_variance(noise))
-                    .expect("valid");
-                let (v, g) = config
-                    .log_marginal_likelihood_with_gradient(&x, &y)
-                    .expect("evaluates");
-                (v, g.expect("Matérn has a gradient"), 1.0)
-            }
+        // ∂/∂log ρ_d = −½ ∂/∂log ℓ_d for the SE; the Matérn's scales are sklearn's.
+        let ((value, gradient), kernel_factor) = match case["kernel"].as_str() {
+            Some("se") => (
+                evaluate(SquaredExponential::new(&scales), signal, noise, &x, &y),
+                -0.5,
+            ),
+            _ => (evaluate(Matern52::new(&scales), signal, noise, &x, &y), 1.0),
         };
         assert!(
             (value - want_value).abs() <= 1e-7 * want_value.abs().max(1.0),

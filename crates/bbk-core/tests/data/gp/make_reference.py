@@ -33,14 +33,18 @@ def returns_like(x):
     return 800.0 * np.sin(1.3 * x[:, 0]) * np.cos(0.7 * x[:, -1]) + 300.0 + 50.0 * x[:, 0]
 
 
+def base_kernel(kernel_name, scales):
+    """sklearn's counterpart of bbk's SE with precisions `scales`, or of its Matern52."""
+    if kernel_name == "se":
+        return RBF(length_scale=1.0 / np.sqrt(np.asarray(scales)))
+    return Matern(length_scale=np.asarray(scales), nu=2.5)
+
+
 def fixed_case(name, kernel_name, scales, signal, noise, n, m, dim):
     x = rng.uniform(-2.0, 2.0, size=(n, dim))
     y = returns_like(x)
     q = rng.uniform(-3.0, 3.0, size=(m, dim))
-    if kernel_name == "se":
-        base = RBF(length_scale=1.0 / np.sqrt(np.asarray(scales)))
-    else:
-        base = Matern(length_scale=np.asarray(scales), nu=2.5)
+    base = base_kernel(kernel_name, scales)
     gp = GaussianProcessRegressor(ConstantKernel(signal) * base, alpha=noise, normalize_y=True, optimizer=None)
     gp.fit(x, y)
     mean, std = gp.predict(q, return_std=True)
@@ -99,11 +103,7 @@ def gradient_case(name, kernel_name, scales, signal, noise, n, dim, seed):
     local = np.random.default_rng(seed)
     x = local.uniform(-2.0, 2.0, size=(n, dim))
     y = returns_like(x) + local.normal(0.0, 30.0, size=n)
-    if kernel_name == "se":
-        base = RBF(length_scale=1.0 / np.sqrt(np.asarray(scales)))
-    else:
-        base = Matern(length_scale=np.asarray(scales), nu=2.5)
-    kernel = ConstantKernel(signal) * base + WhiteKernel(noise)
+    kernel = ConstantKernel(signal) * base_kernel(kernel_name, scales) + WhiteKernel(noise)
     gp = GaussianProcessRegressor(kernel, normalize_y=True, optimizer=None).fit(x, y)
     value, gradient = gp.log_marginal_likelihood(gp.kernel_.theta, eval_gradient=True)
     return {
