@@ -375,6 +375,38 @@ impl Cholesky {
         solve_upper_triangular_in_place(self.lower.transpose(), b, Par::Seq);
     }
 
+    /// `(A + jitter·I)⁻¹`, both triangles.
+    ///
+    /// From n = 350 on by the inverse of `L` and the triangular product `L⁻ᵀL⁻¹` (faer's, `2n³/3`
+    /// operations), below by two triangular solves against the identity (`2n³`, but blocked and
+    /// faster there). Measured on the project machine: 1.85 ms against 1.23 ms at n = 200, 9.1 ms
+    /// against 13.7 ms at n = 500.
+    pub fn inverse(&self) -> Mat<f64> {
+        let n = self.len();
+        if n < 350 {
+            let mut out = Mat::<f64>::identity(n, n);
+            self.solve_in_place(out.as_mut());
+            return out;
+        }
+        let mut out = Mat::<f64>::zeros(n, n);
+        let mut buffer = faer::dyn_stack::MemBuffer::new(
+            faer::linalg::cholesky::llt::inverse::inverse_scratch::<f64>(n, Par::Seq),
+        );
+        faer::linalg::cholesky::llt::inverse::inverse(
+            out.as_mut(),
+            self.lower.as_ref(),
+            Par::Seq,
+            faer::dyn_stack::MemStack::new(&mut buffer),
+        );
+        // faer writes the lower triangle.
+        for j in 0..n {
+            for i in 0..j {
+                out[(i, j)] = out[(j, i)];
+            }
+        }
+        out
+    }
+
     /// Solves `(A + jitter·I) x = b` for one right-hand side.
     pub fn solve_vec(&self, b: &[f64]) -> Vec<f64> {
         let mut x = Mat::<f64>::from_fn(b.len(), 1, |i, _| b[i]);
@@ -616,6 +648,25 @@ mod tests {
         let rebuilt = chol.lower() * chol.lower().transpose();
         // Backward error of Cholesky is O(n ε ‖A‖).
         assert!(max_abs_diff(rebuilt.as_ref(), a.as_ref()) < 30.0 * f64::EPSILON * 60.0);
+    }
+
+    #[test]
+    fn inverse_inverts_on_both_paths() {
+        for n in [30, 400] {
+            let a = spd(n);
+            let chol = Cholesky::factor(a.as_ref(), &JitterLadder::default()).expect("spd");
+            let inverse = chol.inverse();
+            // A well-conditioned A (condition number ~2): A·A⁻¹ is the identity to a few n ε.
+            let product = &a * &inverse;
+            let identity = Mat::<f64>::identity(n, n);
+            let error = max_abs_diff(product.as_ref(), identity.as_ref());
+            assert!(error < 1e-12, "n = {n}: {error}");
+            // Symmetric to rounding (the triangular path mirrors its lower triangle exactly).
+            assert!(
+                max_abs_diff(inverse.as_ref(), inverse.transpose()) < 1e-14,
+                "n = {n}"
+            );
+        }
     }
 
     #[test]

@@ -360,8 +360,7 @@ fn likelihood_and_gradient<K: Kernel>(
         return Ok((value, None));
     }
     // W = ααᵀ − C⁻¹ (of the factorised matrix, so jitter is accounted for).
-    let mut w = Mat::<f64>::identity(n, n);
-    factor.solve_in_place(w.as_mut());
+    let mut w = factor.inverse();
     for j in 0..n {
         for i in 0..n {
             w[(i, j)] = alpha[i] * alpha[j] - w[(i, j)];
