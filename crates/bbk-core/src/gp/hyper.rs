@@ -24,10 +24,11 @@ use crate::linalg::Repair;
 
 /// How each start searches the marginal likelihood.
 ///
-/// On the same data the two reach the same optimum from most starts, the gradient search with 5–10×
-/// fewer likelihood evaluations (each costs about twice as much: it also forms `C⁻¹`); from some starts
-/// either finds the better local optimum. The default stays the simplex, whose optima every committed
-/// result was made with, until measurements of whole searches choose between them.
+/// On the same data the two reach the same optimum from most starts, the gradient search usually with
+/// 4–10× fewer likelihood evaluations (1.5× to 17× over 36 fits), each two to four times as costly (it
+/// also forms `C⁻¹`); from some starts either finds the better local optimum. The default stays the
+/// simplex, whose optima every committed result was made with, until measurements of whole searches
+/// choose between them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum FitMethod {
     /// L-BFGS in the box with the likelihood's analytic gradient
