@@ -21,7 +21,7 @@ EXPECTED = [
     "a file-size limit under bbk-cli run",
     "a refused --out",
     "what killed processes leave in an experiment directory",
-    "a checkpoint with damaged content (12 kinds)",
+    "a checkpoint with damaged content",
     "a checkpoint changed after bbk wrote it (edited, flipped, stripped, reformatted)",
     "a version-1 checkpoint (no checksum)",
     "a checkpoint with a field missing (the behaviour kernel's alpha)",

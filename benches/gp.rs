@@ -7,8 +7,10 @@
 use std::hint::black_box;
 
 use bbk_core::gp::{FitMethod, FitOptions, GpConfig};
-use bbk_core::kernel::{Points, SquaredExponential};
+use bbk_core::kernel::{Kernel, Points, SquaredExponential};
+use bbk_core::linalg::{Cholesky, JitterLadder};
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
+use faer::Mat;
 use rand::{RngExt, SeedableRng};
 
 const DIM: usize = 5;
@@ -121,10 +123,67 @@ fn marginal_likelihood_fit(c: &mut Criterion) {
     group.finish();
 }
 
+/// One likelihood evaluation with its gradient at n = 500 against a plain fit (the factorisation and
+/// weights), and two ways of forming `C⁻¹`: faer's triangular inverse (what `Cholesky::inverse` does)
+/// and two triangular solves against the identity.
+fn gradient_evaluation(c: &mut Criterion) {
+    let mut group = c.benchmark_group("gp_gradient_evaluation");
+    group.sample_size(20);
+    let x = random_points(500, 4);
+    let y = targets(&x);
+    group.bench_function("likelihood_with_gradient/500", |b| {
+        b.iter(|| {
+            black_box(
+                config()
+                    .log_marginal_likelihood_with_gradient(&x, &y)
+                    .expect("evaluates"),
+            )
+        })
+    });
+    group.bench_function("fit/500", |b| {
+        b.iter(|| black_box(config().fit(x.clone(), &y).expect("fit")))
+    });
+    for n in [50, 200, 500] {
+        let x = random_points(n, 4);
+        let mut covariance = Mat::<f64>::zeros(n, n);
+        config().kernel().gram(&x, covariance.as_mut());
+        for i in 0..n {
+            covariance[(i, i)] += 1e-4;
+        }
+        let factor =
+            Cholesky::factor(covariance.as_ref(), &JitterLadder::default()).expect("positive");
+        // faer's triangular inverse and product, as `Cholesky::inverse`.
+        group.bench_with_input(BenchmarkId::new("triangular_inverse", n), &n, |b, _| {
+            let mut buffer = faer::dyn_stack::MemBuffer::new(
+                faer::linalg::cholesky::llt::inverse::inverse_scratch::<f64>(n, faer::Par::Seq),
+            );
+            b.iter(|| {
+                let mut out = Mat::<f64>::zeros(n, n);
+                faer::linalg::cholesky::llt::inverse::inverse(
+                    out.as_mut(),
+                    factor.lower(),
+                    faer::Par::Seq,
+                    faer::dyn_stack::MemStack::new(&mut buffer),
+                );
+                black_box(out)
+            })
+        });
+        group.bench_with_input(BenchmarkId::new("solve_identity", n), &n, |b, _| {
+            b.iter(|| {
+                let mut out = Mat::<f64>::identity(n, n);
+                factor.solve_in_place(out.as_mut());
+                black_box(out)
+            })
+        });
+    }
+    group.finish();
+}
+
 criterion_group!(
     benches,
     fit_and_predict,
     append_versus_refit,
-    marginal_likelihood_fit
+    marginal_likelihood_fit,
+    gradient_evaluation
 );
 criterion_main!(benches);

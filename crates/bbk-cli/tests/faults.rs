@@ -17,6 +17,13 @@ fn stderr(output: &Output) -> String {
     String::from_utf8_lossy(&output.stderr).into_owned()
 }
 
+/// Asserts that `output` is a refusal (exit code 2) and returns its message; `what` names the case.
+fn refused(output: &Output, what: &str) -> String {
+    let message = stderr(output);
+    assert_eq!(output.status.code(), Some(2), "{what}: {message}");
+    message
+}
+
 fn path(p: &Path) -> &str {
     p.to_str().expect("utf-8")
 }
@@ -40,14 +47,7 @@ fn counts_beyond_their_limits_are_refused_before_anything_is_written() {
         let mut argv = args.clone();
         argv.extend(["--quiet", "--out", path(&out)]);
         let started = Instant::now();
-        let output = bbk(&argv);
-        assert_eq!(
-            output.status.code(),
-            Some(2),
-            "{args:?}: {}",
-            stderr(&output)
-        );
-        let message = stderr(&output);
+        let message = refused(&bbk(&argv), &format!("{args:?}"));
         assert!(message.contains("maximum"), "{args:?}: {message}");
         assert!(
             started.elapsed() < Duration::from_secs(20),
@@ -149,14 +149,7 @@ fn one_process_per_output_directory() {
             path(&out),
         ];
         argv.extend_from_slice(extra);
-        let output = bbk(&argv);
-        assert_eq!(
-            output.status.code(),
-            Some(2),
-            "{extra:?}: {}",
-            stderr(&output)
-        );
-        let message = stderr(&output);
+        let message = refused(&bbk(&argv), &format!("{extra:?}"));
         assert!(
             message.contains("is writing there") && message.contains(&first.id().to_string()),
             "{extra:?}: {message}"
@@ -178,12 +171,8 @@ fn one_process_per_output_directory() {
         path(&out),
         "--force",
     ]);
-    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
-    assert!(
-        stderr(&output).contains("is writing there"),
-        "{}",
-        stderr(&output)
-    );
+    let message = refused(&output, "bbk-cli run");
+    assert!(message.contains("is writing there"), "{message}");
     // A dead process holds nothing: after kill -9 the directory resumes.
     first.kill().expect("SIGKILL");
     first.wait().expect("reaped");
@@ -368,7 +357,7 @@ fn a_refused_out_leaves_no_directory_behind() {
             path(&out),
         ],
     );
-    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    refused(&output, "a full disk at the start");
     assert!(!out.exists(), "left {}", out.display());
     common::report_fault_cases("a refused --out", 1, 1);
 }
@@ -598,18 +587,8 @@ fn a_refused_directory_is_left_as_it_was() {
         if command == "experiment" {
             argv.extend(["--methods", "random"]);
         }
-        let output = bbk(&argv);
-        assert_eq!(
-            output.status.code(),
-            Some(2),
-            "{command}: {}",
-            stderr(&output)
-        );
-        assert!(
-            stderr(&output).contains("not empty"),
-            "{command}: {}",
-            stderr(&output)
-        );
+        let message = refused(&bbk(&argv), command);
+        assert!(message.contains("not empty"), "{command}: {message}");
         let mut left: Vec<String> = std::fs::read_dir(&out)
             .expect("listed")
             .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())

@@ -375,19 +375,11 @@ impl Cholesky {
         solve_upper_triangular_in_place(self.lower.transpose(), b, Par::Seq);
     }
 
-    /// `(A + jitter·I)⁻¹`, both triangles.
-    ///
-    /// From n = 350 on by the inverse of `L` and the triangular product `L⁻ᵀL⁻¹` (faer's, `2n³/3`
-    /// operations), below by two triangular solves against the identity (`2n³`, but blocked and
-    /// faster there). Measured on the project machine: 1.85 ms against 1.23 ms at n = 200, 9.1 ms
-    /// against 13.7 ms at n = 500.
+    /// `(A + jitter·I)⁻¹`, both triangles: the inverse of `L` and the triangular product `L⁻ᵀL⁻¹`
+    /// (faer's, `2n³/3` operations), about twice as fast as two triangular solves against the identity
+    /// from n = 200 on (`cargo bench --bench gp -- gp_gradient_evaluation`; figures in docs/gp.md).
     pub fn inverse(&self) -> Mat<f64> {
         let n = self.len();
-        if n < 350 {
-            let mut out = Mat::<f64>::identity(n, n);
-            self.solve_in_place(out.as_mut());
-            return out;
-        }
         let mut out = Mat::<f64>::zeros(n, n);
         let mut buffer = faer::dyn_stack::MemBuffer::new(
             faer::linalg::cholesky::llt::inverse::inverse_scratch::<f64>(n, Par::Seq),
@@ -651,7 +643,7 @@ mod tests {
     }
 
     #[test]
-    fn inverse_inverts_on_both_paths() {
+    fn inverse_is_symmetric_and_inverts() {
         for n in [30, 400] {
             let a = spd(n);
             let chol = Cholesky::factor(a.as_ref(), &JitterLadder::default()).expect("spd");
@@ -661,11 +653,10 @@ mod tests {
             let identity = Mat::<f64>::identity(n, n);
             let error = max_abs_diff(product.as_ref(), identity.as_ref());
             assert!(error < 1e-12, "n = {n}: {error}");
-            // Symmetric to rounding (the triangular path mirrors its lower triangle exactly).
-            assert!(
-                max_abs_diff(inverse.as_ref(), inverse.transpose()) < 1e-14,
-                "n = {n}"
-            );
+            // Symmetric exactly: the upper triangle mirrors the lower.
+            let mirrored = (0..n)
+                .all(|j| (0..j).all(|i| inverse[(i, j)].to_bits() == inverse[(j, i)].to_bits()));
+            assert!(mirrored, "n = {n}");
         }
     }
 

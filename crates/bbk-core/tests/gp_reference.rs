@@ -66,6 +66,14 @@ fn assert_predictions_match<K: Kernel<Query = Points>>(
     }
 }
 
+/// `kernel` with sklearn's `ConstantKernel(signal)` and noise `noise`.
+fn config_with<K: Kernel>(kernel: K, signal: f64, noise: f64) -> GpConfig<K> {
+    GpConfig::new(kernel)
+        .with_signal_variance(signal)
+        .and_then(|c| c.with_noise_variance(noise))
+        .expect("valid")
+}
+
 fn check_fixed_case<K: Kernel<Data = Points, Query = Points>>(
     name: &str,
     kernel: K,
@@ -75,11 +83,7 @@ fn check_fixed_case<K: Kernel<Data = Points, Query = Points>>(
     y: &[f64],
     case: &Value,
 ) {
-    let config = GpConfig::new(kernel)
-        .with_signal_variance(signal)
-        .and_then(|c| c.with_noise_variance(noise))
-        .expect("valid");
-    let gp = config.fit(x, y).expect("fit");
+    let gp = config_with(kernel, signal, noise).fit(x, y).expect("fit");
     let lml = gp.log_marginal_likelihood();
     let lml_ref = case["log_marginal_likelihood"].as_f64().expect("number");
     // The likelihood is a sum of O(n) terms of size O(1..κ·ε); 1e-6 relative is far above rounding.
@@ -185,11 +189,7 @@ fn evaluate<K: Kernel<Data = Points>>(
     x: &Points,
     y: &[f64],
 ) -> (f64, Vec<f64>) {
-    let config = GpConfig::new(kernel.expect("valid"))
-        .with_signal_variance(signal)
-        .and_then(|c| c.with_noise_variance(noise))
-        .expect("valid");
-    let (value, gradient) = config
+    let (value, gradient) = config_with(kernel.expect("valid"), signal, noise)
         .log_marginal_likelihood_with_gradient(x, y)
         .expect("evaluates");
     (value, gradient.expect("the kernel has a gradient"))

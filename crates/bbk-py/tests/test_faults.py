@@ -116,11 +116,12 @@ def test_a_checkpoint_changed_after_it_was_written_never_loads(tmp_path: Path, f
     flipped = text.replace(str(document["observations"][1]["value"]), str(document["observations"][1]["value"] * 2), 1)
     stripped = json.loads(text)
     del stripped["checksum"]
-    for name, content in [
+    changed = [
         ("edited", json.dumps(edited)),
         ("flipped", flipped),
         ("stripped", json.dumps(stripped)),
-    ]:
+    ]
+    for name, content in changed:
         target = tmp_path / f"{name}.json"
         target.write_text(content)
         with pytest.raises(ValueError, match="checksum"):
@@ -129,7 +130,8 @@ def test_a_checkpoint_changed_after_it_was_written_never_loads(tmp_path: Path, f
     pretty = tmp_path / "pretty.json"
     pretty.write_text(json.dumps(document, indent=2))
     assert bbk.BayesOpt.load(pretty).restored_exactly
-    fault_report("a checkpoint changed after bbk wrote it (edited, flipped, stripped, reformatted)", 4, 4)
+    cases = len(changed) + 1
+    fault_report("a checkpoint changed after bbk wrote it (edited, flipped, stripped, reformatted)", cases, cases)
 
 
 def test_a_version_1_checkpoint_loads_but_is_not_known_to_be_exact(tmp_path: Path, fault_report: Report) -> None:
@@ -149,9 +151,12 @@ def test_a_checkpoint_beyond_a_limit_is_refused_at_once(tmp_path: Path, fault_re
     document = json.loads(saved(tmp_path).read_text())
     del document["checksum"]
     document["version"] = 1
-    cases = 0
     # A DIRECT budget of 10^12 once made load hang; a refit of 10^9 starts, likewise.
-    for field, value in [("inner", {"variant": "direct-l", "budget": 10**12}), ("refit", {"every": {"every": 1, "starts": 10**9, "evaluations_per_start": 500}})]:
+    beyond = [
+        ("inner", {"variant": "direct-l", "budget": 10**12}),
+        ("refit", {"every": {"every": 1, "starts": 10**9, "evaluations_per_start": 500}}),
+    ]
+    for field, value in beyond:
         changed = json.loads(json.dumps(document))
         changed["spec"][field] = value
         path = tmp_path / f"limit-{field}.json"
@@ -160,8 +165,7 @@ def test_a_checkpoint_beyond_a_limit_is_refused_at_once(tmp_path: Path, fault_re
         with pytest.raises(ValueError, match="exceeds the maximum"):
             bbk.BayesOpt.load(path)
         assert time.monotonic() - started < 2.0
-        cases += 1
-    fault_report("a checkpoint holding a count beyond its limit", cases, 2)
+    fault_report("a checkpoint holding a count beyond its limit", len(beyond), len(beyond))
 
 
 def interrupted_after(delay: float, call: Callable[[], object]) -> float:

@@ -172,8 +172,6 @@ impl<K: Kernel> GpConfig<K> {
         };
         let mut trial = self.clone();
         let mut evaluations = 0usize;
-        // Set when an L-BFGS evaluation had no gradient (the covariance needed eigenvalue clipping).
-        let gradient_missing = std::cell::Cell::new(false);
         // −log likelihood at the free values `x`, and with `gradient` its gradient over them.
         let mut negative_lml = |x: &[f64], gradient: Option<&mut [f64]>| -> f64 {
             evaluations += 1;
@@ -187,17 +185,11 @@ impl<K: Kernel> GpConfig<K> {
             let want_gradient = gradient.is_some();
             match likelihood_and_gradient(&trial, &data, &standardized, want_gradient) {
                 Ok((value, all)) => {
-                    match (gradient, all) {
-                        (Some(out), Some(all)) => {
-                            for (o, &i) in out.iter_mut().zip(&free) {
-                                *o = -all[i];
-                            }
+                    // The gradient is asked for only of kernels that have one (`use_gradient`).
+                    if let (Some(out), Some(all)) = (gradient, all) {
+                        for (o, &i) in out.iter_mut().zip(&free) {
+                            *o = -all[i];
                         }
-                        (Some(out), None) => {
-                            out.fill(0.0);
-                            gradient_missing.set(true);
-                        }
-                        _ => {}
                     }
                     -value
                 }
@@ -244,33 +236,10 @@ impl<K: Kernel> GpConfig<K> {
                         gradient_tolerance: GRADIENT_TOLERANCE,
                         memory: LBFGS_MEMORY,
                     };
-                    gradient_missing.set(false);
                     let mut with_gradient = |x: &[f64], g: &mut [f64]| negative_lml(x, Some(g));
                     let result =
                         minimize_in_box(&mut with_gradient, &x0, &lower, &upper, settings)?;
-                    if gradient_missing.get() {
-                        // Where the covariance needed clipping the likelihood has no gradient: the
-                        // simplex continues from where L-BFGS got to, with the evaluations left.
-                        let left = options
-                            .max_evaluations_per_start
-                            .saturating_sub(result.evaluations)
-                            .max(2 * lower.len() + 2);
-                        let (x, value) = nelder_mead_in_box(
-                            &mut |x: &[f64]| negative_lml(x, None),
-                            &result.x,
-                            &lower,
-                            &upper,
-                            left,
-                            options.tolerance,
-                        )?;
-                        if value < result.value {
-                            (x, value)
-                        } else {
-                            (result.x, result.value)
-                        }
-                    } else {
-                        (result.x, result.value)
-                    }
+                    (result.x, result.value)
                 } else {
                     nelder_mead_in_box(
                         &mut |x: &[f64]| negative_lml(x, None),

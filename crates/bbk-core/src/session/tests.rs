@@ -302,6 +302,8 @@ fn damaged_checkpoints_are_errors_that_name_the_problem() {
             Box::new(|v| v["model"]["pending"] = serde_json::json!([[9.0, 0.0]])),
         ),
     ];
+    // Each damage, and a truncated file.
+    let kinds = cases.len() + 1;
     for (what, damage) in cases {
         let mut v = good.clone();
         damage(&mut v);
@@ -323,7 +325,7 @@ fn damaged_checkpoints_are_errors_that_name_the_problem() {
         "truncated"
     );
     assert!(Checkpoint::from_json(&serde_json::to_vec(&good).expect("json")).is_ok());
-    report_fault_cases("a checkpoint with damaged content (12 kinds)", 12, 12);
+    report_fault_cases("a checkpoint with damaged content", kinds, kinds);
 }
 
 /// Adds a part to the fault suite's report (the file named by `BBK_FAULT_REPORT`; see
