@@ -80,7 +80,7 @@ impl JitterLadder {
     }
 
     /// The relative jitters tried after the jitter-free attempt.
-    fn steps(&self) -> impl Iterator<Item = f64> + '_ {
+    pub(crate) fn steps(&self) -> impl Iterator<Item = f64> + '_ {
         let mut next = self.initial_relative;
         std::iter::from_fn(move || {
             if next <= 0.0 || next > self.max_relative * (1.0 + 1e-9) {
@@ -550,15 +550,32 @@ fn clip_eigenvalues(mut matrix: MatMut<'_, f64>, floor: f64) -> Result<(usize, f
     if clipped == 0 {
         return Ok((0, min_eigenvalue));
     }
-    let lambda: Vec<f64> = values.iter().map(|&v| v.max(floor)).collect();
-    for i in 0..n {
-        for j in 0..=i {
-            let mut acc = 0.0;
-            for (c, l) in lambda.iter().enumerate() {
-                acc += u[(i, c)] * l * u[(j, c)];
-            }
-            matrix[(i, j)] = acc;
-            matrix[(j, i)] = acc;
+    // Â = U max(Λ, floor) Uᵀ = A + U_c (floor − Λ_c) U_cᵀ over the clipped columns c only: a rank-k
+    // product (O(n²k), one matrix multiply) instead of reassembling all n columns (O(n³)), and A's own
+    // entries stay exact where the correction is small.
+    let mut lifted = Mat::<f64>::zeros(n, clipped);
+    let mut scaled = Mat::<f64>::zeros(n, clipped);
+    for (column, c) in (0..n).filter(|&c| values[c] < floor).enumerate() {
+        let lift = floor - values[c];
+        for i in 0..n {
+            lifted[(i, column)] = u[(i, c)];
+            scaled[(i, column)] = u[(i, c)] * lift;
+        }
+    }
+    let mut correction = Mat::<f64>::zeros(n, n);
+    faer::linalg::matmul::matmul(
+        correction.as_mut(),
+        faer::Accum::Replace,
+        lifted.as_ref(),
+        scaled.transpose(),
+        1.0,
+        Par::Seq,
+    );
+    for j in 0..n {
+        for i in j..n {
+            let v = sym[(i, j)] + 0.5 * (correction[(i, j)] + correction[(j, i)]);
+            matrix[(i, j)] = v;
+            matrix[(j, i)] = v;
         }
     }
     Ok((clipped, min_eigenvalue))
