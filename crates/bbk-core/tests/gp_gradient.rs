@@ -219,3 +219,94 @@ proptest! {
         check("matern", &matern, &x, &y);
     }
 }
+
+/// With the kernel's hyper-parameters fixed, the search over the signal and noise variances evaluates
+/// the likelihood from one eigendecomposition of the Gram matrix, applying the repair ladder (jitter,
+/// eigenvalue clipping) to the eigenvalues. Pinning both variances to one value (bounds [v, v]) makes
+/// the search's only value that spectral likelihood, and the fit that follows is the ordinary
+/// factorisation at v: the two must agree, on positive-definite covariances (singular Gram matrices
+/// among them) and on clipped ones (α = 0.8). 1e-6 relative: both evaluate `rᵀC⁻¹r` and `log det C`
+/// of covariances whose condition numbers reach 1e8 (the clip floor, or σ_n² = 1e-6 on a singular
+/// Gram), where either's rounding is about ε times the condition number, 1e-8 of the largest term.
+/// (At σ_n² = 1e-10 on the singular Gram, condition 3e11, they differ by 2e-6.)
+#[test]
+fn the_variance_only_search_sees_the_likelihood_of_the_ordinary_fit() {
+    /// The number of pinned fits that needed jitter and that needed clipping.
+    fn agree<K: Kernel>(
+        name: &str,
+        config: &GpConfig<K>,
+        data: &K::Data,
+        y: &[f64],
+        noises: &[f64],
+    ) -> [usize; 2] {
+        let mut repaired = [0, 0];
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+        for signal in [0.3, 1.0, 3.0] {
+            for &noise in noises {
+                let pinned = config
+                    .clone()
+                    .with_signal_variance(signal)
+                    .and_then(|c| c.with_noise_variance(noise))
+                    .and_then(|c| c.with_signal_variance_bounds(signal, signal))
+                    .and_then(|c| c.with_noise_variance_bounds(noise, noise))
+                    .expect("valid");
+                let options = bbk_core::gp::FitOptions::default()
+                    .with_starts(1)
+                    .expect("valid");
+                let fit = pinned
+                    .fit_hyperparameters(data.clone(), y, &options, &mut rng)
+                    .expect("fits");
+                let searched = fit.report.start_values[0];
+                let gp = pinned.fit(data.clone(), y).expect("fits");
+                let ordinary = gp.log_marginal_likelihood();
+                repaired[0] += gp.repair_stats().jitter;
+                repaired[1] += gp.repair_stats().eigenvalue_clip;
+                assert!(
+                    (searched - ordinary).abs() <= 1e-6 * ordinary.abs().max(1.0),
+                    "{name}, σ_f² = {signal}, σ_n² = {noise}: search {searched} vs fit {ordinary}"
+                );
+            }
+        }
+        repaired
+    }
+    let mut repaired = [0, 0];
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(12);
+    for estimator in [Estimator::Paper, Estimator::ExactKl] {
+        let (data, y) = behaviour_data(&mut rng, estimator);
+        for alpha in [0.05, 0.8] {
+            let mut kernel = BehaviorKernel::new(alpha, estimator).expect("valid");
+            kernel.set_fixed(0, true).expect("α exists");
+            let [jitter, clip] = agree(
+                &format!("behaviour α = {alpha}"),
+                &GpConfig::new(kernel),
+                &data,
+                &y,
+                &[1e-8, 1e-6, 1e-3, 0.1],
+            );
+            repaired = [repaired[0] + jitter, repaired[1] + clip];
+        }
+    }
+    // Repeated points make the SE Gram singular.
+    let (mut x, y) = random_points(&mut rng, 30, 2);
+    let first: Vec<f64> = x.row(0).to_vec();
+    let rows: Vec<Vec<f64>> = (0..30)
+        .map(|i| {
+            if i % 3 == 0 {
+                first.clone()
+            } else {
+                x.row(i).to_vec()
+            }
+        })
+        .collect();
+    x = Points::from_rows(&rows).expect("valid");
+    let mut se = SquaredExponential::new(&[0.5, 2.0]).expect("valid");
+    for i in 0..2 {
+        se.set_fixed(i, true).expect("exists");
+    }
+    let [jitter, clip] = agree("se", &GpConfig::new(se), &x, &y, &[1e-6, 1e-3, 0.1]);
+    repaired = [repaired[0] + jitter, repaired[1] + clip];
+    // The clipping rung was exercised. (The jitter rung is reached only where eigenvalues sit at the
+    // rounding level of the Gram matrix; there both likelihoods are dominated by rounding, around
+    // −1e13 and differing by 1e-4 relative, and they are not compared.)
+    assert!(repaired[1] > 0, "clipped fits: {repaired:?}");
+}

@@ -29,7 +29,8 @@ use crate::linalg::Repair;
 /// also forms `C⁻¹`); from some starts either finds the better local optimum. The default stays the
 /// simplex, whose optima every committed result was made with, until measurements of whole searches
 /// choose between them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum FitMethod {
     /// L-BFGS in the box with the likelihood's analytic gradient
     /// ([`GpConfig::log_marginal_likelihood_with_gradient`]) for kernels that have derivatives
@@ -172,6 +173,14 @@ impl<K: Kernel> GpConfig<K> {
         };
         let mut trial = self.clone();
         let mut evaluations = 0usize;
+        let kernel_count = all.len() - 2;
+        // With the kernel's own hyper-parameters fixed, one eigendecomposition of its Gram matrix makes
+        // every likelihood evaluation O(n) (`Spectrum`), where the general path factorises afresh.
+        let spectrum = if !free.is_empty() && free.iter().all(|&i| i >= kernel_count) {
+            Some(Spectrum::new(self, &data, &standardized)?)
+        } else {
+            None
+        };
         // −log likelihood at the free values `x`, and with `gradient` its gradient over them.
         let mut negative_lml = |x: &[f64], gradient: Option<&mut [f64]>| -> f64 {
             evaluations += 1;
@@ -181,6 +190,20 @@ impl<K: Kernel> GpConfig<K> {
             }
             if trial.set_log_hyperparameters(&logs).is_err() {
                 return f64::INFINITY;
+            }
+            if let Some(spectrum) = &spectrum {
+                let (signal, noise) = (trial.signal_variance(), trial.noise_variance());
+                return match spectrum.likelihood(self, signal, noise) {
+                    Some((value, d_signal, d_noise)) => {
+                        if let Some(out) = gradient {
+                            for (o, &i) in out.iter_mut().zip(&free) {
+                                *o = -if i == kernel_count { d_signal } else { d_noise };
+                            }
+                        }
+                        -value
+                    }
+                    None => f64::INFINITY,
+                };
             }
             let want_gradient = gradient.is_some();
             match likelihood_and_gradient(&trial, &data, &standardized, want_gradient) {
@@ -198,7 +221,7 @@ impl<K: Kernel> GpConfig<K> {
         };
         let use_gradient = options.method == FitMethod::Gradient
             && !free.is_empty()
-            && has_gradient(&self.kernel, &data);
+            && (spectrum.is_some() || has_gradient(&self.kernel, &data));
 
         let mut best: Option<(f64, Vec<f64>, usize)> = None;
         let mut start_values = Vec::with_capacity(options.starts);
@@ -436,6 +459,117 @@ fn through_eigenvalue_clip(
         }
     }
     Ok((u * &m * u.transpose(), at_floor))
+}
+
+/// The eigendecomposition `K = U Λ Uᵀ` of a fixed kernel's Gram matrix and the residuals in its basis,
+/// `r̃ = Uᵀr`: for every signal and noise variance the covariance `σ_f²K + σ_n²I` has eigenvalues
+/// `σ_f²λ_i + σ_n²` in the same basis, so the likelihood and its two derivatives cost O(n) after one
+/// O(n³) decomposition.
+///
+/// The repair ladder of [`GpConfig::fit`] acts on the eigenvalues alone (jitter shifts them all, clipping
+/// raises those below the floor), so it is applied here to them, rung by rung, in the same order: no
+/// repair when the smallest eigenvalue is positive, else the first jitter rung that makes it positive,
+/// else eigenvalues raised to the clip floor. Only where a Cholesky factorisation and the sign of an
+/// eigenvalue disagree (eigenvalues within rounding of 0) can the two differ; the chosen values are fitted
+/// by [`GpConfig::fit`] in the end, whose likelihood is the one reported.
+struct Spectrum {
+    eigenvalues: Vec<f64>,
+    squared_residuals: Vec<f64>,
+    mean_gram_diagonal: f64,
+}
+
+impl Spectrum {
+    fn new<K: Kernel>(config: &GpConfig<K>, data: &K::Data, r: &[f64]) -> Result<Self> {
+        let n = r.len();
+        let mut gram = Mat::<f64>::zeros(n, n);
+        config.kernel.gram(data, gram.as_mut());
+        crate::error::ensure_finite(
+            "kernel Gram matrix",
+            &(0..n).map(|i| gram[(i, i)]).collect::<Vec<f64>>(),
+        )?;
+        let evd =
+            gram.self_adjoint_eigen(faer::Side::Lower)
+                .map_err(|_| Error::InvalidParameter {
+                    name: "kernel Gram matrix",
+                    value: n as f64,
+                    reason: "the self-adjoint eigendecomposition did not converge",
+                })?;
+        let u = evd.U();
+        let eigenvalues: Vec<f64> = (0..n).map(|i| evd.S()[i]).collect();
+        let squared_residuals = (0..n)
+            .map(|c| {
+                let projected: f64 = (0..n).map(|i| u[(i, c)] * r[i]).sum();
+                projected * projected
+            })
+            .collect();
+        let mean_gram_diagonal = (0..n).map(|i| gram[(i, i)]).sum::<f64>() / n as f64;
+        Ok(Self {
+            eigenvalues,
+            squared_residuals,
+            mean_gram_diagonal,
+        })
+    }
+
+    /// The log likelihood at signal variance `signal` and noise variance `noise`, and its derivatives
+    /// along their logs; `None` where the ladder of `config` would fail.
+    fn likelihood<K: Kernel>(
+        &self,
+        config: &GpConfig<K>,
+        signal: f64,
+        noise: f64,
+    ) -> Option<(f64, f64, f64)> {
+        let n = self.eigenvalues.len();
+        let smallest = signal
+            * self
+                .eigenvalues
+                .iter()
+                .copied()
+                .fold(f64::INFINITY, f64::min)
+            + noise;
+        let mean_diagonal = signal * self.mean_gram_diagonal + noise;
+        let scale = if mean_diagonal > 0.0 {
+            mean_diagonal
+        } else {
+            1.0
+        };
+        // `relative` jitter added to every eigenvalue, or the clip floor (relative to `scale`).
+        let jitter = std::iter::once(0.0)
+            .chain(config.jitter.steps())
+            .find(|&relative| smallest + relative * scale > 0.0);
+        let (relative_jitter, floor) = match (jitter, &config.clip) {
+            (Some(relative), _) => (relative, None),
+            (None, Some(clip)) => (0.0, Some(clip.floor_relative() * scale)),
+            (None, None) => return None,
+        };
+        // ∂scale/∂log σ_f² and ∂scale/∂log σ_n² (0 where scale is the fallback 1).
+        let (scale_signal, scale_noise) = if mean_diagonal > 0.0 {
+            (signal * self.mean_gram_diagonal, noise)
+        } else {
+            (0.0, 0.0)
+        };
+        let (mut value, mut d_signal, mut d_noise) = (0.0, 0.0, 0.0);
+        for (&lambda, &r2) in self.eigenvalues.iter().zip(&self.squared_residuals) {
+            let raw = signal * lambda + noise;
+            let (c, dc_signal, dc_noise) = match floor {
+                Some(floor) if raw < floor => {
+                    let relative = floor / scale;
+                    (floor, relative * scale_signal, relative * scale_noise)
+                }
+                _ => (
+                    raw + relative_jitter * scale,
+                    signal * lambda + relative_jitter * scale_signal,
+                    noise + relative_jitter * scale_noise,
+                ),
+            };
+            value -= 0.5 * (r2 / c + c.ln());
+            let weight = 0.5 * (r2 / (c * c) - 1.0 / c);
+            d_signal += weight * dc_signal;
+            d_noise += weight * dc_noise;
+        }
+        value -= 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+        (value.is_finite() && d_signal.is_finite() && d_noise.is_finite())
+            .then_some((value, d_signal, d_noise))
+    }
 }
 
 /// Whether `kernel` has analytic derivatives on `data` ([`Kernel::gram_gradient_contractions`]).
