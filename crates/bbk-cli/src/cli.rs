@@ -73,6 +73,13 @@ pub struct RunArgs {
     /// --length-scale).
     #[arg(long)]
     pub fit_length_scale: bool,
+    /// When and how the GP's hyper-parameters are fitted by marginal likelihood: `never`, or
+    /// comma-separated settings `every=K` (observations between refits), `starts=S`, `evaluations=E`
+    /// (per start), `fresh-every=J` (random starts only every J refits; the others start from the last
+    /// optimum), `restart-factor=F` (all starts when a warm start moved by more than a factor F; `inf`
+    /// for never), `method=nelder-mead|gradient`; unnamed settings keep their defaults.
+    #[arg(long, value_parser = parse_refit, default_value_t = bbk_core::session::RefitPolicy::default())]
+    pub refit: bbk_core::session::RefitPolicy,
     /// Seed of all randomness (optimiser and episode start states).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -184,6 +191,11 @@ fn env_long_help(specs: impl Iterator<Item = &'static EnvSpec>) -> String {
 /// `--kernel`: the session's names and aliases ([`KernelKind::from_name`]).
 fn parse_kernel(name: &str) -> Result<KernelKind, String> {
     KernelKind::from_name(name).map_err(|e| e.to_string())
+}
+
+/// `--refit`: the session's syntax ([`bbk_core::session::RefitPolicy`]'s `FromStr`).
+fn parse_refit(text: &str) -> Result<bbk_core::session::RefitPolicy, String> {
+    text.parse().map_err(|e: bbk_core::Error| e.to_string())
 }
 
 /// `--estimator`: the session's names ([`bbk_core::session::estimator_from_name`]).

@@ -341,6 +341,9 @@ fn bad_input_exits_with_code_2_and_writes_nothing() {
         vec!["--env", "acrobot", "--kernel", "matern", "--rho", "2"],
         vec!["--env", "acrobot", "--estimator", "exact"],
         vec!["--env", "acrobot", "--kernel", "behavior", "--alpha", "0"],
+        vec!["--env", "acrobot", "--refit", "every=0"],
+        vec!["--env", "acrobot", "--refit", "sometimes"],
+        vec!["--env", "acrobot", "--refit", "restart-factor=0.5"],
         vec![
             "--env", "acrobot", "--kernel", "behavior", "--alpha", "-0.5",
         ],

@@ -67,7 +67,8 @@ mod config;
 mod events;
 
 pub use config::{
-    BayesOptConfig, DEFAULT_DUPLICATE_TOLERANCE, HyperPolicy, MAX_DUPLICATE_TOLERANCE,
+    BayesOptConfig, DEFAULT_DUPLICATE_TOLERANCE, DEFAULT_RESTART_FACTOR, HyperPolicy,
+    MAX_DUPLICATE_TOLERANCE,
 };
 pub use events::{AskSource, Event, Observer};
 
@@ -78,6 +79,7 @@ const MAX_UNIFORM_DRAWS: usize = 64;
 struct Refit<K: Kernel> {
     previous_gp: Option<Gp<K>>,
     previous_refitted_at: Option<usize>,
+    previous_warm_refits: usize,
     previous_retired_repairs: RepairStats,
     event: Event<'static>,
 }
@@ -175,6 +177,8 @@ pub struct BayesOpt<K: Kernel<Query = Points>> {
     failed: Vec<f64>,
     /// Number of observations at the last refit.
     refitted_at: Option<usize>,
+    /// Refits since the last one that ran the full set of starts.
+    warm_refits: usize,
     /// Repairs counted by the GPs that refits replaced.
     retired_repairs: RepairStats,
     scratch: Scratch,
@@ -190,6 +194,7 @@ impl<K: Kernel<Query = Points>> std::fmt::Debug for BayesOpt<K> {
             .field("best", &self.best())
             .field("pending", &self.pending)
             .field("refitted_at", &self.refitted_at)
+            .field("warm_refits", &self.warm_refits)
             .field("observers", &self.observers.len())
             .finish_non_exhaustive()
     }
@@ -279,6 +284,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             pending: Vec::new(),
             failed: Vec::new(),
             refitted_at: None,
+            warm_refits: 0,
             retired_repairs: RepairStats::default(),
             scratch: Scratch {
                 query,
@@ -382,6 +388,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                     (Err(e), Some(refit)) => {
                         self.gp = refit.previous_gp;
                         self.refitted_at = refit.previous_refitted_at;
+                        self.warm_refits = refit.previous_warm_refits;
                         self.retired_repairs = refit.previous_retired_repairs;
                         return Err(e);
                     }
@@ -478,7 +485,13 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// Refits the hyper-parameters when the policy says one is due; returns what undoes it (the
     /// previous model, moved out, not copied) and the event to report once the ask succeeds.
     fn refit_if_due<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<Option<Refit<K>>> {
-        let HyperPolicy::Refit { every, options } = &self.config.hyper else {
+        let HyperPolicy::Refit {
+            every,
+            options,
+            fresh_starts_every,
+            restart_factor,
+        } = &self.config.hyper
+        else {
             return Ok(None);
         };
         let Some(gp) = &self.gp else {
@@ -488,22 +501,52 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         if n < 2 || self.refitted_at.is_some_and(|at| n < at + every) {
             return Ok(None);
         }
-        let fit = gp
-            .config()
-            .fit_hyperparameters(gp.data().clone(), gp.targets(), options, rng)?;
+        let full = self.refitted_at.is_none() || self.warm_refits + 1 >= *fresh_starts_every;
+        let (fit, evaluations, starts, ran_full) = if full || options.starts() == 1 {
+            let fit =
+                gp.config()
+                    .fit_hyperparameters(gp.data().clone(), gp.targets(), options, rng)?;
+            let (evaluations, starts) = (fit.report.evaluations, fit.report.start_values.len());
+            (fit, evaluations, starts, true)
+        } else {
+            let warm_options = options.clone().with_starts(1)?;
+            let warm = gp.config().fit_hyperparameters(
+                gp.data().clone(),
+                gp.targets(),
+                &warm_options,
+                rng,
+            )?;
+            if moved(gp.config(), warm.gp.config(), *restart_factor) {
+                let fit = warm.gp.config().fit_hyperparameters(
+                    gp.data().clone(),
+                    gp.targets(),
+                    options,
+                    rng,
+                )?;
+                let evaluations = warm.report.evaluations + fit.report.evaluations;
+                let starts = 1 + fit.report.start_values.len();
+                (fit, evaluations, starts, true)
+            } else {
+                let evaluations = warm.report.evaluations;
+                (warm, evaluations, 1, false)
+            }
+        };
         let refit = Refit {
             previous_refitted_at: self.refitted_at,
+            previous_warm_refits: self.warm_refits,
             previous_retired_repairs: self.retired_repairs,
             event: Event::Refit {
                 observations: n,
                 log_marginal_likelihood: fit.report.log_marginal_likelihood,
-                evaluations: fit.report.evaluations,
+                evaluations,
+                starts,
             },
             previous_gp: None,
         };
         self.retired_repairs = self.retired_repairs.combined(&gp.repair_stats());
         let previous_gp = self.gp.replace(fit.gp);
         self.refitted_at = Some(n);
+        self.warm_refits = if ran_full { 0 } else { self.warm_refits + 1 };
         Ok(Some(Refit {
             previous_gp,
             ..refit
@@ -749,6 +792,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             hyperparameter_names: hyper.iter().map(|h| h.name.clone()).collect(),
             log_hyperparameters: hyper.iter().map(|h| h.log_value).collect(),
             refitted_at: self.refitted_at,
+            warm_refits: self.warm_refits,
             retired_repairs: self.retired_repairs,
             pending: self.pending.clone(),
             failed: self.failures().map(<[f64]>::to_vec).collect(),
@@ -859,6 +903,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         self.pending = state.pending.clone();
         self.failed = state.failed.concat();
         self.refitted_at = state.refitted_at;
+        self.warm_refits = state.warm_refits;
         self.retired_repairs = state.retired_repairs;
         Ok(())
     }
@@ -1050,12 +1095,27 @@ pub struct ModelState {
     pub log_hyperparameters: Vec<f64>,
     /// Observations at the last hyper-parameter fit (`None` if none happened yet).
     pub refitted_at: Option<usize>,
+    /// Refits since the last that ran the full set of starts ([`HyperPolicy::Refit`]); absent from
+    /// checkpoints written before warm refits existed, whose refits all ran the full set.
+    #[serde(default)]
+    pub warm_refits: usize,
     /// Repair counts of the GPs that refits replaced.
     pub retired_repairs: RepairStats,
     /// Points asked and not yet told, oldest first.
     pub pending: Vec<Vec<f64>>,
     /// Points whose evaluation failed.
     pub failed: Vec<Vec<f64>>,
+}
+
+/// Whether some free hyper-parameter of `after` lies more than a factor `factor` from its value in
+/// `before`.
+fn moved<K: Kernel>(before: &GpConfig<K>, after: &GpConfig<K>, factor: f64) -> bool {
+    let limit = factor.ln();
+    before
+        .hyperparameters()
+        .iter()
+        .zip(after.hyperparameters())
+        .any(|(b, a)| !b.fixed && (a.log_value - b.log_value).abs() > limit)
 }
 
 /// Bit-for-bit equality (so that −0.0 ≠ 0.0 and NaN equals itself).

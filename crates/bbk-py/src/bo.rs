@@ -135,7 +135,10 @@ fn rows<'py>(
 /// exponential, ``length_scale`` of the Matern 5/2) are fixed at the given value (a number; for ``rho``
 /// and ``length_scale`` also one per parameter), 1 by default as in the paper and in ``bbk-cli run``;
 /// ``"fit"`` fits them by maximum marginal likelihood from 1. An argument of another kernel is a
-/// ``ValueError``. The GP's signal and noise variances are refitted before every model-based ask. All
+/// ``ValueError``. The GP's signal and noise variances (and the kernel hyper-parameters given as
+/// ``"fit"``) are refitted by marginal likelihood as ``refit`` says, in the syntax of ``bbk-cli run
+/// --refit``: ``"never"``, or settings such as ``"every=1,fresh-every=5,method=gradient"`` (``None``: the
+/// default, ``refit`` reports it). All
 /// randomness flows from ``seed``; ``seed=None`` draws one (``secrets.randbits(64)``), recorded in
 /// ``seed``.
 #[pyclass(module = "bbk._bbk", name = "BayesOpt")]
@@ -182,10 +185,11 @@ impl PyBayesOpt {
         // below keeps them equal to the session's defaults.
         direct_budget = 2000,
         max_jitter = 1e-4,
+        refit = None,
     ))]
     // Written out because pyo3 renders the default `Some(0)` as `...`.
     #[pyo3(
-        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=1, direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001)"
+        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=1, direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001, refit=None)"
     )]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -202,6 +206,7 @@ impl PyBayesOpt {
         direct: &str,
         #[pyo3(from_py_with = crate::convert::direct_budget)] direct_budget: usize,
         max_jitter: f64,
+        refit: Option<&str>,
     ) -> PyResult<Self> {
         let spec = Arguments {
             policy: policy.map(|p| p.inner),
@@ -216,6 +221,7 @@ impl PyBayesOpt {
             direct,
             direct_budget,
             max_jitter,
+            refit,
         }
         .spec(py)?;
         Ok(Self {
@@ -371,6 +377,12 @@ impl PyBayesOpt {
     #[getter]
     fn kernel(&self) -> &'static str {
         spec::kernel_name(&self.lock().spec().kernel)
+    }
+
+    /// The hyper-parameter refit policy, every setting written out (the syntax of ``refit=``).
+    #[getter]
+    fn refit(&self) -> String {
+        self.lock().spec().refit.to_string()
     }
 
     /// The seed all randomness flows from (the drawn one when constructed with ``seed=None``).

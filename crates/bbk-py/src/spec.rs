@@ -33,6 +33,7 @@ pub(crate) struct Arguments<'a, 'py> {
     pub(crate) direct: &'a str,
     pub(crate) direct_budget: usize,
     pub(crate) max_jitter: f64,
+    pub(crate) refit: Option<&'a str>,
 }
 
 /// A seed from the operating system's entropy (Python's `secrets.randbits(64)`), for `seed=None`.
@@ -118,6 +119,11 @@ impl Arguments<'_, '_> {
         };
         spec.inner.budget = self.direct_budget;
         spec.max_jitter = self.max_jitter;
+        if let Some(text) = self.refit {
+            spec.refit = text
+                .parse()
+                .map_err(|e: bbk_core::Error| PyValueError::new_err(format!("refit: {e}")))?;
+        }
         spec.validate().map_err(errors::core)?;
         Ok(spec)
     }

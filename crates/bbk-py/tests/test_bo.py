@@ -298,6 +298,9 @@ GOOD_A = np.array([0, 1, 1])
         (dict(direct_budget=0), ValueError, "budget"),
         (dict(initial_points=0), ValueError, "initial"),
         (dict(max_jitter=-1.0), ValueError, "max_jitter"),
+        (dict(refit="sometimes"), ValueError, "refit"),
+        (dict(refit="every=0"), ValueError, "refit"),
+        (dict(refit="method=newton"), ValueError, "refit"),
     ],
 )
 def test_bad_settings_raise(kwargs: dict, error: type, message: str) -> None:
@@ -492,3 +495,22 @@ def test_restored_exactly_is_false_for_another_versions_checkpoint(tmp_path: Pat
     path.write_text(json.dumps(state))
     other = bbk.BayesOpt.load(path)
     assert not other.restored_exactly and len(other) == 3
+
+
+def test_the_refit_policy_is_a_setting_and_changes_the_search() -> None:
+    def run(refit: str | None) -> tuple[bbk.BayesOpt, list[float]]:
+        bo = bbk.BayesOpt(None, [(-2, 2)] * 2, kernel="se", rho="fit", seed=3, refit=refit)
+        for _ in range(8):
+            theta = bo.ask()
+            bo.tell(theta, -float(np.sum((theta - 0.5) ** 2)))
+        return bo, [value for _, value in bo.hyperparameters]
+
+    default, fitted = run(None)
+    assert default.refit.startswith("every=1,starts=5,")
+    never, kept = run("never")
+    assert never.refit == "never"
+    # Without refits the precisions stay at their start (1), the variances at theirs.
+    assert kept[:2] == [1.0, 1.0]
+    assert fitted != kept
+    warm, _ = run("fresh-every=4,method=gradient")
+    assert "fresh-every=4" in warm.refit and "method=gradient" in warm.refit

@@ -178,6 +178,7 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
     search.budget.episodes = args.episodes;
     search.budget.episodes_per_theta = args.episodes_per_theta;
     search.spec.seed = args.seed;
+    search.spec.refit = args.refit;
     search.spec.initial_design = bbk_core::session::InitialDesign::Uniform {
         points: args.initial_points,
     };

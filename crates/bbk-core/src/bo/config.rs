@@ -17,7 +17,7 @@ pub const DEFAULT_DUPLICATE_TOLERANCE: f64 = 1e-9;
 /// exclude a noticeable share of the box, and the uniform fallback could run out of draws.
 pub const MAX_DUPLICATE_TOLERANCE: f64 = 1e-2;
 
-/// When the GP's hyper-parameters are chosen by maximum marginal likelihood (ML-II).
+/// When the GP's hyper-parameters are chosen by maximum marginal likelihood (ML-II), and from where.
 ///
 /// ```
 /// use bbk_core::bo::HyperPolicy;
@@ -27,6 +27,10 @@ pub const MAX_DUPLICATE_TOLERANCE: f64 = 1e-2;
 /// let every_fifth = HyperPolicy::refit_every(5, FitOptions::default().with_starts(3)?)?;
 /// assert!(HyperPolicy::refit_every(0, FitOptions::default()).is_err());
 /// assert_ne!(every_fifth, HyperPolicy::Fixed);
+/// // Random starts only at every fourth refit (and when the optimum moved by more than a factor 2).
+/// let warm = HyperPolicy::refit_schedule(1, 4, 2.0, FitOptions::default())?;
+/// assert!(HyperPolicy::refit_schedule(1, 4, 1.0, FitOptions::default()).is_err());
+/// # let _ = warm;
 /// # Ok(())
 /// # }
 /// ```
@@ -37,17 +41,33 @@ pub enum HyperPolicy {
     Fixed,
     /// Refit by ML-II before a model-based `ask` once at least two observations are held and at least
     /// `every` observations were added since the last refit (the first model-based `ask` with two or
-    /// more observations always refits). Each search starts from the previous fit's values.
+    /// more observations always refits).
+    ///
+    /// Every search starts from the previous fit's values (a warm start). The full set of
+    /// `options.starts()` starts (the warm start and random ones) runs at the first refit and at every
+    /// `fresh_starts_every`-th refit after the last full one; the refits between run the warm start
+    /// alone, unless its optimum *moved*: some hyper-parameter ended more than a factor `restart_factor`
+    /// from where it started, a sign that the likelihood's landscape changed under the new
+    /// observations, and then the full set runs from the moved optimum.
     Refit {
         /// Observations between refits (≥ 1; 1 refits before every model-based ask).
         every: usize,
         /// Settings of the marginal-likelihood search.
         options: FitOptions,
+        /// Refits from one full set of starts to the next (≥ 1; 1 runs all starts at every refit).
+        fresh_starts_every: usize,
+        /// How far (a factor > 1, or +∞ for never) a warm start's optimum may move before the full set
+        /// of starts runs.
+        restart_factor: f64,
     },
 }
 
+/// Default [`HyperPolicy::Refit`] `restart_factor`: a hyper-parameter that halves or doubles in one
+/// warm refit.
+pub const DEFAULT_RESTART_FACTOR: f64 = 2.0;
+
 impl HyperPolicy {
-    /// Refit every `every` (≥ 1) observations with `options`.
+    /// Refit every `every` (≥ 1) observations with `options`, all starts at every refit.
     ///
     /// ```
     /// # use bbk_core::bo::HyperPolicy;
@@ -59,25 +79,66 @@ impl HyperPolicy {
     /// # Errors
     /// [`Error::InvalidParameter`] when `every` is 0.
     pub fn refit_every(every: usize, options: FitOptions) -> Result<Self> {
-        let policy = Self::Refit { every, options };
+        Self::refit_schedule(every, 1, DEFAULT_RESTART_FACTOR, options)
+    }
+
+    /// Refit every `every` (≥ 1) observations, with the full set of starts only every
+    /// `fresh_starts_every` (≥ 1) refits or when a warm start's optimum moved by more than
+    /// `restart_factor` (> 1, may be +∞).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] naming the setting out of range.
+    pub fn refit_schedule(
+        every: usize,
+        fresh_starts_every: usize,
+        restart_factor: f64,
+        options: FitOptions,
+    ) -> Result<Self> {
+        let policy = Self::Refit {
+            every,
+            options,
+            fresh_starts_every,
+            restart_factor,
+        };
         policy.validate()?;
         Ok(policy)
     }
 
     pub(super) fn validate(&self) -> Result<()> {
-        match self {
-            Self::Refit { every: 0, .. } => Err(Error::InvalidParameter {
-                name: "every",
-                value: 0.0,
-                reason: "must be at least 1",
-            }),
-            _ => Ok(()),
+        let Self::Refit {
+            every,
+            fresh_starts_every,
+            restart_factor,
+            ..
+        } = self
+        else {
+            return Ok(());
+        };
+        for (name, value) in [
+            ("every", *every),
+            ("fresh_starts_every", *fresh_starts_every),
+        ] {
+            if value == 0 {
+                return Err(Error::InvalidParameter {
+                    name,
+                    value: 0.0,
+                    reason: "must be at least 1",
+                });
+            }
         }
+        if restart_factor.is_nan() || *restart_factor <= 1.0 {
+            return Err(Error::InvalidParameter {
+                name: "restart_factor",
+                value: *restart_factor,
+                reason: "must be greater than 1 (+inf never restarts)",
+            });
+        }
+        Ok(())
     }
 }
 
 impl Default for HyperPolicy {
-    /// Refit before every model-based ask with [`FitOptions::default`].
+    /// Refit before every model-based ask with [`FitOptions::default`], all starts every time.
     ///
     /// ```
     /// # use bbk_core::bo::HyperPolicy;
@@ -87,6 +148,8 @@ impl Default for HyperPolicy {
         Self::Refit {
             every: 1,
             options: FitOptions::default(),
+            fresh_starts_every: 1,
+            restart_factor: DEFAULT_RESTART_FACTOR,
         }
     }
 }
@@ -264,13 +327,15 @@ impl BayesOptConfig {
     /// # use bbk_core::bo::{BayesOptConfig, HyperPolicy};
     /// # use bbk_core::gp::FitOptions;
     /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
-    /// let bad = HyperPolicy::Refit { every: 0, options: FitOptions::default() };
+    /// assert!(HyperPolicy::refit_every(0, FitOptions::default()).is_err());
+    /// let HyperPolicy::Refit { options, .. } = HyperPolicy::default() else { unreachable!() };
+    /// let bad = HyperPolicy::Refit { every: 0, options, fresh_starts_every: 1, restart_factor: 2.0 };
     /// assert!(config.clone().with_hyperparameters(bad).is_err());
     /// assert!(config.with_hyperparameters(HyperPolicy::Fixed).is_ok());
     /// ```
     ///
     /// # Errors
-    /// [`Error::InvalidParameter`] for [`HyperPolicy::Refit`] with `every == 0`.
+    /// [`Error::InvalidParameter`] for a hand-built [`HyperPolicy::Refit`] out of range.
     pub fn with_hyperparameters(mut self, policy: HyperPolicy) -> Result<Self> {
         policy.validate()?;
         self.hyper = policy;

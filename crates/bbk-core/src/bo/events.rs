@@ -82,6 +82,10 @@ pub enum Event<'a> {
         log_marginal_likelihood: f64,
         /// Likelihood evaluations the search used.
         evaluations: usize,
+        /// Starts the search ran: all of them, or the warm start alone between full sets
+        /// ([`HyperPolicy::Refit`](super::HyperPolicy::Refit)), or the warm start and then all of them
+        /// when its optimum moved.
+        starts: usize,
     },
 }
 

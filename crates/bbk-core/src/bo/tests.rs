@@ -207,6 +207,47 @@ fn initial_points_are_uniform_draws_then_the_acquisition_takes_over() {
     );
 }
 
+/// The starts each refit ran, over nine asks on a 1-d problem, under `policy`.
+fn starts_per_refit(policy: HyperPolicy) -> Vec<usize> {
+    let config = BayesOptConfig::new(vec![(0.0, 1.0)])
+        .and_then(|c| c.with_inner_budget(50))
+        .and_then(|c| c.with_hyperparameters(policy))
+        .expect("valid");
+    let mut bo = BayesOpt::for_points(config, matern(1)).expect("valid");
+    let starts = Arc::new(Mutex::new(Vec::new()));
+    let sink = Arc::clone(&starts);
+    bo.add_observer(move |e: &Event<'_>| {
+        if let Event::Refit { starts, .. } = e {
+            sink.lock().expect("unpoisoned").push(*starts);
+        }
+    });
+    let mut rng = Pcg64::seed_from_u64(1);
+    for _ in 0..9 {
+        let theta = bo.ask(&mut rng).expect("ask");
+        bo.tell_point(&theta, (5.0 * theta[0]).sin()).expect("tell");
+    }
+    starts.lock().expect("unpoisoned").clone()
+}
+
+#[test]
+fn warm_refits_run_the_full_set_of_starts_only_every_k_refits_or_after_a_move() {
+    let options = FitOptions::default().with_starts(4).expect("valid");
+    let schedule = |fresh, factor| {
+        HyperPolicy::refit_schedule(1, fresh, factor, options.clone()).expect("valid")
+    };
+    // Seven refits (asks 3..=9): all starts at the first and at every third one after it.
+    assert_eq!(
+        starts_per_refit(schedule(3, f64::INFINITY)),
+        [4, 1, 1, 4, 1, 1, 4]
+    );
+    assert_eq!(starts_per_refit(schedule(1, f64::INFINITY)), [4; 7]);
+    // A factor just above 1 counts every warm optimum that moved at all: it then runs all starts too.
+    let moved = starts_per_refit(schedule(1000, 1.0 + 1e-12));
+    assert_eq!(moved[0], 4);
+    assert!(moved[1..].iter().all(|&s| s == 1 || s == 5), "{moved:?}");
+    assert!(moved[1..].contains(&5), "{moved:?}");
+}
+
 #[test]
 fn refit_every_k_observations_and_fixed_never() {
     let count_refits = |policy: HyperPolicy| {
@@ -281,10 +322,25 @@ fn config_validation_is_typed() {
     assert!(matches!(
         ok.clone().with_hyperparameters(HyperPolicy::Refit {
             every: 0,
-            options: FitOptions::default()
+            options: FitOptions::default(),
+            fresh_starts_every: 1,
+            restart_factor: 2.0,
         }),
         Err(Error::InvalidParameter { name: "every", .. })
     ));
+    for (fresh, factor, name) in [
+        (0, 2.0, "fresh_starts_every"),
+        (1, 1.0, "restart_factor"),
+        (1, f64::NAN, "restart_factor"),
+    ] {
+        assert!(
+            matches!(
+                HyperPolicy::refit_schedule(1, fresh, factor, FitOptions::default()),
+                Err(Error::InvalidParameter { name: n, .. }) if n == name
+            ),
+            "{name}"
+        );
+    }
     for bad in [
         Acquisition::LogExpectedImprovement { xi: f64::NAN },
         Acquisition::UpperConfidenceBound { beta: -1.0 },

@@ -132,11 +132,17 @@ impl SearchSpec {
                 every,
                 starts,
                 evaluations_per_start,
-            } => HyperPolicy::refit_every(
+                fresh_starts_every,
+                restart_factor,
+                method,
+            } => HyperPolicy::refit_schedule(
                 every,
+                fresh_starts_every,
+                restart_factor.unwrap_or(f64::INFINITY),
                 FitOptions::default()
                     .with_starts(starts)?
-                    .with_max_evaluations_per_start(evaluations_per_start)?,
+                    .with_max_evaluations_per_start(evaluations_per_start)?
+                    .with_method(method),
             ),
         }
     }

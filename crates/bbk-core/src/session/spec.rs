@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::acquisition::Acquisition;
 use crate::direct::DirectVariant;
 use crate::error::{Error, Result};
+use crate::gp::FitMethod;
 use crate::kernel::Estimator;
 use crate::policy::{Policy, PolicyKind};
 
@@ -529,14 +530,32 @@ impl InitialDesign {
 }
 
 /// When the GP's free hyper-parameters (the signal and noise variances always, and the kernel's
-/// fitted scales) are chosen by maximum marginal likelihood.
+/// fitted scales) are chosen by maximum marginal likelihood, and how
+/// ([`HyperPolicy::Refit`](crate::bo::HyperPolicy::Refit) says what each field does).
+///
+/// Written as text (`bbk-cli run --refit`, the wheel's `refit=`) as `never`, or as comma-separated
+/// `key=value` settings, every one optional: `every`, `starts`, `evaluations`, `fresh-every`,
+/// `restart-factor` (a number > 1 or `inf`) and `method` (`nelder-mead` or `gradient`).
+///
+/// ```
+/// use bbk_core::session::RefitPolicy;
+///
+/// let policy: RefitPolicy = "every=2,fresh-every=5,method=gradient".parse().unwrap();
+/// assert!(matches!(policy, RefitPolicy::Every { every: 2, fresh_starts_every: 5, .. }));
+/// assert_eq!(policy.to_string().parse::<RefitPolicy>().unwrap(), policy);
+/// assert_eq!("never".parse::<RefitPolicy>().unwrap(), RefitPolicy::Never);
+/// let error = "every=0".parse::<RefitPolicy>().unwrap_err();
+/// assert!(error.to_string().contains("every"));
+/// ```
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RefitPolicy {
     /// Never: the hyper-parameters stay at their initial values.
     Never,
     /// Before a model-based ask once `every` (≥ 1) observations were added since the last fit, with
-    /// `starts` (≥ 1) starts of at most `evaluations_per_start` (≥ 1) likelihood evaluations.
+    /// `starts` (≥ 1) starts of at most `evaluations_per_start` (≥ 1) likelihood evaluations; random
+    /// starts only every `fresh_starts_every` refits or when the warm start moved by more than
+    /// `restart_factor`.
     Every {
         /// Observations between refits.
         every: usize,
@@ -544,17 +563,193 @@ pub enum RefitPolicy {
         starts: usize,
         /// Likelihood evaluations per start.
         evaluations_per_start: usize,
+        /// Refits from one run of all `starts` to the next; the refits between start from the previous
+        /// optimum only. Absent from specifications written before it existed: 1.
+        #[serde(default = "one")]
+        fresh_starts_every: usize,
+        /// How far (a factor) a warm start's optimum may move before all starts run; `None` (JSON
+        /// `null`) for never.
+        #[serde(default = "default_restart_factor")]
+        restart_factor: Option<f64>,
+        /// How each start searches. Absent from specifications written before it existed: the simplex.
+        #[serde(default)]
+        method: FitMethod,
     },
 }
 
+fn one() -> usize {
+    1
+}
+
+fn default_restart_factor() -> Option<f64> {
+    Some(crate::bo::DEFAULT_RESTART_FACTOR)
+}
+
 impl Default for RefitPolicy {
-    /// Before every model-based ask, 5 starts of at most 500 evaluations.
+    /// Before every model-based ask, 5 starts of at most 500 evaluations by the simplex, all of them at
+    /// every refit.
     fn default() -> Self {
         Self::Every {
             every: 1,
             starts: 5,
             evaluations_per_start: 500,
+            fresh_starts_every: 1,
+            restart_factor: default_restart_factor(),
+            method: FitMethod::NelderMead,
         }
+    }
+}
+
+impl std::fmt::Display for RefitPolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Self::Never => f.write_str("never"),
+            Self::Every {
+                every,
+                starts,
+                evaluations_per_start,
+                fresh_starts_every,
+                restart_factor,
+                method,
+            } => {
+                let method = match method {
+                    FitMethod::Gradient => "gradient",
+                    FitMethod::NelderMead => "nelder-mead",
+                };
+                let restart = restart_factor.map_or("inf".to_string(), |r| r.to_string());
+                write!(
+                    f,
+                    "every={every},starts={starts},evaluations={evaluations_per_start},\
+                     fresh-every={fresh_starts_every},restart-factor={restart},method={method}"
+                )
+            }
+        }
+    }
+}
+
+impl std::str::FromStr for RefitPolicy {
+    type Err = Error;
+
+    /// Parses `never` or `key=value` settings (the type's documentation lists them); a key not given
+    /// keeps [`RefitPolicy::default`]'s value.
+    ///
+    /// # Errors
+    /// [`Error::UnknownName`] for an unknown key, a malformed setting or an unknown method,
+    /// [`Error::InvalidParameter`] for a number out of range.
+    fn from_str(text: &str) -> Result<Self> {
+        let text = text.trim();
+        if text.eq_ignore_ascii_case("never") {
+            return Ok(Self::Never);
+        }
+        let Self::Every {
+            mut every,
+            mut starts,
+            mut evaluations_per_start,
+            mut fresh_starts_every,
+            mut restart_factor,
+            mut method,
+        } = Self::default()
+        else {
+            unreachable!("the default refits")
+        };
+        let invalid = |setting: &str| Error::UnknownName {
+            what: "refit setting",
+            name: setting.to_string(),
+            known: "never, or comma-separated every=K, starts=S, evaluations=E, fresh-every=J, \
+                    restart-factor=F (> 1 or inf), method=nelder-mead|gradient"
+                .to_string(),
+        };
+        for setting in text.split(',') {
+            let Some((key, value)) = setting.split_once('=') else {
+                return Err(invalid(setting));
+            };
+            let (key, value) = (key.trim(), value.trim());
+            let count = |name: &'static str| -> Result<usize> {
+                let n: usize = value.parse().map_err(|_| invalid(setting))?;
+                if n == 0 {
+                    return Err(Error::InvalidParameter {
+                        name,
+                        value: 0.0,
+                        reason: "must be at least 1",
+                    });
+                }
+                Ok(n)
+            };
+            match key {
+                "every" => every = count("refit every")?,
+                "starts" => starts = count("refit starts")?,
+                "evaluations" => evaluations_per_start = count("refit evaluations")?,
+                "fresh-every" => fresh_starts_every = count("refit fresh-every")?,
+                "restart-factor" => {
+                    restart_factor = if value.eq_ignore_ascii_case("inf") {
+                        None
+                    } else {
+                        let factor: f64 = value.parse().map_err(|_| invalid(setting))?;
+                        Some(factor)
+                    };
+                }
+                "method" => {
+                    method = match value {
+                        "gradient" | "lbfgs" | "l-bfgs" => FitMethod::Gradient,
+                        "nelder-mead" | "simplex" => FitMethod::NelderMead,
+                        _ => return Err(invalid(setting)),
+                    };
+                }
+                _ => return Err(invalid(setting)),
+            }
+        }
+        let policy = Self::Every {
+            every,
+            starts,
+            evaluations_per_start,
+            fresh_starts_every,
+            restart_factor,
+            method,
+        };
+        policy.validate()?;
+        Ok(policy)
+    }
+}
+
+impl RefitPolicy {
+    /// Checks every count and the restart factor.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] or [`Error::TooLarge`] naming the setting.
+    pub fn validate(&self) -> Result<()> {
+        use crate::limits::{MAX_EVALUATIONS, MAX_FIT_EVALUATIONS, MAX_FIT_STARTS, check_count};
+        if let Self::Every {
+            every,
+            starts,
+            evaluations_per_start,
+            fresh_starts_every,
+            restart_factor,
+            ..
+        } = *self
+        {
+            check_count("refit every", every as u64, MAX_EVALUATIONS)?;
+            check_count("refit starts", starts as u64, MAX_FIT_STARTS)?;
+            check_count(
+                "refit evaluations_per_start",
+                evaluations_per_start as u64,
+                MAX_FIT_EVALUATIONS,
+            )?;
+            check_count(
+                "refit fresh_starts_every",
+                fresh_starts_every as u64,
+                MAX_EVALUATIONS,
+            )?;
+            if let Some(factor) = restart_factor
+                && !(factor.is_finite() && factor > 1.0)
+            {
+                return Err(Error::InvalidParameter {
+                    name: "refit restart_factor",
+                    value: factor,
+                    reason: "must be a finite number greater than 1 (or absent: never restart)",
+                });
+            }
+        }
+        Ok(())
     }
 }
 
@@ -673,10 +868,7 @@ impl SearchSpec {
                 dim,
             )?;
         }
-        use crate::limits::{
-            MAX_DIRECT_EVALUATIONS, MAX_EVALUATIONS, MAX_FIT_EVALUATIONS, MAX_FIT_STARTS,
-            check_count,
-        };
+        use crate::limits::{MAX_DIRECT_EVALUATIONS, MAX_EVALUATIONS, check_count};
         check_count(
             "initial_points",
             self.initial_design.points() as u64,
@@ -694,20 +886,7 @@ impl SearchSpec {
                 reason: "must be finite and >= 1e-12",
             });
         }
-        if let RefitPolicy::Every {
-            every,
-            starts,
-            evaluations_per_start,
-        } = self.refit
-        {
-            check_count("refit every", every as u64, MAX_EVALUATIONS)?;
-            check_count("refit starts", starts as u64, MAX_FIT_STARTS)?;
-            check_count(
-                "refit evaluations_per_start",
-                evaluations_per_start as u64,
-                MAX_FIT_EVALUATIONS,
-            )?;
-        }
+        self.refit.validate()?;
         Ok(())
     }
 }

@@ -142,6 +142,20 @@ fn a_resumed_run_is_the_uninterrupted_run_bit_for_bit() {
             },
             1,
         ),
+        (
+            // Warm refits between full ones: the count since the last full set is state to restore.
+            {
+                let mut s = combined(KernelSpec::Behavior {
+                    alpha: Scale::Fitted { initial: 1.0 },
+                    estimator: Estimator::Paper,
+                });
+                s.refit = "fresh-every=3,method=gradient,restart-factor=inf"
+                    .parse()
+                    .expect("valid");
+                s
+            },
+            1,
+        ),
     ] {
         let budget = Budget {
             episodes: 8 * per_theta,
@@ -383,6 +397,45 @@ fn unasked_evaluations_seed_the_search_and_are_not_episode_records() {
             })
             .is_err()
     );
+}
+
+#[test]
+fn a_spec_written_before_warm_refits_keeps_its_refits() {
+    let mut json = serde_json::to_value(behavior_spec(0)).expect("json");
+    json["refit"] = serde_json::json!({
+        "every": {"every": 2, "starts": 5, "evaluations_per_start": 500}
+    });
+    let spec: SearchSpec = serde_json::from_value(json).expect("parses");
+    assert_eq!(
+        spec.refit,
+        RefitPolicy::Every {
+            every: 2,
+            starts: 5,
+            evaluations_per_start: 500,
+            fresh_starts_every: 1,
+            restart_factor: Some(2.0),
+            method: crate::gp::FitMethod::NelderMead,
+        }
+    );
+    for bad in [
+        "every=1,starts=0",
+        "fresh-every=0",
+        "restart-factor=1",
+        "restart-factor=nan",
+    ] {
+        let refit: Result<RefitPolicy> = bad.parse();
+        assert!(
+            matches!(refit, Err(Error::InvalidParameter { .. })),
+            "{bad}: {refit:?}"
+        );
+    }
+    for unknown in ["sometimes", "every", "method=newton", "evry=2", "every=two"] {
+        let refit: Result<RefitPolicy> = unknown.parse();
+        assert!(
+            matches!(refit, Err(Error::UnknownName { .. })),
+            "{unknown}: {refit:?}"
+        );
+    }
 }
 
 #[test]
