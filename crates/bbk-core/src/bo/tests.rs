@@ -1285,3 +1285,57 @@ fn pending_points_form_a_set_told_in_any_order() {
     assert!(bo.pending().is_empty());
     assert_eq!(bo.tell_point(&first, 0.0), Err(Error::NothingAsked));
 }
+
+/// A warm refit adds one observation to data the previous fit was made on, so its optimum is close to
+/// the previous one: by gradient it must cost a small fraction of a full refit's evaluations (five
+/// starts, four of them random). (Measured: 6–11 evaluations against 49–226.)
+#[test]
+fn warm_gradient_refits_cost_a_fraction_of_full_ones() {
+    let tf = test_functions::by_name("hartman3").expect("known");
+    let run = |fresh: usize| {
+        let options = FitOptions::default().with_method(crate::gp::FitMethod::Gradient);
+        let config = benchmark_config(tf.bounds)
+            .with_initial_points(5)
+            .and_then(|c| {
+                c.with_hyperparameters(
+                    HyperPolicy::refit_schedule(1, fresh, f64::INFINITY, options).expect("valid"),
+                )
+            })
+            .expect("valid");
+        let mut bo = BayesOpt::for_points(config, matern(3)).expect("valid");
+        let refits = Arc::new(Mutex::new(Vec::new()));
+        let sink = Arc::clone(&refits);
+        bo.add_observer(move |e: &Event<'_>| {
+            if let Event::Refit {
+                evaluations,
+                starts,
+                log_marginal_likelihood,
+                ..
+            } = e
+            {
+                sink.lock().expect("unpoisoned").push((
+                    *starts,
+                    *evaluations,
+                    *log_marginal_likelihood,
+                ));
+            }
+        });
+        let mut rng = Pcg64::seed_from_u64(5);
+        for _ in 0..25 {
+            let theta = bo.ask(&mut rng).expect("ask");
+            bo.tell_point(&theta, (tf.f)(&theta)).expect("tell");
+        }
+        refits.lock().expect("unpoisoned").clone()
+    };
+    let warm = run(1000);
+    let full = run(1);
+    let warm_evaluations: Vec<usize> = warm[1..].iter().map(|r| r.1).collect();
+    let full_evaluations: Vec<usize> = full[1..].iter().map(|r| r.1).collect();
+    let mean = |v: &[usize]| v.iter().sum::<usize>() as f64 / v.len() as f64;
+    println!("warm {warm_evaluations:?}\nfull {full_evaluations:?}");
+    assert!(warm[1..].iter().all(|r| r.0 == 1) && full.iter().all(|r| r.0 == 5));
+    assert!(
+        mean(&warm_evaluations) < 0.2 * mean(&full_evaluations),
+        "warm {warm_evaluations:?} vs full {full_evaluations:?}"
+    );
+}

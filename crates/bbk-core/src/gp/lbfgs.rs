@@ -120,10 +120,13 @@ pub(crate) fn minimize_in_box(
             }
         }
 
-        // Backtracking along the projected path. The first step of a run is scaled so that it moves
-        // at most 1 in log space (a factor e): steepest descent has no natural length.
+        // Backtracking along the projected path. Steepest descent has no natural length, so the first
+        // step of a run moves at most FIRST_STEP in log space: from a warm start (the last fit's
+        // optimum, nearly right) a longer step overshoots and backtracking spends an evaluation per
+        // halving; from a cold start the short step is accepted at once and the next one is scaled by
+        // the curvature it measured.
         let mut step = if pairs.is_empty() {
-            (1.0 / projected_norm).min(1.0)
+            (FIRST_STEP / projected_norm).min(1.0)
         } else {
             1.0
         };
@@ -176,6 +179,9 @@ pub(crate) fn minimize_in_box(
         evaluations,
     })
 }
+
+/// Length (in log space, the projected gradient's norm) of the first step of steepest descent.
+const FIRST_STEP: f64 = 0.05;
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
