@@ -207,18 +207,25 @@ fn initial_points_are_uniform_draws_then_the_acquisition_takes_over() {
     );
 }
 
-/// The starts each refit ran, over nine asks on a 1-d problem, under `policy`.
-fn starts_per_refit(policy: HyperPolicy) -> Vec<usize> {
+/// `(observations, starts)` of each refit over nine asks on a 1-d problem, under `policy`.
+fn refits_over_nine_asks(policy: HyperPolicy) -> Vec<(usize, usize)> {
     let config = BayesOptConfig::new(vec![(0.0, 1.0)])
         .and_then(|c| c.with_inner_budget(50))
         .and_then(|c| c.with_hyperparameters(policy))
         .expect("valid");
     let mut bo = BayesOpt::for_points(config, matern(1)).expect("valid");
-    let starts = Arc::new(Mutex::new(Vec::new()));
-    let sink = Arc::clone(&starts);
+    let refits = Arc::new(Mutex::new(Vec::new()));
+    let sink = Arc::clone(&refits);
     bo.add_observer(move |e: &Event<'_>| {
-        if let Event::Refit { starts, .. } = e {
-            sink.lock().expect("unpoisoned").push(*starts);
+        if let Event::Refit {
+            observations,
+            starts,
+            ..
+        } = e
+        {
+            sink.lock()
+                .expect("unpoisoned")
+                .push((*observations, *starts));
         }
     });
     let mut rng = Pcg64::seed_from_u64(1);
@@ -226,7 +233,15 @@ fn starts_per_refit(policy: HyperPolicy) -> Vec<usize> {
         let theta = bo.ask(&mut rng).expect("ask");
         bo.tell_point(&theta, (5.0 * theta[0]).sin()).expect("tell");
     }
-    starts.lock().expect("unpoisoned").clone()
+    refits.lock().expect("unpoisoned").clone()
+}
+
+/// The starts each refit ran, over nine asks on a 1-d problem, under `policy`.
+fn starts_per_refit(policy: HyperPolicy) -> Vec<usize> {
+    refits_over_nine_asks(policy)
+        .into_iter()
+        .map(|(_, s)| s)
+        .collect()
 }
 
 #[test]
@@ -250,25 +265,11 @@ fn warm_refits_run_the_full_set_of_starts_only_every_k_refits_or_after_a_move() 
 
 #[test]
 fn refit_every_k_observations_and_fixed_never() {
-    let count_refits = |policy: HyperPolicy| {
-        let config = BayesOptConfig::new(vec![(0.0, 1.0)])
-            .and_then(|c| c.with_inner_budget(50))
-            .and_then(|c| c.with_hyperparameters(policy))
-            .expect("valid");
-        let mut bo = BayesOpt::for_points(config, matern(1)).expect("valid");
-        let refits = Arc::new(Mutex::new(Vec::new()));
-        let sink = Arc::clone(&refits);
-        bo.add_observer(move |e: &Event<'_>| {
-            if let Event::Refit { observations, .. } = e {
-                sink.lock().expect("unpoisoned").push(*observations);
-            }
-        });
-        let mut rng = Pcg64::seed_from_u64(1);
-        for _ in 0..9 {
-            let theta = bo.ask(&mut rng).expect("ask");
-            bo.tell_point(&theta, (5.0 * theta[0]).sin()).expect("tell");
-        }
-        refits.lock().expect("unpoisoned").clone()
+    let count_refits = |policy: HyperPolicy| -> Vec<usize> {
+        refits_over_nine_asks(policy)
+            .into_iter()
+            .map(|(observations, _)| observations)
+            .collect()
     };
     let options = FitOptions::default().with_starts(2).expect("valid");
     // Asks 2..=9 are model-based with 1..=8 observations; refits need two.
