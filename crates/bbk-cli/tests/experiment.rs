@@ -6,8 +6,8 @@ use std::process::Output;
 
 use serde_json::Value;
 
-mod common;
-use common::bbk;
+use crate::common;
+use crate::common::bbk;
 
 /// A fresh path (not created) under cargo's per-target temporary directory.
 fn fresh_dir(tag: &str) -> PathBuf {

@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-mod common;
-use common::bbk;
+use crate::common;
+use crate::common::bbk;
 
 fn fresh_dir(tag: &str) -> PathBuf {
     common::fresh_dir("faults", tag)

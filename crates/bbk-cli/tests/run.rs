@@ -5,8 +5,8 @@ use std::process::{Command, Output};
 
 use serde_json::Value;
 
-mod common;
-use common::bbk;
+use crate::common;
+use crate::common::bbk;
 
 /// A fresh path (not created) under cargo's per-target temporary directory.
 fn fresh_dir(tag: &str) -> PathBuf {

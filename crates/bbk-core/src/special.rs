@@ -13,7 +13,7 @@
 //!
 //! `erf`/`erfc`/`exp`/`log1p`/`expm1` come from `libm` (the musl port, < 1 ulp on their own).
 //! Measured accuracy against mpmath at 50 digits (`tests/acquisition_reference.rs`, reproduce with
-//! `cargo test -p bbk-core --test acquisition_reference -- --nocapture`) is a few ulp for every function
+//! `cargo test -p bbk-core --test integration acquisition_reference:: -- --nocapture`) is a few ulp for every function
 //! over its whole normal (non-subnormal) range; see `docs/acquisition.md` for the table.
 //!
 //! All functions are total: NaN in gives NaN out, and infinities give the mathematical limits.

@@ -5,7 +5,7 @@
 //! digits); scipy.special values are recorded beside it for comparison. Run
 //!
 //! ```text
-//! cargo test -p bbk-core --test acquisition_reference -- --nocapture
+//! cargo test -p bbk-core --test integration acquisition_reference:: -- --nocapture
 //! ```
 //!
 //! to print the table of measured errors that `docs/acquisition.md` quotes.

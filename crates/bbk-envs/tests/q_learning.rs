@@ -8,7 +8,7 @@
 //! not re-read here; the thresholds below rest on the measurement, not on the book's numbers). With ε = 0 the
 //! behaviour is greedy and Q-learning's update is Sarsa's. `MountainCar-v0` adds a 200-step limit, so
 //! an episode that fails is cut at 200 (and bootstrapped, not treated as terminal). The thresholds
-//! below come from `cargo test -p bbk-envs --test q_learning -- --ignored --nocapture` (20 seeds,
+//! below come from `cargo test -p bbk-envs --test integration q_learning:: -- --ignored --nocapture` (20 seeds,
 //! figures in docs/baselines.md): α = 0.5/8 gives mean lengths of 200.0 over episodes 1–10 and
 //! 142.5 over episodes 101–200 (worst seed 149.0).
 
@@ -91,7 +91,7 @@ fn the_episode_method_reports_exploring_episodes_on_mountain_car_v0_too() {
     assert_eq!(seen.iter().map(|e| e.length).collect::<Vec<_>>(), lengths);
 }
 
-/// The figures of docs/baselines.md: `cargo test -p bbk-envs --test q_learning -- --ignored --nocapture`.
+/// The figures of docs/baselines.md: `cargo test -p bbk-envs --test integration q_learning:: -- --ignored --nocapture`.
 #[test]
 #[ignore = "measurement; prints the tables of docs/baselines.md"]
 fn measure_learning_curves() {

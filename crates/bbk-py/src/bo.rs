@@ -181,8 +181,8 @@ impl PyBayesOpt {
         seed = Some(0),
         initial_points = 1,
         direct = "direct-l",
-        // Literals, so that the text signature (and the stubs checked against it) show them; the test
-        // below keeps them equal to the session's defaults.
+        // Literals, so that the text signature (and the stubs checked against it) show them; the
+        // compile-time assertions at the end of this file keep them equal to the session's defaults.
         direct_budget = 2000,
         max_jitter = 1e-4,
         refit = None,
@@ -447,13 +447,7 @@ impl PyBayesOpt {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use bbk_core::session::{DEFAULT_DIRECT_BUDGET, DEFAULT_MAX_JITTER};
-
-    #[test]
-    fn signature_defaults_are_the_session_defaults() {
-        assert_eq!(DEFAULT_DIRECT_BUDGET, 2000);
-        assert_eq!(DEFAULT_MAX_JITTER.to_bits(), 1e-4f64.to_bits());
-    }
-}
+// The signature's literal defaults above are the session's: a build fails if either drifts (checked
+// when compiling, so that `cargo test` need not build this crate's lib as a test).
+const _: () = assert!(bbk_core::session::DEFAULT_DIRECT_BUDGET == 2000);
+const _: () = assert!(bbk_core::session::DEFAULT_MAX_JITTER.to_bits() == 1e-4f64.to_bits());
