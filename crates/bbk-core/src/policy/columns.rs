@@ -279,6 +279,14 @@ fn repair_logits(
     }
 }
 
+/// A partial chunk (fewer than [`LANES`] values) in lanes `0..len`, the other lanes `pad`.
+#[inline(always)]
+fn padded_lanes(rest: &[f64], pad: f64) -> [f64; LANES] {
+    let mut lanes = [pad; LANES];
+    lanes[..rest.len()].copy_from_slice(rest);
+    lanes
+}
+
 /// The lanes summed in a fixed pairwise order.
 #[inline(always)]
 fn pairwise(v: [f64; LANES]) -> f64 {
@@ -298,8 +306,17 @@ fn bernoulli_divergence_sum(z: &[f64], owner: &[f64]) -> f64 {
             acc[l] += bernoulli_divergence(a[l], b[l]);
         }
     }
-    for (l, (&a, &b)) in zs.remainder().iter().zip(os.remainder()).enumerate() {
-        acc[l] += bernoulli_divergence(a, b);
+    // The last partial chunk as one more vector step, padded with z = z' = 0, whose term is exactly 0:
+    // each lane gets the same operations as step by step (adding +0.0 to a lane that starts at +0.0 and
+    // gains only non-negative terms changes nothing), without the scalar exp of a remainder loop.
+    if !zs.remainder().is_empty() {
+        let (a, b) = (
+            padded_lanes(zs.remainder(), 0.0),
+            padded_lanes(os.remainder(), 0.0),
+        );
+        for l in 0..LANES {
+            acc[l] += bernoulli_divergence(a[l], b[l]);
+        }
     }
     pairwise(acc)
 }
@@ -329,9 +346,16 @@ fn log_sigmoid_sum(z: &[f64]) -> f64 {
             product[l] *= 1.0 + exp_nonpositive(-c[l].abs());
         }
     }
-    for (l, v) in chunks.remainder().iter().enumerate() {
-        linear[l] += v.min(0.0);
-        product[l] *= 1.0 + exp_nonpositive(-v.abs());
+    // The last partial chunk as one more vector step, padded with z = +∞: min(+∞, 0) adds +0.0 to a lane
+    // (which starts at +0.0 and gains only non-positive terms, so is never −0.0) and 1 + e^(−∞) = 1
+    // multiplies it by 1, so each lane is what the step-by-step remainder loop gave, bit for bit, without
+    // its scalar exp (a remainder loop cost about a tenth of a mountain-car run).
+    if !chunks.remainder().is_empty() {
+        let c = padded_lanes(chunks.remainder(), f64::INFINITY);
+        for l in 0..LANES {
+            linear[l] += c[l].min(0.0);
+            product[l] *= 1.0 + exp_nonpositive(-c[l].abs());
+        }
     }
     let p = product;
     // One log per block: the lanes' products multiply to at most 2^len (finite for len < 1024).
