@@ -6,7 +6,10 @@
 //! Not a criterion bench: an iteration grows n by one and costs up to seconds, so each size is set up
 //! once and a few consecutive iterations are timed (n, n + 1, …). Run with
 //! `cargo bench --bench bo_iteration`; `BBK_BENCH_N=50,200` picks the sizes and `BBK_BENCH_SAMPLES=3`
-//! the iterations per size. Figures are in `docs/behavior_kernel.md` ("Speed").
+//! the iterations per size. `BBK_BENCH_HYPER` picks what is refitted before each ask: `fixed` (the
+//! default: nothing), `variances` (the library's default refit of the signal and noise variances with α
+//! fixed, as `bbk-cli run` does) or `alpha` (α too, as `--fit-alpha` does). Figures are in
+//! `docs/behavior_kernel.md` ("Speed").
 #![allow(clippy::unwrap_used)]
 
 use std::sync::Arc;
@@ -16,7 +19,7 @@ use std::time::Instant;
 use bbk_core::bo::{BayesOpt, BayesOptConfig, Event, HyperPolicy};
 use bbk_core::direct::{DirectOptions, DirectVariant};
 use bbk_core::gp::GpConfig;
-use bbk_core::kernel::{BehaviorData, BehaviorKernel, Estimator, EvaluatedPolicy};
+use bbk_core::kernel::{BehaviorData, BehaviorKernel, Estimator, EvaluatedPolicy, Kernel};
 use bbk_core::policy::Policy;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
@@ -77,9 +80,16 @@ fn main() {
     let samples: usize = std::env::var("BBK_BENCH_SAMPLES")
         .map(|s| s.parse().unwrap())
         .unwrap_or(3);
+    let hyper = std::env::var("BBK_BENCH_HYPER").unwrap_or_else(|_| "fixed".into());
+    let (hyperparameters, fit_alpha) = match hyper.as_str() {
+        "fixed" => (HyperPolicy::Fixed, false),
+        "variances" => (HyperPolicy::default(), false),
+        "alpha" => (HyperPolicy::default(), true),
+        other => panic!("BBK_BENCH_HYPER={other}: expected fixed, variances or alpha"),
+    };
     let threads = rayon_threads();
     println!(
-        "bo_iteration: T = {T}, k = {K}, DIRECT-L {EVALUATIONS} evaluations, {threads} thread(s)"
+        "bo_iteration: T = {T}, k = {K}, DIRECT-L {EVALUATIONS} evaluations, hyper-parameters {hyper}, {threads} thread(s)"
     );
     println!(
         "{:>5} {:>10} {:>10} {:>10} {:>10} {:>14} {:>6}",
@@ -102,10 +112,11 @@ fn main() {
             .with_initial_points(1)
             .unwrap()
             .with_inner_optimizer(inner)
-            .with_hyperparameters(HyperPolicy::Fixed)
+            .with_hyperparameters(hyperparameters.clone())
             .unwrap()
             .with_foreign_points(true);
-        let kernel = BehaviorKernel::new(0.05, Estimator::Paper).unwrap();
+        let mut kernel = BehaviorKernel::new(0.05, Estimator::Paper).unwrap();
+        kernel.set_fixed(0, !fit_alpha).unwrap();
         let gp = GpConfig::new(kernel).with_noise_variance(1e-2).unwrap();
         let mut bo =
             BayesOpt::new(config, gp, BehaviorData::new(policy, Estimator::Paper)).unwrap();
