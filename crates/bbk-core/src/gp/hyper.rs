@@ -15,6 +15,7 @@
 
 use faer::Mat;
 use rand::{Rng, RngExt};
+use rayon::prelude::*;
 
 use super::lbfgs::{LbfgsSettings, minimize_in_box};
 use super::{Gp, GpConfig};
@@ -171,8 +172,6 @@ impl<K: Kernel> GpConfig<K> {
                 .map(|v| (v - s.offset) / s.scale - m)
                 .collect::<Vec<f64>>()
         };
-        let mut trial = self.clone();
-        let mut evaluations = 0usize;
         let kernel_count = all.len() - 2;
         // With the kernel's own hyper-parameters fixed, one eigendecomposition of its Gram matrix makes
         // every likelihood evaluation O(n) (`Spectrum`), where the general path factorises afresh.
@@ -181,9 +180,9 @@ impl<K: Kernel> GpConfig<K> {
         } else {
             None
         };
-        // −log likelihood at the free values `x`, and with `gradient` its gradient over them.
-        let mut negative_lml = |x: &[f64], gradient: Option<&mut [f64]>| -> f64 {
-            evaluations += 1;
+        // −log likelihood at the free values `x` (set into `trial`, a start's own copy of the
+        // configuration), and with `gradient` its gradient over them.
+        let negative_lml = |trial: &mut Self, x: &[f64], gradient: Option<&mut [f64]>| -> f64 {
             let mut logs = base.clone();
             for (&i, &v) in free.iter().zip(x) {
                 logs[i] = v;
@@ -206,7 +205,7 @@ impl<K: Kernel> GpConfig<K> {
                 };
             }
             let want_gradient = gradient.is_some();
-            match likelihood_and_gradient(&trial, &data, &standardized, want_gradient) {
+            match likelihood_and_gradient(trial, &data, &standardized, want_gradient) {
                 Ok((value, all)) => {
                     // The gradient is asked for only of kernels that have one (`use_gradient`).
                     if let (Some(out), Some(all)) = (gradient, all) {
@@ -225,32 +224,47 @@ impl<K: Kernel> GpConfig<K> {
 
         let mut best: Option<(f64, Vec<f64>, usize)> = None;
         let mut start_values = Vec::with_capacity(options.starts);
+        let mut evaluations = 0usize;
         if free.is_empty() {
-            let value = negative_lml(&[], None);
+            let value = negative_lml(&mut self.clone(), &[], None);
+            evaluations += 1;
             start_values.push(-value);
             if value.is_finite() {
                 best = Some((value, Vec::new(), 0));
             }
         } else {
-            for start in 0..options.starts {
-                crate::interrupt::poll()?;
-                let x0: Vec<f64> = if start == 0 {
-                    free.iter()
-                        .zip(lower.iter().zip(&upper))
-                        .map(|(&i, (&lo, &hi))| base[i].clamp(lo, hi))
-                        .collect()
-                } else {
-                    lower
-                        .iter()
-                        .zip(&upper)
-                        .map(|(&lo, &hi)| {
-                            if hi > lo {
-                                rng.random_range(lo..=hi)
-                            } else {
-                                lo
-                            }
-                        })
-                        .collect()
+            // Every start's point first, drawn in start order (the only use of `rng`), then the starts
+            // run in parallel, each on its own copy of the configuration: each start's search is the
+            // same sequence of operations as when they ran one after another, and the results are
+            // combined in start order, so the fit is the same bit for bit on any number of threads.
+            let starting_points: Vec<Vec<f64>> = (0..options.starts)
+                .map(|start| {
+                    if start == 0 {
+                        free.iter()
+                            .zip(lower.iter().zip(&upper))
+                            .map(|(&i, (&lo, &hi))| base[i].clamp(lo, hi))
+                            .collect()
+                    } else {
+                        lower
+                            .iter()
+                            .zip(&upper)
+                            .map(|(&lo, &hi)| {
+                                if hi > lo {
+                                    rng.random_range(lo..=hi)
+                                } else {
+                                    lo
+                                }
+                            })
+                            .collect()
+                    }
+                })
+                .collect();
+            let search = |x0: &Vec<f64>| -> Result<(Vec<f64>, f64, usize)> {
+                let mut trial = self.clone();
+                let mut count = 0usize;
+                let mut objective = |x: &[f64], gradient: Option<&mut [f64]>| {
+                    count += 1;
+                    negative_lml(&mut trial, x, gradient)
                 };
                 let (x, value) = if use_gradient {
                     let settings = LbfgsSettings {
@@ -259,20 +273,32 @@ impl<K: Kernel> GpConfig<K> {
                         gradient_tolerance: GRADIENT_TOLERANCE,
                         memory: LBFGS_MEMORY,
                     };
-                    let mut with_gradient = |x: &[f64], g: &mut [f64]| negative_lml(x, Some(g));
-                    let result =
-                        minimize_in_box(&mut with_gradient, &x0, &lower, &upper, settings)?;
+                    let mut with_gradient = |x: &[f64], g: &mut [f64]| objective(x, Some(g));
+                    let result = minimize_in_box(&mut with_gradient, x0, &lower, &upper, settings)?;
                     (result.x, result.value)
                 } else {
                     nelder_mead_in_box(
-                        &mut |x: &[f64]| negative_lml(x, None),
-                        &x0,
+                        &mut |x: &[f64]| objective(x, None),
+                        x0,
                         &lower,
                         &upper,
                         options.max_evaluations_per_start,
                         options.tolerance,
                     )?
                 };
+                Ok((x, value, count))
+            };
+            // The interrupt check is this thread's: poll it around the parallel starts.
+            crate::interrupt::poll()?;
+            let searched: Vec<Result<(Vec<f64>, f64, usize)>> = if starting_points.len() > 1 {
+                starting_points.par_iter().map(search).collect()
+            } else {
+                starting_points.iter().map(search).collect()
+            };
+            crate::interrupt::poll()?;
+            for (start, result) in searched.into_iter().enumerate() {
+                let (x, value, count) = result?;
+                evaluations += count;
                 start_values.push(-value);
                 if value.is_finite() && best.as_ref().is_none_or(|(b, _, _)| value < *b) {
                     best = Some((value, x, start));
@@ -754,6 +780,44 @@ mod tests {
         // scikit-learn 1.9.1 (C·RBF + White, 20 restarts, same bounds) finds ρ = 1/1.0772² = 0.8618 here.
         let rho = a.gp.config().kernel().precisions()[0];
         assert!((rho / 0.8618 - 1.0).abs() < 0.01, "rho = {rho}");
+    }
+
+    /// The starts run in parallel: the fit (values, report, every start's likelihood) must not depend on
+    /// the number of threads, for both searches, on a kernel fitted by the general path.
+    #[test]
+    fn parallel_starts_give_the_fit_of_one_thread_bit_for_bit() {
+        let rows: Vec<[f64; 2]> = (0..12)
+            .map(|i| [i as f64 * 0.37 % 2.0, (i * i) as f64 * 0.11 % 1.5])
+            .collect();
+        let x = Points::from_rows(&rows).expect("valid");
+        let y: Vec<f64> = rows.iter().map(|r| (2.0 * r[0]).sin() + r[1] * r[1]).collect();
+        let config = GpConfig::new(SquaredExponential::new(&[1.0, 1.0]).expect("valid"));
+        for method in [FitMethod::NelderMead, FitMethod::Gradient] {
+            let options = FitOptions::default().with_method(method);
+            let fit_on = |threads: usize| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .expect("a thread pool");
+                pool.install(|| {
+                    let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+                    config
+                        .fit_hyperparameters(x.clone(), &y, &options, &mut rng)
+                        .expect("fit")
+                })
+            };
+            let (one, two) = (fit_on(1), fit_on(2));
+            assert_eq!(one.report, two.report, "{method:?}");
+            let bits = |f: &HyperFit<SquaredExponential>| {
+                f.gp.config()
+                    .hyperparameters()
+                    .iter()
+                    .map(|p| p.log_value.to_bits())
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&one), bits(&two), "{method:?}");
+            assert_eq!(one.report.start_values.len(), options.starts());
+        }
     }
 
     #[test]
