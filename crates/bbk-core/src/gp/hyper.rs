@@ -15,7 +15,6 @@
 
 use faer::Mat;
 use rand::{Rng, RngExt};
-use rayon::prelude::*;
 
 use super::lbfgs::{LbfgsSettings, minimize_in_box};
 use super::{Gp, GpConfig};
@@ -288,13 +287,7 @@ impl<K: Kernel> GpConfig<K> {
                 };
                 Ok((x, value, count))
             };
-            // The interrupt check is this thread's: poll it around the parallel starts.
-            crate::interrupt::poll()?;
-            let searched: Vec<Result<(Vec<f64>, f64, usize)>> = if starting_points.len() > 1 {
-                starting_points.par_iter().map(search).collect()
-            } else {
-                starting_points.iter().map(search).collect()
-            };
+            let searched = run_starts(&starting_points, &search);
             crate::interrupt::poll()?;
             for (start, result) in searched.into_iter().enumerate() {
                 let (x, value, count) = result?;
@@ -325,6 +318,46 @@ impl<K: Kernel> GpConfig<K> {
         };
         Ok(HyperFit { gp, report })
     }
+}
+
+/// Runs `search` from every starting point, start 0 on this thread and the others on rayon's, and
+/// returns the results in start order.
+///
+/// The interrupt check (see [`crate::interrupt`]) is this thread's, so start 0, which polls it as it
+/// searches, carries it; when it trips, a shared flag stops the other starts at their next poll. Each
+/// start is independent of the others and of where it runs, so the results are the same on any number
+/// of threads.
+fn run_starts<T: Send>(
+    points: &[Vec<f64>],
+    search: &(impl Fn(&Vec<f64>) -> Result<T> + Sync),
+) -> Vec<Result<T>> {
+    let mut results: Vec<Option<Result<T>>> = (0..points.len()).map(|_| None).collect();
+    let Some((first, others)) = results.split_first_mut() else {
+        return Vec::new();
+    };
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    rayon::in_place_scope(|scope| {
+        for (slot, x0) in others.iter_mut().zip(&points[1..]) {
+            let stop = std::sync::Arc::clone(&stop);
+            scope.spawn(move |_| {
+                let check = move || stop.load(std::sync::atomic::Ordering::Relaxed);
+                *slot = Some(crate::interrupt::with_interrupt_check(
+                    std::time::Duration::ZERO,
+                    check,
+                    || search(x0),
+                ));
+            });
+        }
+        let result = search(&points[0]);
+        if matches!(result, Err(Error::Interrupted)) {
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
+        *first = Some(result);
+    });
+    results
+        .into_iter()
+        .map(|r| r.unwrap_or(Err(Error::Interrupted)))
+        .collect()
 }
 
 impl<K: Kernel> GpConfig<K> {
@@ -790,7 +823,10 @@ mod tests {
             .map(|i| [i as f64 * 0.37 % 2.0, (i * i) as f64 * 0.11 % 1.5])
             .collect();
         let x = Points::from_rows(&rows).expect("valid");
-        let y: Vec<f64> = rows.iter().map(|r| (2.0 * r[0]).sin() + r[1] * r[1]).collect();
+        let y: Vec<f64> = rows
+            .iter()
+            .map(|r| (2.0 * r[0]).sin() + r[1] * r[1])
+            .collect();
         let config = GpConfig::new(SquaredExponential::new(&[1.0, 1.0]).expect("valid"));
         for method in [FitMethod::NelderMead, FitMethod::Gradient] {
             let options = FitOptions::default().with_method(method);
@@ -818,6 +854,38 @@ mod tests {
             assert_eq!(bits(&one), bits(&two), "{method:?}");
             assert_eq!(one.report.start_values.len(), options.starts());
         }
+    }
+
+    /// A stop asked while the starts run ends the fit with `Error::Interrupted`: the check is polled by
+    /// start 0 on the calling thread, and the other starts stop on its signal. Here the check says stop
+    /// at its third poll, which comes inside start 0's search (a fit that polled only around its
+    /// parallel starts would poll twice and finish).
+    #[test]
+    fn a_stop_during_the_parallel_starts_interrupts_the_fit() {
+        let rows: Vec<[f64; 2]> = (0..30)
+            .map(|i| [i as f64 * 0.37 % 2.0, (i * i) as f64 * 0.11 % 1.5])
+            .collect();
+        let x = Points::from_rows(&rows).expect("valid");
+        let y: Vec<f64> = rows
+            .iter()
+            .map(|r| (2.0 * r[0]).sin() + r[1] * r[1])
+            .collect();
+        let config = GpConfig::new(SquaredExponential::new(&[1.0, 1.0]).expect("valid"));
+        let polls = std::rc::Rc::new(std::cell::Cell::new(0usize));
+        let counted = std::rc::Rc::clone(&polls);
+        let result = crate::interrupt::with_interrupt_check(
+            std::time::Duration::ZERO,
+            move || {
+                counted.set(counted.get() + 1);
+                counted.get() >= 3
+            },
+            || {
+                let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+                config.fit_hyperparameters(x.clone(), &y, &FitOptions::default(), &mut rng)
+            },
+        );
+        assert!(matches!(result, Err(Error::Interrupted)), "{result:?}");
+        assert_eq!(polls.get(), 3);
     }
 
     #[test]
