@@ -592,7 +592,8 @@ fn copy_lower(src: MatRef<'_, f64>, mut dst: MatMut<'_, f64>) {
     for j in 0..n {
         let from = src.col(j);
         let mut to = dst.rb_mut().col_mut(j);
-        if let (Some(from), Some(to)) = (from.try_as_col_major(), to.rb_mut().try_as_col_major_mut())
+        if let (Some(from), Some(to)) =
+            (from.try_as_col_major(), to.rb_mut().try_as_col_major_mut())
         {
             let (from, to) = (from.as_slice(), to.as_slice_mut());
             to[..j].fill(0.0);

@@ -815,19 +815,25 @@ mod tests {
         assert!((rho / 0.8618 - 1.0).abs() < 0.01, "rho = {rho}");
     }
 
-    /// The starts run in parallel: the fit (values, report, every start's likelihood) must not depend on
-    /// the number of threads, for both searches, on a kernel fitted by the general path.
-    #[test]
-    fn parallel_starts_give_the_fit_of_one_thread_bit_for_bit() {
-        let rows: Vec<[f64; 2]> = (0..12)
+    /// `n` scattered points in 2-d of a smooth function, and an SE model with both precisions free.
+    fn smooth_2d_problem(n: usize) -> (Points, Vec<f64>, GpConfig<SquaredExponential>) {
+        let rows: Vec<[f64; 2]> = (0..n)
             .map(|i| [i as f64 * 0.37 % 2.0, (i * i) as f64 * 0.11 % 1.5])
             .collect();
         let x = Points::from_rows(&rows).expect("valid");
-        let y: Vec<f64> = rows
+        let y = rows
             .iter()
             .map(|r| (2.0 * r[0]).sin() + r[1] * r[1])
             .collect();
         let config = GpConfig::new(SquaredExponential::new(&[1.0, 1.0]).expect("valid"));
+        (x, y, config)
+    }
+
+    /// The starts run in parallel: the fit (values, report, every start's likelihood) must not depend on
+    /// the number of threads, for both searches, on a kernel fitted by the general path.
+    #[test]
+    fn parallel_starts_give_the_fit_of_one_thread_bit_for_bit() {
+        let (x, y, config) = smooth_2d_problem(12);
         for method in [FitMethod::NelderMead, FitMethod::Gradient] {
             let options = FitOptions::default().with_method(method);
             let fit_on = |threads: usize| {
@@ -862,15 +868,7 @@ mod tests {
     /// parallel starts would poll twice and finish).
     #[test]
     fn a_stop_during_the_parallel_starts_interrupts_the_fit() {
-        let rows: Vec<[f64; 2]> = (0..30)
-            .map(|i| [i as f64 * 0.37 % 2.0, (i * i) as f64 * 0.11 % 1.5])
-            .collect();
-        let x = Points::from_rows(&rows).expect("valid");
-        let y: Vec<f64> = rows
-            .iter()
-            .map(|r| (2.0 * r[0]).sin() + r[1] * r[1])
-            .collect();
-        let config = GpConfig::new(SquaredExponential::new(&[1.0, 1.0]).expect("valid"));
+        let (x, y, config) = smooth_2d_problem(30);
         let polls = std::rc::Rc::new(std::cell::Cell::new(0usize));
         let counted = std::rc::Rc::clone(&polls);
         let result = crate::interrupt::with_interrupt_check(
