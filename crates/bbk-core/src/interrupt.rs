@@ -7,8 +7,8 @@
 //! computation returns [`Error::Interrupted`] and leaves the optimiser as it was before the call.
 //!
 //! The check is kept per thread: the computation polls it on the thread that called it (the parallel
-//! inner loops never do; the parallel starts of a fit stop on a flag set by the one start that runs on
-//! the calling thread), and one call's check never leaks into another thread's work.
+//! inner loops never do; the parallel starts of a fit stop on a flag that the calling thread sets
+//! when its check trips), and one call's check never leaks into another thread's work.
 //!
 //! ```
 //! use bbk_core::{Error, interrupt};

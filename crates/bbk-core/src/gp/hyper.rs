@@ -258,10 +258,15 @@ impl<K: Kernel> GpConfig<K> {
                     }
                 })
                 .collect();
-            let search = |x0: &Vec<f64>| -> Result<(Vec<f64>, f64, usize)> {
+            // `stopped` says that the fit was interrupted: the remaining evaluations of the start return
+            // at once, and its search ends at its next poll (its result is never used then).
+            let search = |x0: &Vec<f64>, stopped: &dyn Fn() -> bool| {
                 let mut trial = self.clone();
                 let mut count = 0usize;
                 let mut objective = |x: &[f64], gradient: Option<&mut [f64]>| {
+                    if stopped() {
+                        return f64::INFINITY;
+                    }
                     count += 1;
                     negative_lml(&mut trial, x, gradient)
                 };
@@ -285,7 +290,7 @@ impl<K: Kernel> GpConfig<K> {
                         options.tolerance,
                     )?
                 };
-                Ok((x, value, count))
+                Ok::<_, Error>((x, value, count))
             };
             let searched = run_starts(&starting_points, &search);
             crate::interrupt::poll()?;
@@ -320,39 +325,61 @@ impl<K: Kernel> GpConfig<K> {
     }
 }
 
-/// Runs `search` from every starting point, start 0 on this thread and the others on rayon's, and
-/// returns the results in start order.
+/// Runs `search` from every starting point on rayon's threads and returns the results in start order.
 ///
-/// The interrupt check (see [`crate::interrupt`]) is this thread's, so start 0, which polls it as it
-/// searches, carries it; when it trips, a shared flag stops the other starts at their next poll. Each
-/// start is independent of the others and of where it runs, so the results are the same on any number
-/// of threads.
+/// The interrupt check (see [`crate::interrupt`]) is this thread's, so this thread polls it while the
+/// starts run; when it trips, a shared flag makes the starts' remaining evaluations return at once, ends
+/// their searches at their next poll and keeps the queued ones from beginning (the caller's next poll
+/// then returns [`Error::Interrupted`]). On a rayon thread already (a fit inside a parallel loop), the
+/// starts simply run in parallel, and no check is polled during them. Each start is independent of
+/// the others and of where it runs, so the results are the same on any number of threads.
 fn run_starts<T: Send>(
     points: &[Vec<f64>],
-    search: &(impl Fn(&Vec<f64>) -> Result<T> + Sync),
+    search: &(impl Fn(&Vec<f64>, &dyn Fn() -> bool) -> Result<T> + Sync),
 ) -> Vec<Result<T>> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    if points.len() < 2 || rayon::current_thread_index().is_some() {
+        use rayon::prelude::*;
+        return points.par_iter().map(|x0| search(x0, &|| false)).collect();
+    }
     let mut results: Vec<Option<Result<T>>> = (0..points.len()).map(|_| None).collect();
-    let Some((first, others)) = results.split_first_mut() else {
-        return Vec::new();
-    };
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let (done, finished) = std::sync::mpsc::channel::<()>();
     rayon::in_place_scope(|scope| {
-        for (slot, x0) in others.iter_mut().zip(&points[1..]) {
+        for (slot, x0) in results.iter_mut().zip(points) {
             let stop = std::sync::Arc::clone(&stop);
+            let done = done.clone();
             scope.spawn(move |_| {
-                let check = move || stop.load(std::sync::atomic::Ordering::Relaxed);
-                *slot = Some(crate::interrupt::with_interrupt_check(
-                    std::time::Duration::ZERO,
-                    check,
-                    || search(x0),
-                ));
+                let stopped = || stop.load(Ordering::Relaxed);
+                *slot = Some(if stopped() {
+                    // Queued when the fit was interrupted: it does not begin.
+                    Err(Error::Interrupted)
+                } else {
+                    let check = {
+                        let stop = std::sync::Arc::clone(&stop);
+                        move || stop.load(Ordering::Relaxed)
+                    };
+                    crate::interrupt::with_interrupt_check(std::time::Duration::ZERO, check, || {
+                        search(x0, &stopped)
+                    })
+                });
+                // The receiver outlives the scope; a failed send cannot happen.
+                let _ = done.send(());
             });
         }
-        let result = search(&points[0]);
-        if matches!(result, Err(Error::Interrupted)) {
-            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        // Polled whenever a start finishes and every 10 ms between (the check limits its own rate).
+        let mut remaining = points.len();
+        while remaining > 0 {
+            if finished
+                .recv_timeout(std::time::Duration::from_millis(10))
+                .is_ok()
+            {
+                remaining -= 1;
+            }
+            if crate::interrupt::poll().is_err() {
+                stop.store(true, Ordering::Relaxed);
+            }
         }
-        *first = Some(result);
     });
     results
         .into_iter()
@@ -862,10 +889,11 @@ mod tests {
         }
     }
 
-    /// A stop asked while the starts run ends the fit with `Error::Interrupted`: the check is polled by
-    /// start 0 on the calling thread, and the other starts stop on its signal. Here the check says stop
-    /// at its third poll, which comes inside start 0's search (a fit that polled only around its
-    /// parallel starts would poll twice and finish).
+    /// A stop asked while the starts run ends the fit with `Error::Interrupted`: the calling thread
+    /// polls its check while the starts run on rayon's threads (at least once as each finishes), and
+    /// they stop on its signal. Here the check says stop at its third poll, which comes before the five
+    /// starts are all done (a fit that polled only after its parallel starts would poll once and
+    /// finish).
     #[test]
     fn a_stop_during_the_parallel_starts_interrupts_the_fit() {
         let (x, y, config) = smooth_2d_problem(30);
