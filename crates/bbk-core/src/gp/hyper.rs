@@ -857,25 +857,27 @@ mod tests {
     }
 
     /// The starts run in parallel: the fit (values, report, every start's likelihood) must not depend on
-    /// the number of threads, for both searches, on a kernel fitted by the general path.
+    /// the number of threads or on the path that runs them, for both searches, on a kernel fitted by
+    /// the general path. `one`: inside a 1-thread pool (a rayon thread: the plain parallel iterator,
+    /// which runs the starts one after another there); `two`: from this thread, which polls while the
+    /// global pool runs the starts.
     #[test]
     fn parallel_starts_give_the_fit_of_one_thread_bit_for_bit() {
         let (x, y, config) = smooth_2d_problem(12);
         for method in [FitMethod::NelderMead, FitMethod::Gradient] {
             let options = FitOptions::default().with_method(method);
-            let fit_on = |threads: usize| {
-                let pool = rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .build()
-                    .expect("a thread pool");
-                pool.install(|| {
-                    let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
-                    config
-                        .fit_hyperparameters(x.clone(), &y, &options, &mut rng)
-                        .expect("fit")
-                })
+            let fit = || {
+                let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+                config
+                    .fit_hyperparameters(x.clone(), &y, &options, &mut rng)
+                    .expect("fit")
             };
-            let (one, two) = (fit_on(1), fit_on(2));
+            let one = rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .expect("a thread pool")
+                .install(fit);
+            let two = fit();
             assert_eq!(one.report, two.report, "{method:?}");
             let bits = |f: &HyperFit<SquaredExponential>| {
                 f.gp.config()
