@@ -585,8 +585,8 @@ fn clip_eigenvalues(mut matrix: MatMut<'_, f64>, floor: f64) -> Result<(usize, f
 ///
 /// Column by column as slices when both are column-major (they are here: owned `Mat`s), so that each
 /// column is one `fill` and one `memcpy`: the ladder copies the matrix before every attempt, and an
-/// attempt that fails early costs less than an indexed, bounds-checked copy (16 % of a `--fit-alpha`
-/// run before this).
+/// attempt that fails early costs less than an indexed, bounds-checked copy (which drew 16 % of a
+/// `--fit-alpha` run's profile samples).
 fn copy_lower(src: MatRef<'_, f64>, mut dst: MatMut<'_, f64>) {
     let n = src.nrows();
     for j in 0..n {

@@ -349,7 +349,8 @@ fn log_sigmoid_sum(z: &[f64]) -> f64 {
     // The last partial chunk as one more vector step, padded with z = +∞: min(+∞, 0) adds +0.0 to a lane
     // (which starts at +0.0 and gains only non-positive terms, so is never −0.0) and 1 + e^(−∞) = 1
     // multiplies it by 1, so each lane is what the step-by-step remainder loop gave, bit for bit, without
-    // its scalar exp (a remainder loop cost about a tenth of a mountain-car run).
+    // its scalar exp (that loop's scalar code drew about a tenth of a mountain-car run's profile samples;
+    // the run got about 4 % faster).
     if !chunks.remainder().is_empty() {
         let c = padded_lanes(chunks.remainder(), f64::INFINITY);
         for l in 0..LANES {
