@@ -598,6 +598,16 @@ fn a_refused_directory_is_left_as_it_was() {
     }
 }
 
+/// The growth of [`kill_until_done`]'s delay: `1/parts` of the time `whole` the uninterrupted run
+/// took on this machine, now.
+///
+/// A step fixed in milliseconds made the count of kills a property of the machine: on a machine twice
+/// as fast the resumed run finished after 17 kills and the test failed. Scaled by the measured run,
+/// the kills land at the same fractions of the work on any machine.
+fn kill_step(whole: Duration, parts: u32) -> Duration {
+    (whole / parts).max(Duration::from_micros(200))
+}
+
 /// What [`kill_until_done`] saw: how many kills, and after how many of them every file in the
 /// directory was whole.
 struct Kills {
@@ -606,19 +616,19 @@ struct Kills {
 }
 
 /// Runs `bbk-cli args(resume)` again and again, killing it with SIGKILL after a growing delay
-/// (`first_ms`, then `step_ms` more each time), until one attempt finishes. After each kill, checks
-/// that every file in `out` is whole. `resume` is false only for the first attempt.
+/// (`first`, then `step` more each time), until one attempt finishes. After each kill, checks that
+/// every file in `out` is whole. `resume` is false only for the first attempt.
 fn kill_until_done(
     out: &Path,
     args: &dyn Fn(bool) -> Vec<String>,
-    first_ms: u64,
-    step_ms: u64,
+    first: Duration,
+    step: Duration,
 ) -> Kills {
     let mut seen = Kills {
         kills: 0,
         whole_after: 0,
     };
-    let mut delay = first_ms;
+    let mut delay = first;
     loop {
         let mut child = Command::new(env!("CARGO_BIN_EXE_bbk-cli"))
             .args(args(seen.kills > 0))
@@ -626,7 +636,7 @@ fn kill_until_done(
             .stderr(Stdio::piped())
             .spawn()
             .expect("starts");
-        std::thread::sleep(Duration::from_millis(delay));
+        std::thread::sleep(delay);
         match child.try_wait().expect("waits") {
             Some(status) => {
                 let output = child.wait_with_output().expect("output");
@@ -648,7 +658,7 @@ fn kill_until_done(
                 }
             }
         }
-        delay += step_ms;
+        delay += step;
         assert!(seen.kills < 400, "never finished");
     }
 }
@@ -684,10 +694,20 @@ fn twenty_kills_each_and_every_resumed_directory_is_the_uninterrupted_one() {
     };
     let whole = fresh_dir("kills-experiment-whole");
     let argv = experiment(&whole)(false);
+    let started = Instant::now();
     let output = bbk(&argv.iter().map(String::as_str).collect::<Vec<_>>());
+    let took = started.elapsed();
     assert!(output.status.success(), "{}", stderr(&output));
     let killed = fresh_dir("kills-experiment");
-    let seen = kill_until_done(&killed, &experiment(&killed), 15, 8);
+    let seen = kill_until_done(
+        &killed,
+        &experiment(&killed),
+        Duration::from_millis(15),
+        // A kill loses the runs in progress, so an attempt gets further only once its delay exceeds
+        // one run's time (about a quarter of the whole with 2 jobs and 8 runs): some 25 attempts, and
+        // more to finish (30-33 kills in all on a 2-core EPYC, with the other fault tests beside it).
+        kill_step(took, 100),
+    );
     assert!(
         seen.kills >= 20,
         "only {} kills of the experiment",
@@ -740,13 +760,23 @@ fn twenty_kills_each_and_every_resumed_directory_is_the_uninterrupted_one() {
     };
     let whole = fresh_dir("kills-run-whole");
     let argv = run(&whole)(false);
+    let started = Instant::now();
     assert!(
         bbk(&argv.iter().map(String::as_str).collect::<Vec<_>>())
             .status
             .success()
     );
+    let took = started.elapsed();
     let killed = fresh_dir("kills-run");
-    let run_seen = kill_until_done(&killed, &run(&killed), 10, 6);
+    let run_seen = kill_until_done(
+        &killed,
+        &run(&killed),
+        Duration::from_millis(10),
+        // A kill loses at most the episode in progress and each attempt keeps the episodes before,
+        // so the delays' sum must stay well below the whole: the first 20 attempts sum to 190 steps
+        // (a third of the whole) beyond their first delays; it finishes near attempt 35.
+        kill_step(took, 600),
+    );
     assert!(
         run_seen.kills >= 20,
         "only {} kills of the run",
