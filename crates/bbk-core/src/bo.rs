@@ -506,7 +506,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             let fit =
                 gp.config()
                     .fit_hyperparameters(gp.data().clone(), gp.targets(), options, rng)?;
-            let (evaluations, starts) = (fit.report.evaluations, fit.report.start_values.len());
+            let (evaluations, starts) = (fit.report.evaluations, fit.report.starts);
             (fit, evaluations, starts, true)
         } else {
             let warm_options = options.clone().with_starts(1)?;
@@ -524,7 +524,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                     rng,
                 )?;
                 let evaluations = warm.report.evaluations + fit.report.evaluations;
-                let starts = 1 + fit.report.start_values.len();
+                let starts = 1 + fit.report.starts;
                 (fit, evaluations, starts, true)
             } else {
                 let evaluations = warm.report.evaluations;

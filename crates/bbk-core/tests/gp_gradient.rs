@@ -17,16 +17,17 @@ use proptest::prelude::*;
 use rand::{RngExt, SeedableRng};
 
 fn check<K: Kernel>(name: &str, config: &GpConfig<K>, data: &K::Data, y: &[f64]) {
-    check_with(name, config, data, y, 1e-5, 1e-6);
+    check_with(name, config, data, y, (1e-5, 1e-5), 1e-6);
 }
 
-/// [`check`] with central-difference step `h` and relative tolerance `tolerance`.
+/// [`check`] with central-difference steps `h` (for α, then for every other hyper-parameter) and
+/// relative tolerance `tolerance`.
 fn check_with<K: Kernel>(
     name: &str,
     config: &GpConfig<K>,
     data: &K::Data,
     y: &[f64],
-    h: f64,
+    (h_alpha, h_other): (f64, f64),
     tolerance: f64,
 ) {
     let (_, gradient) = config
@@ -40,6 +41,11 @@ fn check_with<K: Kernel>(
         .collect();
     assert_eq!(gradient.len(), logs.len(), "{name}");
     for (p, g) in gradient.iter().enumerate() {
+        let h = if config.hyperparameters()[p].name == "alpha" {
+            h_alpha
+        } else {
+            h_other
+        };
         let at = |delta: f64| {
             let mut shifted = config.clone();
             let mut l = logs.clone();
@@ -171,7 +177,14 @@ fn the_behaviour_kernel_and_its_combinations() {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(12);
     for estimator in [Estimator::Paper, Estimator::ExactKl] {
         let (data, y) = behaviour_data(&mut rng, estimator);
-        for (alpha, h, tolerance) in [(0.05, 1e-5, 1e-6), (0.8, 1e-3, 1e-3)] {
+        // At α = 0.8 the Gram matrix is far from positive definite and its eigenvalues are clipped:
+        // the likelihood (≈ −4.5e7 for the paper's estimator) is evaluated with an absolute noise of
+        // about 1 (its forward and backward differences at h = 1e-5 disagree by 1e5), so a small step
+        // measures the noise (δ/h = 1e3 at h = 1e-3, 0.1 % of the derivative). At h = 1e-2 the noise
+        // gives 1e2 and the truncation about 5e2 (the central differences at 1e-2 and 3e-3 differ by
+        // that): 4e-4 relative, inside 1e-3, which still catches a wrong factor or a missing term. The
+        // other hyper-parameters do not move the eigenvectors and keep h = 1e-3.
+        for (alpha, h, tolerance) in [(0.05, (1e-5, 1e-5), 1e-6), (0.8, (1e-2, 1e-3), 1e-3)] {
             let behaviour = BehaviorKernel::new(alpha, estimator).expect("valid");
             let se = SquaredExponential::new(&[0.5, 1.5]).expect("valid");
             let name = |what: &str| format!("{what} ({estimator:?}, α = {alpha})");
@@ -309,4 +322,90 @@ fn the_variance_only_search_sees_the_likelihood_of_the_ordinary_fit() {
     // rounding level of the Gram matrix; there both likelihoods are dominated by rounding, around
     // −1e13 and differing by 1e-4 relative, and they are not compared.)
     assert!(repaired[1] > 0, "clipped fits: {repaired:?}");
+}
+
+/// With one free hyper-parameter of the kernel's own (the behaviour kernel's α, or an isotropic SE
+/// length scale) the fit searches its profile likelihood: a grid, then golden-section search, with the
+/// free variances fitted at each point. Reference: the best of 241 fits with that hyper-parameter
+/// fixed at the points of an even log grid over its bounds, each fitting the free variances by the
+/// variance-only search from 5 starts (another path: no profile, no golden section), each likelihood
+/// the ordinary factorisation's. The profile search must be no worse than the best of them, to 1e-9
+/// relative (both report the ordinary fit's likelihood; the grid's spacing, 0.06 in log space, is six
+/// times the profile's final resolution), with the variances free and with them fixed, on the
+/// indefinite Gram matrices of both behaviour estimators.
+#[test]
+fn a_single_kernel_hyperparameter_is_fitted_at_least_as_well_as_a_fine_grid_of_fixed_fits() {
+    fn reference_and_profile<K: Kernel>(
+        name: &str,
+        config: &GpConfig<K>,
+        data: &K::Data,
+        y: &[f64],
+    ) {
+        let options = bbk_core::gp::FitOptions::default();
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
+        let profiled = config
+            .fit_hyperparameters(data.clone(), y, &options, &mut rng)
+            .expect("fits");
+        let (lo, hi) = config.hyperparameters()[0].log_bounds;
+        let mut best = f64::NEG_INFINITY;
+        for i in 0..=240 {
+            let t = lo + (hi - lo) * f64::from(i) / 240.0;
+            let mut pinned = config.clone();
+            let mut logs: Vec<f64> = config
+                .hyperparameters()
+                .iter()
+                .map(|p| p.log_value)
+                .collect();
+            logs[0] = t;
+            pinned.set_log_hyperparameters(&logs).expect("valid");
+            pinned.kernel_mut().set_fixed(0, true).expect("valid");
+            if let Ok(fit) = pinned.fit_hyperparameters(data.clone(), y, &options, &mut rng) {
+                best = best.max(fit.report.log_marginal_likelihood);
+            }
+        }
+        let found = profiled.report.log_marginal_likelihood;
+        assert!(best.is_finite(), "{name}: no reference fit");
+        assert!(
+            found >= best - 1e-9 * best.abs(),
+            "{name}: profile {found} < best fixed fit {best}"
+        );
+    }
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(21);
+    for estimator in [Estimator::Paper, Estimator::ExactKl] {
+        let (data, y) = behaviour_data(&mut rng, estimator);
+        let mut kernel = BehaviorKernel::new(1.0, estimator).expect("valid");
+        if estimator == Estimator::ExactKl {
+            // Below α ≈ 0.05 these ten policies' exact-KL Gram matrix is within rounding of rank one
+            // (all entries near 1), and the variance search returns erratic values there, for the
+            // reference as for the profile: neighbouring points of the fine grid differ by 1e4.
+            kernel
+                .set_log_bounds(0, 0.1f64.ln(), 1e3f64.ln())
+                .expect("valid");
+        }
+        let free = GpConfig::new(kernel);
+        reference_and_profile(&format!("behaviour {estimator:?}"), &free, &data, &y);
+        let fixed_variances = with_variances(free, 1.0, 0.1)
+            .with_fixed_signal_variance(true)
+            .with_fixed_noise(true);
+        reference_and_profile(
+            &format!("behaviour {estimator:?}, variances fixed"),
+            &fixed_variances,
+            &data,
+            &y,
+        );
+    }
+    // Three dimensions with two of the three scales fixed: one free kernel hyper-parameter again.
+    for d in [1, 3] {
+        let (x, y) = random_points(&mut rng, 25, d);
+        let mut se = SquaredExponential::new(&vec![0.5; d]).expect("valid");
+        for fixed in 1..d {
+            se.set_fixed(fixed, true).expect("valid");
+        }
+        let se = GpConfig::new(se);
+        reference_and_profile(&format!("se, one free length scale, d = {d}"), &se, &x, &y);
+        let matern = GpConfig::new(Matern52::new(&vec![0.5; d]).expect("valid"));
+        if d == 1 {
+            reference_and_profile("matern, d = 1", &matern, &x, &y);
+        }
+    }
 }

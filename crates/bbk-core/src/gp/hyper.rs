@@ -127,8 +127,14 @@ pub struct FitReport {
     pub log_marginal_likelihood: f64,
     /// Index of the start that won (0 is the configuration's own values).
     pub best_start: usize,
-    /// Log likelihood reached by each start (−∞ where a start never found a factorisable point).
+    /// Log likelihood reached by each start (−∞ where a start never found a factorisable point). For
+    /// a profile search (one free hyper-parameter of the kernel's own, see
+    /// [`GpConfig::fit_hyperparameters`]), the profile at each grid point, the configuration's own
+    /// value first.
     pub start_values: Vec<f64>,
+    /// Starts the search ran: [`FitOptions::starts`], or 1 with nothing free. A profile search's grid
+    /// covers the whole box for more than one start and the configuration's neighbourhood for one.
+    pub starts: usize,
     /// Likelihood evaluations over all starts.
     pub evaluations: usize,
 }
@@ -146,6 +152,18 @@ impl<K: Kernel> GpConfig<K> {
     /// Chooses the free hyper-parameters by maximising the log marginal likelihood, then fits.
     ///
     /// Deterministic for a given `rng` state. With no free hyper-parameter this is [`GpConfig::fit`].
+    /// The search depends on what is free:
+    /// - only the signal and noise variances: one eigendecomposition of the kernel's Gram matrix, then
+    ///   every start's search costs O(n) per evaluation;
+    /// - exactly one of the kernel's own hyper-parameters (the behaviour kernel's α, an isotropic
+    ///   length scale), with or without the variances: its *profile* likelihood, the likelihood
+    ///   maximised over the free variances at each value, by a grid and then golden-section search
+    ///   ([`FitReport::start_values`]). Each point costs one eigendecomposition and an O(n) search
+    ///   over the variances, where a multistart over all of them factorises afresh at every
+    ///   evaluation (a 300-episode mountain-car run with α fitted: over 20 minutes before, 87 s with
+    ///   the profile). The random generator is not used;
+    /// - otherwise: `starts` searches by [`FitOptions::method`], from the configuration's values and
+    ///   from uniform random points of the box, in parallel.
     ///
     /// # Errors
     /// The input errors of [`GpConfig::fit`], and [`Error::FitFailed`] when no start reaches a
@@ -220,6 +238,15 @@ impl<K: Kernel> GpConfig<K> {
         let use_gradient = options.method == FitMethod::Gradient
             && !free.is_empty()
             && (spectrum.is_some() || has_gradient(&self.kernel, &data));
+        // One free hyper-parameter of the kernel's own (the behaviour kernel's α, an isotropic scale):
+        // searched over its profile likelihood, each point one eigendecomposition (`profile_search`).
+        let profiled: Option<usize> = {
+            let mut own = free.iter().copied().filter(|&i| i < kernel_count);
+            match (own.next(), own.next()) {
+                (Some(i), None) if spectrum.is_none() => Some(i),
+                _ => None,
+            }
+        };
 
         let mut best: Option<(f64, Vec<f64>, usize)> = None;
         let mut start_values = Vec::with_capacity(options.starts);
@@ -230,6 +257,135 @@ impl<K: Kernel> GpConfig<K> {
             start_values.push(-value);
             if value.is_finite() {
                 best = Some((value, Vec::new(), 0));
+            }
+        } else if let Some(own) = profiled {
+            let position = free.iter().position(|&i| i == own).unwrap_or(0);
+            let variances: Vec<usize> = free.iter().copied().filter(|&i| i != own).collect();
+            let inner_bounds: (Vec<f64>, Vec<f64>) = free
+                .iter()
+                .zip(lower.iter().zip(&upper))
+                .filter(|(i, _)| **i != own)
+                .map(|(_, (&lo, &hi))| (lo, hi))
+                .unzip();
+            // The variances' starts, the same at every point of the profile: the configuration's own
+            // values, `starts − 1` uniform draws from the box (the only use of `rng`), and with more
+            // than one start a grid of 3 values per variance (its bounds and midpoint) so that the
+            // box's corners, such as all noise and no signal, are always searched.
+            let mut inner_starts: Vec<Vec<f64>> = (0..options.starts.max(1))
+                .map(|start| {
+                    variances
+                        .iter()
+                        .zip(inner_bounds.0.iter().zip(&inner_bounds.1))
+                        .map(|(&i, (&lo, &hi))| {
+                            if start == 0 {
+                                base[i].clamp(lo, hi)
+                            } else if hi > lo {
+                                rng.random_range(lo..=hi)
+                            } else {
+                                lo
+                            }
+                        })
+                        .collect()
+                })
+                .collect();
+            if options.starts > 1 {
+                let corners = 3usize.pow(variances.len() as u32);
+                inner_starts.extend((0..corners).map(|code| {
+                    inner_bounds
+                        .0
+                        .iter()
+                        .zip(&inner_bounds.1)
+                        .enumerate()
+                        .map(|(v, (&lo, &hi))| {
+                            let level = (code / 3usize.pow(v as u32)) % 3;
+                            lo + (hi - lo) * level as f64 / 2.0
+                        })
+                        .collect()
+                }));
+            }
+            // The best free variances at one value `t` of the kernel's log hyper-parameter: one
+            // eigendecomposition, then L-BFGS searches over the variances on its O(n) likelihood from
+            // each of `inner_starts` (on an indefinite Gram matrix the likelihood over the variances
+            // has poor local optima, as the clip floor takes over). A pure function of `t`, so the grid
+            // can run in parallel.
+            let profile = |t: f64, _stopped: &dyn Fn() -> bool| -> Result<ProfilePoint> {
+                let mut trial = self.clone();
+                let mut logs = base.clone();
+                logs[own] = t;
+                let failed = ProfilePoint {
+                    value: f64::INFINITY,
+                    x: Vec::new(),
+                    evaluations: 0,
+                };
+                if trial.set_log_hyperparameters(&logs).is_err() {
+                    return Ok(failed);
+                }
+                let Ok(spectrum) = Spectrum::new(&trial, &data, &standardized) else {
+                    return Ok(failed);
+                };
+                let mut count = 0usize;
+                let mut inner = |x: &[f64], gradient: &mut [f64]| -> f64 {
+                    count += 1;
+                    let mut logs = logs.clone();
+                    for (&i, &v) in variances.iter().zip(x) {
+                        logs[i] = v;
+                    }
+                    if trial.set_log_hyperparameters(&logs).is_err() {
+                        return f64::INFINITY;
+                    }
+                    let (signal, noise) = (trial.signal_variance(), trial.noise_variance());
+                    match spectrum.likelihood(&trial, signal, noise) {
+                        Some((value, d_signal, d_noise)) => {
+                            for (g, &i) in gradient.iter_mut().zip(&variances) {
+                                *g = -if i == kernel_count { d_signal } else { d_noise };
+                            }
+                            -value
+                        }
+                        None => f64::INFINITY,
+                    }
+                };
+                let (x, value) = if variances.is_empty() {
+                    (Vec::new(), inner(&[], &mut []))
+                } else {
+                    let settings = LbfgsSettings {
+                        max_evaluations: options.max_evaluations_per_start,
+                        relative_tolerance: options.tolerance,
+                        gradient_tolerance: GRADIENT_TOLERANCE,
+                        memory: LBFGS_MEMORY,
+                    };
+                    let mut best: (Vec<f64>, f64) = (Vec::new(), f64::INFINITY);
+                    for x0 in &inner_starts {
+                        let found = minimize_in_box(
+                            &mut inner,
+                            x0,
+                            &inner_bounds.0,
+                            &inner_bounds.1,
+                            settings,
+                        )?;
+                        if found.value < best.1 || best.0.is_empty() {
+                            best = (found.x, found.value);
+                        }
+                    }
+                    best
+                };
+                let mut full = x;
+                full.insert(position, t);
+                Ok(ProfilePoint {
+                    value,
+                    x: full,
+                    evaluations: count,
+                })
+            };
+            let found = profile_search(
+                &profile,
+                base[own].clamp(lower[position], upper[position]),
+                (lower[position], upper[position]),
+                options.starts,
+            )?;
+            evaluations += found.evaluations;
+            start_values = found.grid_values.iter().map(|v| -v).collect();
+            if found.best.value.is_finite() {
+                best = Some((found.best.value, found.best.x, found.best_grid_point));
             }
         } else {
             // Every start's point first, drawn in start order (the only use of `rng`), then the starts
@@ -319,10 +475,192 @@ impl<K: Kernel> GpConfig<K> {
             log_marginal_likelihood: gp.log_marginal_likelihood(),
             best_start,
             start_values,
+            starts: if free.is_empty() { 1 } else { options.starts },
             evaluations,
         };
         Ok(HyperFit { gp, report })
     }
+}
+
+/// Points of the profile grid over the whole box at a full fit (besides the configuration's own value).
+const PROFILE_GRID: usize = 9;
+
+/// Spacing of the profile grid around the configuration's own value at a warm refit (one start), in log
+/// space: a factor e^0.5 ≈ 1.65.
+const PROFILE_WARM_SPACING: f64 = 0.5;
+
+/// Width in log space at which the golden-section refinement stops: the hyper-parameter to within
+/// about 0.5 %, far below the likelihood's resolution of it.
+const PROFILE_TOLERANCE: f64 = 0.01;
+
+/// One point of the profile likelihood: the value (−log likelihood, +∞ where the covariance cannot be
+/// factorised), the free hyper-parameters there, and the likelihood evaluations spent.
+struct ProfilePoint {
+    value: f64,
+    x: Vec<f64>,
+    evaluations: usize,
+}
+
+/// What [`profile_search`] found.
+struct ProfileFound {
+    best: ProfilePoint,
+    /// The profile at the grid points, the configuration's own value first, then the rest of the grid
+    /// and the points it was extended by.
+    grid_values: Vec<f64>,
+    /// The grid point whose neighbourhood held the optimum.
+    best_grid_point: usize,
+    evaluations: usize,
+}
+
+/// Minimises a profile `f(t)` over `t ∈ [lo, hi]` (log space) from `own`, the configuration's value.
+///
+/// With more than one start: a grid of [`PROFILE_GRID`] evenly spaced points over the box plus `own`.
+/// With one (a warm refit): `own` and its neighbours at ±1 and ±2 steps of [`PROFILE_WARM_SPACING`],
+/// the grid extended a step at a time while its best point is at an end that is not a bound, so that an
+/// optimum that moved is followed, and the whole box's grid added when the profile is flat there. The grid runs in parallel ([`run_starts`]); then golden-section search
+/// between the best grid point's neighbours down to [`PROFILE_TOLERANCE`]. The grid's resolution is what
+/// a multistart gives: a second optimum narrower than one grid step can be missed.
+fn profile_search(
+    f: &(impl Fn(f64, &dyn Fn() -> bool) -> Result<ProfilePoint> + Sync),
+    own: f64,
+    (lo, hi): (f64, f64),
+    starts: usize,
+) -> Result<ProfileFound> {
+    let mut grid = vec![own];
+    if starts > 1 {
+        grid.extend(
+            (0..PROFILE_GRID).map(|i| lo + (hi - lo) * i as f64 / (PROFILE_GRID - 1) as f64),
+        );
+    } else {
+        for step in [-2.0, -1.0, 1.0, 2.0] {
+            grid.push((own + step * PROFILE_WARM_SPACING).clamp(lo, hi));
+        }
+    }
+    let mut points: Vec<ProfilePoint> = Vec::new();
+    let mut at: Vec<f64> = Vec::new();
+    let mut evaluate_grid = |grid: &[f64], points: &mut Vec<ProfilePoint>| -> Result<()> {
+        let starting: Vec<Vec<f64>> = grid.iter().map(|&t| vec![t]).collect();
+        for (t, point) in grid
+            .iter()
+            .zip(run_starts(&starting, &|x, stopped| f(x[0], stopped)))
+        {
+            crate::interrupt::poll()?;
+            points.push(point?);
+            at.push(*t);
+        }
+        Ok(())
+    };
+    evaluate_grid(&grid, &mut points)?;
+    let mut starts = starts;
+    if starts <= 1 {
+        // A flat neighbourhood (a length scale far below the points' distances, where the kernel is
+        // the identity) says nothing of where the optimum is: search the whole box instead.
+        let finite = points.iter().map(|p| p.value).filter(|v| v.is_finite());
+        let (low, high) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+            (l.min(v), h.max(v))
+        });
+        // (All infinite: high − low = −∞, flat too.)
+        if high - low <= 1e-9 * low.abs().max(1.0) {
+            let whole: Vec<f64> = (0..PROFILE_GRID)
+                .map(|i| lo + (hi - lo) * i as f64 / (PROFILE_GRID - 1) as f64)
+                .collect();
+            evaluate_grid(&whole, &mut points)?;
+            starts = PROFILE_GRID;
+        }
+    }
+    let mut evaluations: usize = points.iter().map(|p| p.evaluations).sum();
+    // The grid in increasing t (a repeated point keeps its first, the configuration's own value), and
+    // its best (of equal values, the earliest evaluated: the configuration's own value first).
+    let mut order: Vec<usize> = (0..at.len()).collect();
+    order.sort_by(|&a, &b| at[a].total_cmp(&at[b]));
+    // The same point twice (a neighbour clamped onto a bound) is the same bits.
+    order.dedup_by(|a, b| at[*a].to_bits() == at[*b].to_bits());
+    let best_of = |order: &[usize], points: &[ProfilePoint]| {
+        (0..order.len())
+            .min_by(|&a, &b| {
+                points[order[a]]
+                    .value
+                    .total_cmp(&points[order[b]].value)
+                    .then(order[a].cmp(&order[b]))
+            })
+            .unwrap_or(0)
+    };
+    let mut rank = best_of(&order, &points);
+    if starts <= 1 {
+        // Follow an optimum at an end of the warm grid.
+        loop {
+            let (t, outward) = if rank == 0 {
+                (at[order[0]] - PROFILE_WARM_SPACING, true)
+            } else if rank + 1 == order.len() {
+                (at[order[rank]] + PROFILE_WARM_SPACING, true)
+            } else {
+                (0.0, false)
+            };
+            let t = t.clamp(lo, hi);
+            if !outward || order.iter().any(|&i| at[i].to_bits() == t.to_bits()) {
+                break;
+            }
+            let point = f(t, &|| false)?;
+            crate::interrupt::poll()?;
+            evaluations += point.evaluations;
+            points.push(point);
+            at.push(t);
+            let index = points.len() - 1;
+            if rank == 0 {
+                order.insert(0, index);
+            } else {
+                order.push(index);
+            }
+            rank = best_of(&order, &points);
+        }
+    }
+    let best_grid_point = order[rank];
+    let grid_values: Vec<f64> = points.iter().map(|p| p.value).collect();
+    // Golden-section search between the best grid point's neighbours.
+    let (mut a, mut b) = (
+        at[order[rank.saturating_sub(1)]],
+        at[order[(rank + 1).min(order.len() - 1)]],
+    );
+    let mut best = std::mem::replace(
+        &mut points[best_grid_point],
+        ProfilePoint {
+            value: f64::INFINITY,
+            x: Vec::new(),
+            evaluations: 0,
+        },
+    );
+    if best.value.is_finite() {
+        const INVERSE_PHI: f64 = 0.618_033_988_749_894_8;
+        let mut evaluate = |t: f64| -> Result<f64> {
+            let point = f(t, &|| false)?;
+            crate::interrupt::poll()?;
+            evaluations += point.evaluations;
+            let value = point.value;
+            if value < best.value {
+                best = point;
+            }
+            Ok(value)
+        };
+        let (mut c, mut d) = (b - INVERSE_PHI * (b - a), a + INVERSE_PHI * (b - a));
+        let (mut fc, mut fd) = (evaluate(c)?, evaluate(d)?);
+        while b - a > PROFILE_TOLERANCE {
+            if fc <= fd {
+                (b, d, fd) = (d, c, fc);
+                c = b - INVERSE_PHI * (b - a);
+                fc = evaluate(c)?;
+            } else {
+                (a, c, fc) = (c, d, fd);
+                d = a + INVERSE_PHI * (b - a);
+                fd = evaluate(d)?;
+            }
+        }
+    }
+    Ok(ProfileFound {
+        best,
+        grid_values,
+        best_grid_point,
+        evaluations,
+    })
 }
 
 /// Runs `search` from every starting point on rayon's threads and returns the results in start order.

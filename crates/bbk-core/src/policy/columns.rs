@@ -10,7 +10,7 @@
 //! the SSE2 baseline) and picks one at run time; no arithmetic is fused or reordered by that choice
 //! (Rust never contracts `a * b + c` into an FMA), so the sums are the same bit for bit on every path.
 
-use super::{Policy, PolicyKind, dot_rescaled, exp_nonpositive};
+use super::{Policy, PolicyKind, dot_rescaled, exp_nonpositive_fused};
 
 /// Independent accumulators per block: one AVX-512 register of f64, two AVX2 registers. Fixed, so that
 /// the summation order (and therefore every bit of the result) does not depend on the CPU.
@@ -329,7 +329,7 @@ fn bernoulli_divergence(z: f64, owner: f64) -> f64 {
 /// σ(z) from `e^(−|z|)`: `1/(1 + e)` for z ≥ 0, `e/(1 + e)` below, branch-free.
 #[inline(always)]
 fn sigmoid_fast(z: f64) -> f64 {
-    let e = exp_nonpositive(-z.abs());
+    let e = exp_nonpositive_fused(-z.abs());
     let r = 1.0 / (1.0 + e);
     if z >= 0.0 { r } else { e * r }
 }
@@ -343,7 +343,7 @@ fn log_sigmoid_sum(z: &[f64]) -> f64 {
     for c in &mut chunks {
         for l in 0..LANES {
             linear[l] += c[l].min(0.0);
-            product[l] *= 1.0 + exp_nonpositive(-c[l].abs());
+            product[l] *= 1.0 + exp_nonpositive_fused(-c[l].abs());
         }
     }
     // The last partial chunk as one more vector step, padded with z = +∞: min(+∞, 0) adds +0.0 to a lane
@@ -355,7 +355,7 @@ fn log_sigmoid_sum(z: &[f64]) -> f64 {
         let c = padded_lanes(chunks.remainder(), f64::INFINITY);
         for l in 0..LANES {
             linear[l] += c[l].min(0.0);
-            product[l] *= 1.0 + exp_nonpositive(-c[l].abs());
+            product[l] *= 1.0 + exp_nonpositive_fused(-c[l].abs());
         }
     }
     let p = product;

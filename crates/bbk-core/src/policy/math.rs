@@ -48,8 +48,23 @@ pub fn log_sigmoid_fast(z: f64) -> f64 {
 
 /// e^x for x ≤ 0 (or −∞), branch-free; e^x < 2⁻¹⁰⁷⁵ rounds to 0.
 #[inline(always)]
-#[allow(clippy::excessive_precision)] // fdlibm's constants, verbatim
 pub(crate) fn exp_nonpositive(x: f64) -> f64 {
+    exp_nonpositive_by(x, |a, b, c| a * b + c)
+}
+
+/// [`exp_nonpositive`] with every multiply-add fused (`f64::mul_add`, rounded once): a third fewer
+/// operations in the block sums, and at least as accurate. Only for code compiled under
+/// [`pulp::Arch::dispatch`] with FMA (AVX2 and AVX-512 machines): elsewhere `mul_add` is a call to a
+/// software fma, correctly rounded and so the same bits, but many times slower.
+#[inline(always)]
+pub(crate) fn exp_nonpositive_fused(x: f64) -> f64 {
+    exp_nonpositive_by(x, f64::mul_add)
+}
+
+/// The body of [`exp_nonpositive`], with `madd(a, b, c)` for every `a·b + c`.
+#[inline(always)]
+#[allow(clippy::excessive_precision)] // fdlibm's constants, verbatim
+fn exp_nonpositive_by(x: f64, madd: impl Fn(f64, f64, f64) -> f64) -> f64 {
     const LOG2E: f64 = std::f64::consts::LOG2_E;
     // fdlibm's split of ln 2: LN2_HI has 32 trailing zero bits, so k·LN2_HI is exact for |k| < 2²⁰.
     const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-1;
@@ -57,9 +72,10 @@ pub(crate) fn exp_nonpositive(x: f64) -> f64 {
     const SHIFT: f64 = 6_755_399_441_055_744.0; // 1.5·2⁵²: adding it rounds to an integer
     const TWO_M512: f64 = 7.458_340_731_200_207e-155; // 2⁻⁵¹²
     let x = x.max(-746.0);
-    let kf = x * LOG2E + SHIFT;
+    let kf = madd(x, LOG2E, SHIFT);
     let k = kf - SHIFT;
-    let r = (x - k * LN2_HI) - k * LN2_LO;
+    // −k·LN2_HI is exact, so `x + (−k)·LN2_HI` is x − k·LN2_HI rounded once, fused or not.
+    let r = madd(-k, LN2_LO, madd(-k, LN2_HI, x));
     // Taylor to degree 13: the remainder r¹⁴/14! < 5e-18 for |r| ≤ 0.347. Evaluated by Estrin's scheme
     // (pairs, then powers r², r⁴, r⁸) rather than Horner's: the same number of operations but a
     // dependency chain of depth 4 instead of 13, which is what limits the vectorised block sums.
@@ -82,12 +98,12 @@ pub(crate) fn exp_nonpositive(x: f64) -> f64 {
     let r2 = r * r;
     let r4 = r2 * r2;
     let r8 = r4 * r4;
-    let q: [f64; 7] = std::array::from_fn(|i| C[2 * i] + C[2 * i + 1] * r);
-    let q0 = q[0] + q[1] * r2;
-    let q1 = q[2] + q[3] * r2;
-    let q2 = q[4] + q[5] * r2;
+    let q: [f64; 7] = std::array::from_fn(|i| madd(C[2 * i + 1], r, C[2 * i]));
+    let q0 = madd(q[1], r2, q[0]);
+    let q1 = madd(q[3], r2, q[2]);
+    let q2 = madd(q[5], r2, q[4]);
     let q3 = q[6];
-    let p = (q0 + q1 * r4) + (q2 + q3 * r4) * r8;
+    let p = madd(madd(q3, r4, q2), r8, madd(q1, r4, q0));
     // 2^(k + 512) from the low bits of kf (k ∈ [−1077, 0] so the biased exponent is in [458, 1535]):
     // exact; the final ·2⁻⁵¹² rounds once when the result is subnormal.
     let scale = f64::from_bits(kf.to_bits().wrapping_add(1023 + 512) << 52);
