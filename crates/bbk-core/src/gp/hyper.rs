@@ -159,9 +159,10 @@ impl<K: Kernel> GpConfig<K> {
     ///   length scale), with or without the variances: its *profile* likelihood, the likelihood
     ///   maximised over the free variances at each value, by a grid and then golden-section search
     ///   ([`FitReport::start_values`]). Each point costs one eigendecomposition and an O(n) search
-    ///   over the variances, where a multistart over all of them factorises afresh at every
-    ///   evaluation (a 300-episode mountain-car run with α fitted: over 20 minutes before, 87 s with
-    ///   the profile). The random generator is not used;
+    ///   over the variances, where a multistart over all of them factorised afresh at every
+    ///   evaluation (a 300-episode mountain-car run with α fitted, docs/gp.md: 119 episodes in about
+    ///   3.5 minutes before, all 300 in 84 s with the profile). The random generator gives only the
+    ///   variances' random starts;
     /// - otherwise: `starts` searches by [`FitOptions::method`], from the configuration's values and
     ///   from uniform random points of the box, in parallel.
     ///

@@ -7,8 +7,14 @@
 //! step is one contiguous column holding ±x (+ when the step's action sets bit f), so that the signed
 //! logits of `log π = Σ_f log σ(±θ_f·x)` are straight-line multiply-adds over steps that vectorise. The loop runs
 //! under [`pulp::Arch::dispatch`], which compiles it for the widest SIMD the CPU has (AVX-512, AVX2, or
-//! the SSE2 baseline) and picks one at run time; no arithmetic is fused or reordered by that choice
-//! (Rust never contracts `a * b + c` into an FMA), so the sums are the same bit for bit on every path.
+//! the SSE2 baseline) and picks one at run time; no arithmetic is reordered by that choice (Rust never
+//! contracts `a * b + c` into an FMA by itself), so the sums are the same bit for bit on every path.
+//! The exp inside the log-σ and divergence sums fuses its multiply-adds explicitly (`f64::mul_add`,
+//! rounded once on every path: an FMA instruction on AVX2 and AVX-512 machines, a correctly rounded
+//! software fma on the SSE2 baseline, where it is slow). On a 2-core AVX2 EPYC that made the
+//! `bo_iteration` bench's ask 16 % faster (n = 200: 623 → 524 ms) and a 300-episode mountain-car
+//! run 60.7–71.5 s → 54.6–57.2 s; fusing the logits' multiply-adds as well gained nothing measurable
+//! (528 ms), so they stay unfused.
 
 use super::{Policy, PolicyKind, dot_rescaled, exp_nonpositive_fused};
 
