@@ -155,7 +155,7 @@ impl<K: Kernel> GpConfig<K> {
     /// The search depends on what is free:
     /// - only the signal and noise variances: one eigendecomposition of the kernel's Gram matrix, then
     ///   every start's search costs O(n) per evaluation;
-    /// - exactly one of the kernel's own hyper-parameters (the behaviour kernel's α, an isotropic
+    /// - exactly one of the kernel's own hyper-parameters (the behaviour kernel's α, a single free
     ///   length scale), with or without the variances: its *profile* likelihood, the likelihood
     ///   maximised over the free variances at each value, by a grid and then golden-section search
     ///   ([`FitReport::start_values`]). Each point costs one eigendecomposition and an O(n) search
@@ -239,7 +239,7 @@ impl<K: Kernel> GpConfig<K> {
         let use_gradient = options.method == FitMethod::Gradient
             && !free.is_empty()
             && (spectrum.is_some() || has_gradient(&self.kernel, &data));
-        // One free hyper-parameter of the kernel's own (the behaviour kernel's α, an isotropic scale):
+        // One free hyper-parameter of the kernel's own (the behaviour kernel's α, a single free scale):
         // searched over its profile likelihood, each point one eigendecomposition (`profile_search`).
         let profiled: Option<usize> = {
             let mut own = free.iter().copied().filter(|&i| i < kernel_count);
@@ -517,10 +517,11 @@ struct ProfileFound {
 ///
 /// With more than one start: a grid of [`PROFILE_GRID`] evenly spaced points over the box plus `own`.
 /// With one (a warm refit): `own` and its neighbours at ±1 and ±2 steps of [`PROFILE_WARM_SPACING`],
-/// the grid extended a step at a time while its best point is at an end that is not a bound, so that an
-/// optimum that moved is followed, and the whole box's grid added when the profile is flat there. The grid runs in parallel ([`run_starts`]); then golden-section search
-/// between the best grid point's neighbours down to [`PROFILE_TOLERANCE`]. The grid's resolution is what
-/// a multistart gives: a second optimum narrower than one grid step can be missed.
+/// the grid extended a step at a time while its best point is at an end that is not a bound (so that an
+/// optimum that moved is followed), and the whole box's grid added when the profile is flat there. The
+/// grid runs in parallel ([`run_starts`]); then golden-section search between the best grid point's
+/// neighbours down to [`PROFILE_TOLERANCE`]. A second optimum narrower than one grid step can be
+/// missed, as it can by a multistart.
 fn profile_search(
     f: &(impl Fn(f64, &dyn Fn() -> bool) -> Result<ProfilePoint> + Sync),
     own: f64,
