@@ -1231,6 +1231,47 @@ mod tests {
         }
     }
 
+    /// The profile search (one free kernel hyper-parameter: here the second scale is fixed) runs its
+    /// grid in parallel: the fit must be the same bit for bit in a 1-thread pool and from this
+    /// thread, at a full fit (5 starts: the whole box) and at a warm one (1 start: a neighbourhood).
+    #[test]
+    fn the_profile_search_gives_the_fit_of_one_thread_bit_for_bit() {
+        let (x, y, mut config) = smooth_2d_problem(12);
+        config.kernel_mut().set_fixed(1, true).expect("valid");
+        for starts in [5, 1] {
+            let options = FitOptions::default().with_starts(starts).expect("valid");
+            let fit = || {
+                let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+                config
+                    .fit_hyperparameters(x.clone(), &y, &options, &mut rng)
+                    .expect("fit")
+            };
+            let one = rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .expect("a thread pool")
+                .install(fit);
+            let two = fit();
+            assert_eq!(one.report, two.report, "{starts} starts");
+            let bits = |f: &HyperFit<SquaredExponential>| {
+                f.gp.config()
+                    .hyperparameters()
+                    .iter()
+                    .map(|p| p.log_value.to_bits())
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&one), bits(&two), "{starts} starts");
+            // The profile's grid: the own value and 9 points, or the own value and 4 neighbours
+            // (perhaps extended).
+            assert!(
+                one.report.start_values.len() >= if starts > 1 { 10 } else { 5 },
+                "{:?}",
+                one.report
+            );
+            assert_eq!(one.report.starts, starts);
+        }
+    }
+
     /// A stop asked while the starts run ends the fit with `Error::Interrupted`: the calling thread
     /// polls its check while the starts run on rayon's threads (at least once as each finishes), and
     /// they stop on its signal. Here the check says stop at its third poll, which comes before the five
@@ -1239,6 +1280,29 @@ mod tests {
     #[test]
     fn a_stop_during_the_parallel_starts_interrupts_the_fit() {
         let (x, y, config) = smooth_2d_problem(30);
+        let polls = std::rc::Rc::new(std::cell::Cell::new(0usize));
+        let counted = std::rc::Rc::clone(&polls);
+        let result = crate::interrupt::with_interrupt_check(
+            std::time::Duration::ZERO,
+            move || {
+                counted.set(counted.get() + 1);
+                counted.get() >= 3
+            },
+            || {
+                let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+                config.fit_hyperparameters(x.clone(), &y, &FitOptions::default(), &mut rng)
+            },
+        );
+        assert!(matches!(result, Err(Error::Interrupted)), "{result:?}");
+        assert_eq!(polls.get(), 3);
+    }
+
+    /// The same for the profile search: a stop asked at the third poll ends it with
+    /// `Error::Interrupted`, during its grid or its golden-section steps (each polls).
+    #[test]
+    fn a_stop_during_the_profile_search_interrupts_the_fit() {
+        let (x, y, mut config) = smooth_2d_problem(30);
+        config.kernel_mut().set_fixed(1, true).expect("valid");
         let polls = std::rc::Rc::new(std::cell::Cell::new(0usize));
         let counted = std::rc::Rc::clone(&polls);
         let result = crate::interrupt::with_interrupt_check(
