@@ -1196,80 +1196,95 @@ mod tests {
         (x, y, config)
     }
 
+    /// `config`'s fit of the smooth problem with `options`, inside a 1-thread pool (a rayon thread: the
+    /// plain parallel iterator, which runs the starts one after another there) and from this thread
+    /// (which polls while the global pool runs the starts); asserts that the two are the same, the
+    /// report and every hyper-parameter's bits, and returns the first.
+    fn same_fit_on_one_thread_and_two(
+        config: &GpConfig<SquaredExponential>,
+        (x, y): (&Points, &[f64]),
+        options: &FitOptions,
+        what: &str,
+    ) -> HyperFit<SquaredExponential> {
+        let fit = || {
+            let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+            config
+                .fit_hyperparameters(x.clone(), y, options, &mut rng)
+                .expect("fit")
+        };
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .expect("a thread pool")
+            .install(fit);
+        let two = fit();
+        assert_eq!(one.report, two.report, "{what}");
+        let bits = |f: &HyperFit<SquaredExponential>| {
+            f.gp.config()
+                .hyperparameters()
+                .iter()
+                .map(|p| p.log_value.to_bits())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&one), bits(&two), "{what}");
+        one
+    }
+
     /// The starts run in parallel: the fit (values, report, every start's likelihood) must not depend on
     /// the number of threads or on the path that runs them, for both searches, on a kernel fitted by
-    /// the general path. `one`: inside a 1-thread pool (a rayon thread: the plain parallel iterator,
-    /// which runs the starts one after another there); `two`: from this thread, which polls while the
-    /// global pool runs the starts.
+    /// the general path.
     #[test]
     fn parallel_starts_give_the_fit_of_one_thread_bit_for_bit() {
         let (x, y, config) = smooth_2d_problem(12);
         for method in [FitMethod::NelderMead, FitMethod::Gradient] {
             let options = FitOptions::default().with_method(method);
-            let fit = || {
-                let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
-                config
-                    .fit_hyperparameters(x.clone(), &y, &options, &mut rng)
-                    .expect("fit")
-            };
-            let one = rayon::ThreadPoolBuilder::new()
-                .num_threads(1)
-                .build()
-                .expect("a thread pool")
-                .install(fit);
-            let two = fit();
-            assert_eq!(one.report, two.report, "{method:?}");
-            let bits = |f: &HyperFit<SquaredExponential>| {
-                f.gp.config()
-                    .hyperparameters()
-                    .iter()
-                    .map(|p| p.log_value.to_bits())
-                    .collect::<Vec<_>>()
-            };
-            assert_eq!(bits(&one), bits(&two), "{method:?}");
-            assert_eq!(one.report.start_values.len(), options.starts());
+            let fit =
+                same_fit_on_one_thread_and_two(&config, (&x, &y), &options, &format!("{method:?}"));
+            assert_eq!(fit.report.start_values.len(), options.starts());
         }
     }
 
     /// The profile search (one free kernel hyper-parameter: here the second scale is fixed) runs its
-    /// grid in parallel: the fit must be the same bit for bit in a 1-thread pool and from this
-    /// thread, at a full fit (5 starts: the whole box) and at a warm one (1 start: a neighbourhood).
+    /// grid in parallel: the same test, at a full fit (5 starts: the whole box) and at a warm one
+    /// (1 start: a neighbourhood).
     #[test]
     fn the_profile_search_gives_the_fit_of_one_thread_bit_for_bit() {
         let (x, y, mut config) = smooth_2d_problem(12);
         config.kernel_mut().set_fixed(1, true).expect("valid");
         for starts in [5, 1] {
             let options = FitOptions::default().with_starts(starts).expect("valid");
-            let fit = || {
-                let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
-                config
-                    .fit_hyperparameters(x.clone(), &y, &options, &mut rng)
-                    .expect("fit")
-            };
-            let one = rayon::ThreadPoolBuilder::new()
-                .num_threads(1)
-                .build()
-                .expect("a thread pool")
-                .install(fit);
-            let two = fit();
-            assert_eq!(one.report, two.report, "{starts} starts");
-            let bits = |f: &HyperFit<SquaredExponential>| {
-                f.gp.config()
-                    .hyperparameters()
-                    .iter()
-                    .map(|p| p.log_value.to_bits())
-                    .collect::<Vec<_>>()
-            };
-            assert_eq!(bits(&one), bits(&two), "{starts} starts");
+            let fit =
+                same_fit_on_one_thread_and_two(&config, (&x, &y), &options, &format!("{starts}"));
             // The profile's grid: the own value and 9 points, or the own value and 4 neighbours
             // (perhaps extended).
             assert!(
-                one.report.start_values.len() >= if starts > 1 { 10 } else { 5 },
+                fit.report.start_values.len() >= if starts > 1 { 10 } else { 5 },
                 "{:?}",
-                one.report
+                fit.report
             );
-            assert_eq!(one.report.starts, starts);
+            assert_eq!(fit.report.starts, starts);
         }
+    }
+
+    /// `config`'s default fit of the smooth problem (30 points) under an interrupt check that says stop
+    /// at its third poll; asserts that it ended with `Error::Interrupted` at exactly that poll.
+    fn stopped_at_the_third_poll(config: &GpConfig<SquaredExponential>) {
+        let (x, y, _) = smooth_2d_problem(30);
+        let polls = std::rc::Rc::new(std::cell::Cell::new(0usize));
+        let counted = std::rc::Rc::clone(&polls);
+        let result = crate::interrupt::with_interrupt_check(
+            std::time::Duration::ZERO,
+            move || {
+                counted.set(counted.get() + 1);
+                counted.get() >= 3
+            },
+            || {
+                let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+                config.fit_hyperparameters(x.clone(), &y, &FitOptions::default(), &mut rng)
+            },
+        );
+        assert!(matches!(result, Err(Error::Interrupted)), "{result:?}");
+        assert_eq!(polls.get(), 3);
     }
 
     /// A stop asked while the starts run ends the fit with `Error::Interrupted`: the calling thread
@@ -1279,45 +1294,15 @@ mod tests {
     /// finish).
     #[test]
     fn a_stop_during_the_parallel_starts_interrupts_the_fit() {
-        let (x, y, config) = smooth_2d_problem(30);
-        let polls = std::rc::Rc::new(std::cell::Cell::new(0usize));
-        let counted = std::rc::Rc::clone(&polls);
-        let result = crate::interrupt::with_interrupt_check(
-            std::time::Duration::ZERO,
-            move || {
-                counted.set(counted.get() + 1);
-                counted.get() >= 3
-            },
-            || {
-                let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
-                config.fit_hyperparameters(x.clone(), &y, &FitOptions::default(), &mut rng)
-            },
-        );
-        assert!(matches!(result, Err(Error::Interrupted)), "{result:?}");
-        assert_eq!(polls.get(), 3);
+        stopped_at_the_third_poll(&smooth_2d_problem(30).2);
     }
 
-    /// The same for the profile search: a stop asked at the third poll ends it with
-    /// `Error::Interrupted`, during its grid or its golden-section steps (each polls).
+    /// The same for the profile search, during its grid or its golden-section steps (each polls).
     #[test]
     fn a_stop_during_the_profile_search_interrupts_the_fit() {
-        let (x, y, mut config) = smooth_2d_problem(30);
+        let mut config = smooth_2d_problem(30).2;
         config.kernel_mut().set_fixed(1, true).expect("valid");
-        let polls = std::rc::Rc::new(std::cell::Cell::new(0usize));
-        let counted = std::rc::Rc::clone(&polls);
-        let result = crate::interrupt::with_interrupt_check(
-            std::time::Duration::ZERO,
-            move || {
-                counted.set(counted.get() + 1);
-                counted.get() >= 3
-            },
-            || {
-                let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
-                config.fit_hyperparameters(x.clone(), &y, &FitOptions::default(), &mut rng)
-            },
-        );
-        assert!(matches!(result, Err(Error::Interrupted)), "{result:?}");
-        assert_eq!(polls.get(), 3);
+        stopped_at_the_third_poll(&config);
     }
 
     #[test]
