@@ -324,8 +324,8 @@ fn the_variance_only_search_sees_the_likelihood_of_the_ordinary_fit() {
     assert!(repaired[1] > 0, "clipped fits: {repaired:?}");
 }
 
-/// With one free hyper-parameter of the kernel's own (the behaviour kernel's α, or an isotropic SE
-/// length scale) the fit searches its profile likelihood: a grid, then golden-section search, with the
+/// With one free hyper-parameter of the kernel's own (the behaviour kernel's α, or a single free SE
+/// or Matérn length scale) the fit searches its profile likelihood: a grid, then golden-section search, with the
 /// free variances fitted at each point. Reference: the best of 241 fits with that hyper-parameter
 /// fixed at the points of an even log grid over its bounds, each fitting the free variances by the
 /// variance-only search from 5 starts (another path: no profile, no golden section), each likelihood
@@ -403,8 +403,8 @@ fn a_single_kernel_hyperparameter_is_fitted_at_least_as_well_as_a_fine_grid_of_f
         }
         let se = GpConfig::new(se);
         reference_and_profile(&format!("se, one free length scale, d = {d}"), &se, &x, &y);
-        let matern = GpConfig::new(Matern52::new(&vec![0.5; d]).expect("valid"));
         if d == 1 {
+            let matern = GpConfig::new(Matern52::new(&[0.5]).expect("valid"));
             reference_and_profile("matern, d = 1", &matern, &x, &y);
         }
     }

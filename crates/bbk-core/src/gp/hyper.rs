@@ -327,7 +327,6 @@ impl<K: Kernel> GpConfig<K> {
                 let mut count = 0usize;
                 let mut inner = |x: &[f64], gradient: &mut [f64]| -> f64 {
                     count += 1;
-                    let mut logs = logs.clone();
                     for (&i, &v) in variances.iter().zip(x) {
                         logs[i] = v;
                     }
