@@ -16,7 +16,9 @@
 //! run 60.7–71.5 s → 54.6–57.2 s; fusing the logits' multiply-adds as well gained nothing measurable
 //! (528 ms), so they stay unfused.
 
-use super::{Policy, PolicyKind, dot_rescaled, exp_nonpositive_fused};
+use super::{
+    Policy, PolicyKind, dot_rescaled, exp_nonpositive_fused, one_plus_exp_nonpositive_fused,
+};
 
 /// Independent accumulators per block: one AVX-512 register of f64, two AVX2 registers. Fixed, so that
 /// the summation order (and therefore every bit of the result) does not depend on the CPU.
@@ -31,6 +33,8 @@ pub(crate) struct StepColumns {
     /// `signed[f·k + d][t] = ±x_t,d`, + when bit f of step t's action is set. Multiplying by ±1 is exact,
     /// so `Σ_d θ_f,d · signed[f·k + d][t]` is the signed logit `±θ_f·x_t` bit for bit.
     signed: Vec<Vec<f64>>,
+    /// `max_abs[d] = max_t |x_t,d|` over the stored steps: it tells when no logit of a θ can overflow.
+    max_abs: Vec<f64>,
 }
 
 impl StepColumns {
@@ -41,6 +45,7 @@ impl StepColumns {
             Some(factors) => Self {
                 k: policy.feature_dim(),
                 signed: vec![Vec::new(); factors * policy.feature_dim()],
+                max_abs: vec![0.0; policy.feature_dim()],
             },
             None => Self::default(),
         }
@@ -53,7 +58,15 @@ impl StepColumns {
 
     /// Appends validated steps (row-major features, one action each).
     pub(crate) fn extend(&mut self, features: &[f64], actions: &[usize]) {
+        if !self.is_active() {
+            return;
+        }
         let k = self.k;
+        for x in features.chunks_exact(k) {
+            for (m, v) in self.max_abs.iter_mut().zip(x) {
+                *m = m.max(v.abs());
+            }
+        }
         for (c, column) in self.signed.iter_mut().enumerate() {
             let (f, d) = (c / k, c % k);
             column.extend(
@@ -70,10 +83,27 @@ impl StepColumns {
         self.signed.first().map_or(0, Vec::len)
     }
 
+    /// Whether some stored step may give a non-finite logit `±w·x` (the weights of one choice): false
+    /// when `Σ_d |w_d|·max|x_d|`, which bounds every |w·x| up to rounding, is below f64::MAX / 2. Then the
+    /// block sums skip their finiteness pass over the logits, which is most of the time.
+    fn may_overflow(&self, weights: &[f64]) -> bool {
+        let bound = weights
+            .iter()
+            .zip(&self.max_abs)
+            .fold(0.0, |b, (w, m)| b + w.abs() * m);
+        // NaN cannot arise (finite θ and features), and would count as an overflow.
+        bound.is_nan() || bound >= f64::MAX / 2.0
+    }
+
     /// Keeps the first `steps` steps.
     pub(crate) fn truncate(&mut self, steps: usize) {
         for column in &mut self.signed {
             column.truncate(steps);
+        }
+        // Rescanned (a truncation undoes a failed append, which is rare), so that the store equals one
+        // built from the kept steps alone.
+        for (m, column) in self.max_abs.iter_mut().zip(&self.signed) {
+            *m = column.iter().fold(0.0, |m: f64, v| m.max(v.abs()));
         }
     }
 }
@@ -207,14 +237,16 @@ fn block_logits(
         8 => signed_logits::<8>(weights, signed, start, z),
         _ => signed_logits_dyn(weights, signed, start, z),
     }
-    if !z.iter().fold(true, |ok, v| ok & v.is_finite()) {
+    if columns.may_overflow(weights) && !z.iter().fold(true, |ok, v| ok & v.is_finite()) {
         repair_logits(f, weights, (rows, &actions[..z.len()]), z);
     }
 }
 
 /// `z[t] = ±θ·x_t` (the signed logit) over a block from the signed columns, k = K known at compile time.
-/// Each logit is summed left to right over the features, like the row-major `dot`; the loops run over
-/// [`LANES`] steps at a time so that every statement is one vector operation.
+/// Each logit is summed left to right over the features, like the row-major `dot`. A plain loop over the
+/// steps with every column cut to the block's length first, so that the compiler drops the bounds checks
+/// and vectorises and unrolls it itself: on a 2-core AVX2 EPYC that was 35 % faster than spelling the
+/// loop out in chunks of [`LANES`] steps (0.74 → 0.48 ns per step, k = 5), with the same bits.
 #[inline(always)]
 fn signed_logits<const K: usize>(
     weights: &[f64],
@@ -225,28 +257,12 @@ fn signed_logits<const K: usize>(
     let len = z.len();
     let w: &[f64; K] = weights.try_into().expect("θ row has k = K entries");
     let x: [&[f64]; K] = std::array::from_fn(|d| &signed[d][start..start + len]);
-    let full = len - len % LANES;
-    for base in (0..full).step_by(LANES) {
-        let lane = |c: &[f64]| -> [f64; LANES] {
-            c[base..base + LANES]
-                .try_into()
-                .expect("chunk of LANES steps")
-        };
-        let mut acc = lane(x[0]).map(|v| w[0] * v);
-        for d in 1..K {
-            let xd = lane(x[d]);
-            for l in 0..LANES {
-                acc[l] += w[d] * xd[l];
-            }
-        }
-        z[base..base + LANES].copy_from_slice(&acc);
-    }
-    for t in full..len {
+    for (t, out) in z.iter_mut().enumerate() {
         let mut s = w[0] * x[0][t];
         for d in 1..K {
             s += w[d] * x[d][t];
         }
-        z[t] = s;
+        *out = s;
     }
 }
 
@@ -349,7 +365,7 @@ fn log_sigmoid_sum(z: &[f64]) -> f64 {
     for c in &mut chunks {
         for l in 0..LANES {
             linear[l] += c[l].min(0.0);
-            product[l] *= 1.0 + exp_nonpositive_fused(-c[l].abs());
+            product[l] *= one_plus_exp_nonpositive_fused(-c[l].abs());
         }
     }
     // The last partial chunk as one more vector step, padded with z = +∞: min(+∞, 0) adds +0.0 to a lane
@@ -361,7 +377,7 @@ fn log_sigmoid_sum(z: &[f64]) -> f64 {
         let c = padded_lanes(chunks.remainder(), f64::INFINITY);
         for l in 0..LANES {
             linear[l] += c[l].min(0.0);
-            product[l] *= 1.0 + exp_nonpositive_fused(-c[l].abs());
+            product[l] *= one_plus_exp_nonpositive_fused(-c[l].abs());
         }
     }
     let p = product;

@@ -61,6 +61,60 @@ pub(crate) fn exp_nonpositive_fused(x: f64) -> f64 {
     exp_nonpositive_by(x, f64::mul_add)
 }
 
+/// `1 + e^x` for x ≤ 0 (or −∞), within 0.6 ulp of the result (an ulp of a value in [1, 2] is 2⁻⁵²),
+/// branch-free and fused (FMA): the factor of the log-σ block sums, `Σ log(1 + e^(−|z|))` in product form.
+///
+/// Cheaper than `1 + e^x` by [`exp_nonpositive_fused`] (15 multiplications and FMAs instead of 21), because only
+/// the sum's absolute accuracy matters here:
+/// - x is clamped at −700 (below, 1 + e^x is 1 to the last bit), so 2^k is normal and scales in one step;
+/// - the reduction `r = x − k·ln 2` uses one FMA with ln 2 rounded to f64, not fdlibm's two-part ln 2: that
+///   costs a relative error of at most |k|·2.3e-17 in e^x, which is at most 2.3e-17·|k|·2^(−k) ≤ 1.6e-17
+///   of absolute error in 1 + e^x;
+/// - e^r − 1, |r| ≤ ln2/2, is r + r²·Q(r), Q of degree 9 a Chebyshev fit of (e^r − 1 − r)/r² (relative
+///   error of e^r 1.6e-17, `crates/bbk-core/tools/exp_polynomial.py`), by Estrin's scheme;
+/// - the result is `(1 + 2^k) + 2^k·(e^r − 1)` in one FMA, so the only rounding near 1 is the last.
+///
+/// On a 2-core AVX2 EPYC the block sum's exp pass is 15–18 % faster than with
+/// `1 + exp_nonpositive_fused(x)`, whose bits it does not keep.
+#[inline(always)]
+#[allow(clippy::excessive_precision, clippy::unreadable_literal)] // the fit's output, verbatim
+pub(crate) fn one_plus_exp_nonpositive_fused(x: f64) -> f64 {
+    const LOG2E: f64 = std::f64::consts::LOG2_E;
+    const LN2: f64 = std::f64::consts::LN_2;
+    const SHIFT: f64 = 6_755_399_441_055_744.0; // 1.5·2⁵²: adding it rounds to an integer
+    const C: [f64; 12] = [
+        1.0,
+        1.0,
+        0.5000000000000001,
+        0.16666666666666669,
+        0.041666666666624164,
+        0.008333333333330065,
+        0.0013888888917196719,
+        0.00019841269863040545,
+        2.4801521322368692e-05,
+        2.7557268480310024e-06,
+        2.7620075879983367e-07,
+        2.5100375832561234e-08,
+    ];
+    let x = x.max(-700.0);
+    let kf = x.mul_add(LOG2E, SHIFT);
+    let k = kf - SHIFT;
+    let r = (-k).mul_add(LN2, x);
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    // Q(r) = Σ_j C[j + 2]·r^j ≈ (e^r − 1 − r)/r², by pairs, then powers r² and r⁴.
+    let pair: [f64; 5] = std::array::from_fn(|i| C[2 * i + 3].mul_add(r, C[2 * i + 2]));
+    let low = pair[1].mul_add(r2, pair[0]);
+    let high = pair[4].mul_add(r4, pair[3].mul_add(r2, pair[2]));
+    let q = high.mul_add(r4, low);
+    let expm1_r = r2.mul_add(q, r);
+    // 2^k from the low bits of kf, k ∈ [−1010, 0]: a normal number.
+    let scale = f64::from_bits(kf.to_bits().wrapping_add(1023) << 52);
+    // 1 + 2^k·e^r = (1 + 2^k) + 2^k·(e^r − 1): 1 + 2^k is exact for k ≥ −52 (and 1 below), and the FMA
+    // rounds once, so the only rounding near 1 is the last.
+    scale.mul_add(expm1_r, 1.0 + scale)
+}
+
 /// The body of [`exp_nonpositive`], with `madd(a, b, c)` for every `a·b + c`.
 #[inline(always)]
 #[allow(clippy::excessive_precision)] // fdlibm's constants, verbatim

@@ -79,7 +79,8 @@ use crate::error::{Error, Result, ensure_finite, ensure_len};
 mod math;
 
 pub(crate) use math::{
-    dot, dot_rescaled, exp_nonpositive, exp_nonpositive_fused, rescaling, scaled_dot,
+    dot, dot_rescaled, exp_nonpositive, exp_nonpositive_fused, one_plus_exp_nonpositive_fused,
+    rescaling, scaled_dot,
 };
 pub use math::{log_sigmoid, log_sigmoid_fast, sigmoid};
 

@@ -79,6 +79,47 @@ fn ulps(a: f64, b: f64) -> u64 {
     key(a).abs_diff(key(b))
 }
 
+/// The log-σ block sums' factor 1 + e^x against libm's exp: the error `(got − 1) − e^x` (got − 1 is
+/// exact, as got ∈ [1, 2]) within one ulp of a value in [1, 2], 2⁻⁵², which covers the function's own
+/// documented 0.6 ulp and libm's exp, itself within an ulp of e^x ≤ 1. A wrong coefficient of the
+/// polynomial (even the last, 2.5e-8, off by 1 %: 2.5e-10·(ln2/2)¹¹ = 2e-15 ≈ 9 ulp at |r| = ln2/2) or a
+/// reduction off by one k fails it.
+#[test]
+fn one_plus_exp_matches_libm_within_an_ulp_of_the_result() {
+    let ulp = f64::EPSILON; // 2⁻⁵², an ulp of [1, 2)
+    let mut rng = Pcg64::seed_from_u64(12);
+    let mut worst = (0.0f64, 0.0f64);
+    let mut check = |x: f64| {
+        let got = one_plus_exp_nonpositive_fused(x);
+        let error = ((got - 1.0) - libm::exp(x)).abs() / ulp;
+        assert!(error <= 1.0, "x = {x}: {got:e}, {error} ulp");
+        if error > worst.0 {
+            worst = (error, x);
+        }
+    };
+    let mut x = -800.0;
+    while x <= 0.0 {
+        check(x);
+        x += 0.00371;
+    }
+    for _ in 0..300_000 {
+        check(-10f64.powf(rng.random_range(-20.0..3.0)));
+        check(rng.random_range(-2.0..0.0));
+    }
+    for x in [
+        0.0, -0.0, -5e-324, -0.34657, -0.34658, -37.0, -38.0, -700.0, -745.2, -1e300,
+    ] {
+        check(x);
+    }
+    assert_eq!(one_plus_exp_nonpositive_fused(0.0), 2.0);
+    assert_eq!(one_plus_exp_nonpositive_fused(-38.0), 1.0);
+    assert_eq!(one_plus_exp_nonpositive_fused(f64::NEG_INFINITY), 1.0);
+    eprintln!(
+        "one_plus_exp_nonpositive_fused: worst {} ulp at x = {}",
+        worst.0, worst.1
+    );
+}
+
 #[test]
 fn fast_log_sigmoid_matches_libm_within_a_few_ulp() {
     let mut rng = Pcg64::seed_from_u64(11);

@@ -52,7 +52,7 @@ pub(super) fn trajectory_sums<P: TrajectoryPolicy>(
 }
 
 /// Candidates per parallel task: they share each block of stored steps while it is in L1.
-pub(super) const CANDIDATE_CHUNK: usize = 4;
+pub(super) const CANDIDATE_CHUNK: usize = 16;
 
 /// Stored steps per parallel task of the candidates' trajectory sums (rounded up to whole trajectories).
 pub(super) const SEGMENT_STEPS: usize = 8192;
