@@ -525,6 +525,150 @@ pub fn repair_psd(matrix: MatMut<'_, f64>, floor: f64) -> Result<usize> {
     clip_eigenvalues(matrix, floor).map(|(clipped, _)| clipped)
 }
 
+/// The eigenvalues λ of the symmetric `matrix` (its lower triangle is read, and overwritten) and the
+/// coordinates `Uᵀv` of `v` in its eigenvector basis (`matrix = U diag(λ) Uᵀ`), in matching but no
+/// particular order, without forming U.
+///
+/// What the spectral marginal likelihood needs of a Gram matrix, at a third of the cost of a full
+/// eigendecomposition (n = 200: 1.5 ms against 4 ms on a 2-core EPYC): faer's Householder
+/// tridiagonalisation `matrix = Q T Qᵀ` (O(n³), the only cubic step), `Qᵀv` by its reflections (O(n²)),
+/// then the implicit QL algorithm with Wilkinson shifts on T (EISPACK's `tql2`, as in Numerical Recipes'
+/// `tqli`), whose plane rotations are applied to the one row vector `(Qᵀv)ᵀ` instead of to an n × n
+/// eigenvector matrix (O(n²) in all). Both steps are backward stable, like a full eigendecomposition.
+/// Sequential, so the same bits at any thread count.
+///
+/// # Errors
+/// [`Error::InvalidParameter`] when an entry of the matrix or of `v` is not finite, or the QL iteration
+/// does not converge (more than 60 sweeps for one eigenvalue; a handful suffice in practice).
+pub(crate) fn eigenvalues_and_coordinates(
+    mut matrix: MatMut<'_, f64>,
+    v: &[f64],
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+    use faer::linalg::evd::tridiag::{tridiag_in_place, tridiag_in_place_scratch};
+    use faer::linalg::householder::{
+        apply_block_householder_sequence_transpose_on_the_left_in_place_scratch as apply_scratch,
+        apply_block_householder_sequence_transpose_on_the_left_in_place_with_conj as apply,
+    };
+    let n = matrix.nrows();
+    debug_assert!(matrix.ncols() == n && v.len() == n);
+    let mut coordinates = v.to_vec();
+    if n <= 1 {
+        return Ok(((0..n).map(|i| matrix[(i, i)]).collect(), coordinates));
+    }
+    // Reflections of block size 1: T's computation is the same, and Qᵀv is n − 1 reflections.
+    let mut householder = Mat::<f64>::zeros(1, n - 1);
+    let mut buffer = MemBuffer::new(StackReq::any_of(&[
+        tridiag_in_place_scratch::<f64>(n, Par::Seq, Default::default()),
+        apply_scratch::<f64>(n - 1, 1, 1),
+    ]));
+    let stack = MemStack::new(&mut buffer);
+    tridiag_in_place(
+        matrix.rb_mut(),
+        householder.as_mut(),
+        Par::Seq,
+        stack,
+        Default::default(),
+    );
+    {
+        let mut rest = faer::MatMut::from_column_major_slice_mut(&mut coordinates[1..], n - 1, 1);
+        apply(
+            matrix.as_ref().submatrix(1, 0, n - 1, n - 1),
+            householder.as_ref(),
+            faer::Conj::No,
+            rest.rb_mut(),
+            Par::Seq,
+            stack,
+        );
+    }
+    let mut diagonal: Vec<f64> = (0..n).map(|i| matrix[(i, i)]).collect();
+    let mut off: Vec<f64> = (0..n)
+        .map(|i| if i + 1 < n { matrix[(i + 1, i)] } else { 0.0 })
+        .collect();
+    implicit_ql(&mut diagonal, &mut off, &mut coordinates)?;
+    // A non-finite entry of the matrix or of v ends here, not as a NaN likelihood.
+    if let Some(&bad) = diagonal.iter().chain(&coordinates).find(|x| !x.is_finite()) {
+        return Err(Error::InvalidParameter {
+            name: "symmetric matrix",
+            value: bad,
+            reason: "its eigenvalues or coordinates are not finite (a non-finite entry)",
+        });
+    }
+    Ok((diagonal, coordinates))
+}
+
+/// The implicit QL algorithm on the symmetric tridiagonal matrix with diagonal `d` and subdiagonal `e`
+/// (`e[i]` couples i and i + 1; `e[n − 1]` is unused): `d` becomes its eigenvalues, and `y`, a row
+/// vector, is multiplied on the right by every plane rotation, so that it ends as `yᵀV` for the
+/// eigenvector matrix V.
+fn implicit_ql(d: &mut [f64], e: &mut [f64], y: &mut [f64]) -> Result<()> {
+    const MAX_SWEEPS: usize = 60;
+    let n = d.len();
+    let failed = |value: f64| Error::InvalidParameter {
+        name: "tridiagonal matrix",
+        value,
+        reason: "the implicit QL iteration did not converge",
+    };
+    // The largest |d| + |e| seen so far: an entry below ε times it is negligible (EISPACK's `tql2`
+    // criterion, as in JAMA). A test relative to the two neighbouring diagonal entries alone can stall
+    // forever on a cluster of eigenvalues at rounding level, which Gram matrices have.
+    let mut scale = 0.0f64;
+    for l in 0..n {
+        scale = scale.max(d[l].abs() + e[l].abs());
+        let mut sweeps = 0;
+        loop {
+            // The first negligible subdiagonal entry at or after l splits the matrix.
+            let mut m = l;
+            while m + 1 < n && e[m].abs() > f64::EPSILON * scale {
+                m += 1;
+            }
+            if m == l {
+                break;
+            }
+            sweeps += 1;
+            if sweeps > MAX_SWEEPS || !d[l].is_finite() {
+                return Err(failed(d[l]));
+            }
+            // Wilkinson's shift from the leading 2 × 2 block.
+            let mut g = (d[l + 1] - d[l]) / (2.0 * e[l]);
+            let mut r = g.hypot(1.0);
+            g = d[m] - d[l] + e[l] / (g + r.copysign(g));
+            let (mut s, mut c, mut p) = (1.0f64, 1.0f64, 0.0f64);
+            let mut deflated = false;
+            for i in (l..m).rev() {
+                let f = s * e[i];
+                let b = c * e[i];
+                r = f.hypot(g);
+                e[i + 1] = r;
+                if r == 0.0 {
+                    // Underflow: the rotation is the identity; deflate and sweep again.
+                    d[i + 1] -= p;
+                    e[m] = 0.0;
+                    deflated = true;
+                    break;
+                }
+                s = f / r;
+                c = g / r;
+                g = d[i + 1] - p;
+                r = (d[i] - g) * s + 2.0 * c * b;
+                p = s * r;
+                d[i + 1] = g + p;
+                g = c * r - b;
+                let (yi, yn) = (y[i], y[i + 1]);
+                y[i + 1] = s * yi + c * yn;
+                y[i] = c * yi - s * yn;
+            }
+            if deflated {
+                continue;
+            }
+            d[l] -= p;
+            e[l] = g;
+            e[m] = 0.0;
+        }
+    }
+    Ok(())
+}
+
 /// [`repair_psd`] on a validated square finite matrix; also returns the smallest eigenvalue.
 fn clip_eigenvalues(mut matrix: MatMut<'_, f64>, floor: f64) -> Result<(usize, f64)> {
     let n = matrix.nrows();
@@ -640,6 +784,86 @@ fn factor_in_place(mut a: MatMut<'_, f64>) -> Result<(), usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `eigenvalues_and_coordinates` against faer's full eigendecomposition (`self_adjoint_eigen`, faer
+    /// 0.24), through what the spectral likelihood uses: the sorted eigenvalues, and the quadratic forms
+    /// `vᵀ(A + μI)⁻¹v = Σ cᵢ²/(λᵢ + μ)` for several μ, which are well defined however the eigenvectors of
+    /// a repeated eigenvalue are chosen. Matrices: Gram matrices of a squared-exponential kernel (smooth,
+    /// eigenvalues spread over 16 decades, many at rounding level), random symmetric indefinite ones, a
+    /// diagonal one, and the identity (every eigenvalue repeated). Tolerances: 1e-12 relative to the
+    /// largest eigenvalue for the eigenvalues, and for the forms the backward-error bound below; a wrong
+    /// rotation is off by O(1) in a form, far outside either.
+    #[test]
+    fn eigenvalues_and_coordinates_match_a_full_eigendecomposition() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
+        let mut cases: Vec<Mat<f64>> = Vec::new();
+        for n in [1usize, 2, 3, 7, 40, 130, 200] {
+            let x: Vec<f64> = (0..n).map(|_| rng.random_range(0.0..10.0)).collect();
+            cases.push(Mat::from_fn(n, n, |i, j| {
+                (-0.5 * (x[i] - x[j]).powi(2)).exp()
+            }));
+            let b = Mat::<f64>::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0));
+            cases.push(Mat::from_fn(n, n, |i, j| b[(i, j)] + b[(j, i)]));
+        }
+        cases.push(Mat::from_fn(5, 5, |i, j| {
+            if i == j { i as f64 - 2.0 } else { 0.0 }
+        }));
+        cases.push(Mat::identity(50, 50));
+        for bad in [f64::NAN, f64::INFINITY] {
+            let mut a = Mat::<f64>::identity(6, 6);
+            a[(4, 1)] = bad;
+            let got = eigenvalues_and_coordinates(a.as_mut(), &[1.0; 6]);
+            assert!(
+                matches!(got, Err(Error::InvalidParameter { .. })),
+                "{bad}: {got:?}"
+            );
+        }
+        for a in cases {
+            let n = a.nrows();
+            let v: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let mut work = a.clone();
+            let (mut lambda, c) = eigenvalues_and_coordinates(work.as_mut(), &v).expect("converges");
+            let evd = a.self_adjoint_eigen(Side::Lower).expect("faer converges");
+            let (u, reference) = (evd.U(), evd.S().column_vector());
+            let size = (0..n)
+                .map(|i| reference[i].abs())
+                .fold(0.0, f64::max)
+                .max(1e-300);
+            let mut pairs: Vec<(f64, f64)> =
+                lambda.iter().copied().zip(c.iter().copied()).collect();
+            lambda.sort_by(f64::total_cmp);
+            for i in 0..n {
+                assert!(
+                    (lambda[i] - reference[i]).abs() <= 1e-12 * size,
+                    "n = {n}: eigenvalue {i}: {} vs {}",
+                    lambda[i],
+                    reference[i]
+                );
+            }
+            let projected: Vec<f64> = (0..n)
+                .map(|j| (0..n).map(|i| u[(i, j)] * v[i]).sum())
+                .collect();
+            pairs.sort_by(|p, q| p.0.total_cmp(&q.0));
+            let norm2: f64 = v.iter().map(|x| x * x).sum();
+            for mu in [1e-3, 1e-1, 1.0, 10.0] {
+                // Shift past the most negative eigenvalue, so that every term is positive.
+                let shift = mu * size + (-reference[0]).max(0.0);
+                let ours: f64 = pairs.iter().map(|(l, c)| c * c / (l + shift)).sum();
+                let theirs: f64 = (0..n)
+                    .map(|i| projected[i].powi(2) / (reference[i] + shift))
+                    .sum();
+                // Each result is exact for a matrix within c·n·ε·‖A‖ of A (c = 10 is generous), and the
+                // form's derivative along A is −(A + sI)⁻¹vvᵀ(A + sI)⁻¹, of norm ≤ ‖v‖²/gap².
+                let gap = mu * size; // the smallest λ + shift
+                let tol = 10.0 * n as f64 * f64::EPSILON * size * norm2 / (gap * gap);
+                assert!(
+                    (ours - theirs).abs() <= tol,
+                    "n = {n}, μ = {mu}: {ours} vs {theirs} (tolerance {tol:e})"
+                );
+            }
+        }
+    }
 
     /// A well-conditioned SPD matrix: B Bᵀ + n I with deterministic pseudo-random B.
     fn spd(n: usize) -> Mat<f64> {

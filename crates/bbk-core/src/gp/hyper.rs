@@ -489,7 +489,7 @@ const PROFILE_GRID: usize = 9;
 /// space: a factor e^0.5 ≈ 1.65.
 const PROFILE_WARM_SPACING: f64 = 0.5;
 
-/// Width in log space at which the golden-section refinement stops: the hyper-parameter to within
+/// Width in log space to which Brent's refinement narrows the optimum: the hyper-parameter to within
 /// about 0.5 %, far below the likelihood's resolution of it.
 const PROFILE_TOLERANCE: f64 = 0.01;
 
@@ -518,8 +518,8 @@ struct ProfileFound {
 /// With one (a warm refit): `own` and its neighbours at ±1 and ±2 steps of [`PROFILE_WARM_SPACING`],
 /// the grid extended a step at a time while its best point is at an end that is not a bound (so that an
 /// optimum that moved is followed), and the whole box's grid added when the profile is flat there. The
-/// grid runs in parallel ([`run_starts`]); then golden-section search between the best grid point's
-/// neighbours down to [`PROFILE_TOLERANCE`]. A second optimum narrower than one grid step can be
+/// grid runs in parallel ([`run_starts`]); then Brent's search ([`brent_minimise`]) between the best grid
+/// point's neighbours down to [`PROFILE_TOLERANCE`]. A second optimum narrower than one grid step can be
 /// missed, as it can by a multistart.
 fn profile_search(
     f: &(impl Fn(f64, &dyn Fn() -> bool) -> Result<ProfilePoint> + Sync),
@@ -617,11 +617,16 @@ fn profile_search(
     }
     let best_grid_point = order[rank];
     let grid_values: Vec<f64> = points.iter().map(|p| p.value).collect();
-    // Golden-section search between the best grid point's neighbours.
-    let (mut a, mut b) = (
-        at[order[rank.saturating_sub(1)]],
-        at[order[(rank + 1).min(order.len() - 1)]],
+    // Brent's minimisation between the best grid point's neighbours, from the three grid points.
+    let (below, above) = (
+        order[rank.saturating_sub(1)],
+        order[(rank + 1).min(order.len() - 1)],
     );
+    let bracket = [
+        (at[below], points[below].value),
+        (at[best_grid_point], points[best_grid_point].value),
+        (at[above], points[above].value),
+    ];
     let mut best = std::mem::replace(
         &mut points[best_grid_point],
         ProfilePoint {
@@ -631,30 +636,17 @@ fn profile_search(
         },
     );
     if best.value.is_finite() {
-        const INVERSE_PHI: f64 = 0.618_033_988_749_894_8;
-        let mut evaluate = |t: f64| -> Result<f64> {
+        brent_minimise(bracket, PROFILE_TOLERANCE / 4.0, |t| {
             let point = f(t, &|| false)?;
             crate::interrupt::poll()?;
             evaluations += point.evaluations;
             let value = point.value;
+            // Of equal values the earliest evaluated stays (the grid point first).
             if value < best.value {
                 best = point;
             }
             Ok(value)
-        };
-        let (mut c, mut d) = (b - INVERSE_PHI * (b - a), a + INVERSE_PHI * (b - a));
-        let (mut fc, mut fd) = (evaluate(c)?, evaluate(d)?);
-        while b - a > PROFILE_TOLERANCE {
-            if fc <= fd {
-                (b, d, fd) = (d, c, fc);
-                c = b - INVERSE_PHI * (b - a);
-                fc = evaluate(c)?;
-            } else {
-                (a, c, fc) = (c, d, fd);
-                d = a + INVERSE_PHI * (b - a);
-                fd = evaluate(d)?;
-            }
-        }
+        })?;
     }
     Ok(ProfileFound {
         best,
@@ -662,6 +654,96 @@ fn profile_search(
         best_grid_point,
         evaluations,
     })
+}
+
+/// Brent's minimisation of `f` (Brent, *Algorithms for Minimization without Derivatives*, 1973, ch. 5:
+/// parabolic interpolation through the three best points, golden-section steps when a parabola is not
+/// trusted) inside `[(a, f(a)), (x, f(x)), (b, f(b))]`, a ≤ x ≤ b and f(x) ≤ f(a), f(b), all three
+/// already evaluated (the parabola through them is the first step). Stops when x is known to within about
+/// 2·`tolerance` of a local minimum. `f` keeps its own record of the best point; its error ends the search.
+///
+/// Against the golden section it replaced (the bracket shrunk to the same width, 0.01 in log space), a
+/// smooth profile needs about half the evaluations: each is an eigendecomposition.
+fn brent_minimise(
+    [(a, fa), (x, fx), (b, fb)]: [(f64, f64); 3],
+    tolerance: f64,
+    mut f: impl FnMut(f64) -> Result<f64>,
+) -> Result<()> {
+    const GOLDEN: f64 = 0.381_966_011_250_105_1; // (3 − √5)/2
+    let (mut a, mut b) = (a, b);
+    let (mut x, mut fx) = (x, fx);
+    // w: the second best point, v: the previous w; the bracket's ends to begin with.
+    let ((mut w, mut fw), (mut v, mut fv)) = if fa <= fb {
+        ((a, fa), (b, fb))
+    } else {
+        ((b, fb), (a, fa))
+    };
+    // e: the step before last (a parabolic first step is allowed), d: the last step.
+    let (mut e, mut d) = (b - a, 0.0f64);
+    loop {
+        let m = 0.5 * (a + b);
+        let tol1 = tolerance + 1e-10 * x.abs();
+        let tol2 = 2.0 * tol1;
+        if (x - m).abs() <= tol2 - 0.5 * (b - a) {
+            return Ok(());
+        }
+        let mut parabolic = false;
+        if e.abs() > tol1 {
+            let r = (x - w) * (fx - fv);
+            let q = (x - v) * (fx - fw);
+            let mut p = (x - v) * q - (x - w) * r;
+            let mut q = 2.0 * (q - r);
+            if q > 0.0 {
+                p = -p;
+            } else {
+                q = -q;
+            }
+            // Accept the parabola's minimum if it lies inside the bracket and the step is less than
+            // half the step before last (so that the steps shrink); NaN (from an infinite value) fails
+            // every comparison, which gives a golden step.
+            if p.abs() < (0.5 * q * e).abs() && p > q * (a - x) && p < q * (b - x) {
+                e = d;
+                d = p / q;
+                let u = x + d;
+                if u - a < tol2 || b - u < tol2 {
+                    d = tol1.copysign(m - x);
+                }
+                parabolic = true;
+            }
+        }
+        if !parabolic {
+            e = if x >= m { a - x } else { b - x };
+            d = GOLDEN * e;
+        }
+        let u = if d.abs() >= tol1 {
+            x + d
+        } else {
+            x + tol1.copysign(d)
+        };
+        let fu = f(u)?;
+        if fu <= fx {
+            if u >= x {
+                a = x;
+            } else {
+                b = x;
+            }
+            (v, fv) = (w, fw);
+            (w, fw) = (x, fx);
+            (x, fx) = (u, fu);
+        } else {
+            if u < x {
+                a = u;
+            } else {
+                b = u;
+            }
+            if fu <= fw || w.to_bits() == x.to_bits() {
+                (v, fv) = (w, fw);
+                (w, fw) = (u, fu);
+            } else if fu <= fv || v.to_bits() == x.to_bits() || v.to_bits() == w.to_bits() {
+                (v, fv) = (u, fu);
+            }
+        }
+    }
 }
 
 /// Runs `search` from every starting point on rayon's threads and returns the results in start order.
@@ -912,22 +994,17 @@ impl Spectrum {
             "kernel Gram matrix",
             &(0..n).map(|i| gram[(i, i)]).collect::<Vec<f64>>(),
         )?;
-        let evd =
-            gram.self_adjoint_eigen(faer::Side::Lower)
-                .map_err(|_| Error::InvalidParameter {
+        let mean_gram_diagonal = (0..n).map(|i| gram[(i, i)]).sum::<f64>() / n as f64;
+        // Only the eigenvalues and the residuals' coordinates are needed, not the eigenvectors.
+        let (eigenvalues, coordinates) =
+            crate::linalg::eigenvalues_and_coordinates(gram.as_mut(), r).map_err(|_| {
+                Error::InvalidParameter {
                     name: "kernel Gram matrix",
                     value: n as f64,
                     reason: "the self-adjoint eigendecomposition did not converge",
-                })?;
-        let u = evd.U();
-        let eigenvalues: Vec<f64> = (0..n).map(|i| evd.S()[i]).collect();
-        let squared_residuals = (0..n)
-            .map(|c| {
-                let projected: f64 = (0..n).map(|i| u[(i, c)] * r[i]).sum();
-                projected * projected
-            })
-            .collect();
-        let mean_gram_diagonal = (0..n).map(|i| gram[(i, i)]).sum::<f64>() / n as f64;
+                }
+            })?;
+        let squared_residuals = coordinates.iter().map(|c| c * c).collect();
         Ok(Self {
             eigenvalues,
             squared_residuals,
@@ -1131,6 +1208,45 @@ mod tests {
     use super::*;
     use crate::kernel::{Points, SquaredExponential};
     use rand::SeedableRng;
+
+    /// The O(n) spectral likelihood (one decomposition of the Gram matrix, `Spectrum`) against the
+    /// factorised one (`likelihood_and_gradient`, itself checked against scikit-learn in
+    /// `tests/gp_reference.rs`), value and both log-variance derivatives, over signal and noise
+    /// variances from well conditioned to a noise 1e-6 of the signal (condition ~1e6·n). Tolerance
+    /// 1e-8 relative (to 1 + |value|): both are backward stable, and the likelihood's sensitivity to a
+    /// relative perturbation ε of the covariance is about n·ε·cond.
+    #[test]
+    fn the_spectral_likelihood_is_the_factorised_one() {
+        for n in [1usize, 2, 15, 60] {
+            let (x, y, config) = smooth_2d_problem(n);
+            let r: Vec<f64> = y.iter().map(|v| v - 0.7).collect();
+            let spectrum = Spectrum::new(&config, &x, &r).expect("decomposes");
+            for (signal, noise) in [(1.0, 0.1), (3.0, 1e-3), (0.2, 2.0), (1.0, 1e-6)] {
+                let trial = config
+                    .clone()
+                    .with_signal_variance(signal)
+                    .and_then(|c| c.with_noise_variance(noise))
+                    .expect("valid");
+                let (value, d_signal, d_noise) =
+                    spectrum.likelihood(&trial, signal, noise).expect("finite");
+                let (want, gradient) =
+                    likelihood_and_gradient(&trial, &x, &r, true).expect("factorises");
+                let gradient = gradient.expect("the SE kernel has a gradient");
+                let k = gradient.len() - 2;
+                let close = |a: f64, b: f64| (a - b).abs() <= 1e-8 * (1.0 + b.abs());
+                assert!(
+                    close(value, want),
+                    "n = {n}, {signal}/{noise}: {value} vs {want}"
+                );
+                assert!(
+                    close(d_signal, gradient[k]) && close(d_noise, gradient[k + 1]),
+                    "n = {n}, {signal}/{noise}: ({d_signal}, {d_noise}) vs ({}, {})",
+                    gradient[k],
+                    gradient[k + 1]
+                );
+            }
+        }
+    }
 
     #[test]
     fn nelder_mead_finds_rosenbrock_minimum_inside_box() {
