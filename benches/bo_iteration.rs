@@ -8,12 +8,14 @@
 //! `cargo bench --bench bo_iteration`; `BBK_BENCH_N=50,200` picks the sizes and `BBK_BENCH_SAMPLES=3`
 //! the iterations per size. `BBK_BENCH_HYPER` picks what is refitted before each ask: `fixed` (the
 //! default: nothing), `variances` (the library's default refit of the signal and noise variances with α
-//! fixed, as `bbk-cli run` does) or `alpha` (α too, as `--fit-alpha` does). Figures are in
+//! fixed, as `bbk-cli run` does) or `alpha` (α too, as `--fit-alpha` does); the "of it fit" column is
+//! the refit's share of the ask ([`Event::Refit`]'s `seconds`), and ns/(θ·step) is the rest of the ask
+//! per candidate and stored step. Figures are in
 //! `docs/behavior_kernel.md` ("Speed").
 #![allow(clippy::unwrap_used)]
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use bbk_core::bo::{BayesOpt, BayesOptConfig, Event, HyperPolicy};
@@ -92,8 +94,8 @@ fn main() {
         "bo_iteration: T = {T}, k = {K}, DIRECT-L {EVALUATIONS} evaluations, hyper-parameters {hyper}, {threads} thread(s)"
     );
     println!(
-        "{:>5} {:>10} {:>10} {:>10} {:>10} {:>14} {:>6}",
-        "n", "setup s", "append ms", "ask ms", "iter ms", "ns/(θ·step)", "evals"
+        "{:>5} {:>10} {:>10} {:>10} {:>10} {:>10} {:>14} {:>6}",
+        "n", "setup s", "append ms", "ask ms", "of it fit", "iter ms", "ns/(θ·step)", "evals"
     );
     let policy = Policy::logistic(K).unwrap();
     for n in sizes {
@@ -122,13 +124,15 @@ fn main() {
             BayesOpt::new(config, gp, BehaviorData::new(policy, Estimator::Paper)).unwrap();
         let evaluations = Arc::new(AtomicUsize::new(0));
         let seen = Arc::clone(&evaluations);
-        bo.add_observer(move |e: &Event<'_>| {
-            if let Event::Asked {
+        // The last refit's wall time.
+        let refitted = Arc::new(Mutex::new(None::<f64>));
+        let refit_seen = Arc::clone(&refitted);
+        bo.add_observer(move |e: &Event<'_>| match e {
+            Event::Asked {
                 direct_evaluations, ..
-            } = e
-            {
-                seen.store(*direct_evaluations, Ordering::Relaxed);
-            }
+            } => seen.store(*direct_evaluations, Ordering::Relaxed),
+            Event::Refit { seconds, .. } => *refit_seen.lock().unwrap() = Some(*seconds),
+            _ => {}
         });
         let setup = Instant::now();
         for _ in 0..n {
@@ -142,19 +146,22 @@ fn main() {
             let t0 = Instant::now();
             tell(&mut bo, policy, &theta, &mut rng);
             let t1 = Instant::now();
+            *refitted.lock().unwrap() = None;
             theta = bo.ask(&mut rng).unwrap();
             let t2 = Instant::now();
+            let fit = refitted.lock().unwrap().unwrap_or(0.0);
             let evals = evaluations.load(Ordering::Relaxed);
             let (append, ask) = ((t1 - t0).as_secs_f64(), (t2 - t1).as_secs_f64());
             let steps = ((stored + 1) * T) as f64;
             println!(
-                "{:>5} {:>10.2} {:>10.2} {:>10.1} {:>10.1} {:>14.3} {:>6}",
+                "{:>5} {:>10.2} {:>10.2} {:>10.1} {:>10.1} {:>10.1} {:>14.3} {:>6}",
                 stored,
                 setup,
                 append * 1e3,
                 ask * 1e3,
+                fit * 1e3,
                 (append + ask) * 1e3,
-                ask * 1e9 / (evals as f64 * steps),
+                (ask - fit) * 1e9 / (evals as f64 * steps),
                 evals
             );
         }

@@ -501,6 +501,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         if n < 2 || self.refitted_at.is_some_and(|at| n < at + every) {
             return Ok(None);
         }
+        let start = Instant::now();
         let full = self.refitted_at.is_none() || self.warm_refits + 1 >= *fresh_starts_every;
         let (fit, evaluations, starts, ran_full) = if full || options.starts() == 1 {
             let fit =
@@ -540,6 +541,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                 log_marginal_likelihood: fit.report.log_marginal_likelihood,
                 evaluations,
                 starts,
+                seconds: start.elapsed().as_secs_f64(),
             },
             previous_gp: None,
         };

@@ -86,6 +86,8 @@ pub enum Event<'a> {
         /// ([`HyperPolicy::Refit`](super::HyperPolicy::Refit)), or the warm start and then all of them
         /// when its optimum moved.
         starts: usize,
+        /// Wall time of the fit, in seconds (part of the ask's [`Event::Asked`] `seconds`).
+        seconds: f64,
     },
 }
 
