@@ -823,7 +823,8 @@ mod tests {
             let n = a.nrows();
             let v: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
             let mut work = a.clone();
-            let (mut lambda, c) = eigenvalues_and_coordinates(work.as_mut(), &v).expect("converges");
+            let (mut lambda, c) =
+                eigenvalues_and_coordinates(work.as_mut(), &v).expect("converges");
             let evd = a.self_adjoint_eigen(Side::Lower).expect("faer converges");
             let (u, reference) = (evd.U(), evd.S().column_vector());
             let size = (0..n)

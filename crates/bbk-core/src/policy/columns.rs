@@ -9,12 +9,15 @@
 //! under [`pulp::Arch::dispatch`], which compiles it for the widest SIMD the CPU has (AVX-512, AVX2, or
 //! the SSE2 baseline) and picks one at run time; no arithmetic is reordered by that choice (Rust never
 //! contracts `a * b + c` into an FMA by itself), so the sums are the same bit for bit on every path.
-//! The exp inside the log-σ and divergence sums fuses its multiply-adds explicitly (`f64::mul_add`,
-//! rounded once on every path: an FMA instruction on AVX2 and AVX-512 machines, a correctly rounded
-//! software fma on the SSE2 baseline, where it is slow). On a 2-core AVX2 EPYC that made the
-//! `bo_iteration` bench's ask 16 % faster (n = 200: 623 → 524 ms) and a 300-episode mountain-car
-//! run 60.7–71.5 s → 54.6–57.2 s; fusing the logits' multiply-adds as well gained nothing measurable
-//! (528 ms), so they stay unfused.
+//! The exp inside the divergence sums fuses its multiply-adds explicitly (`f64::mul_add`, rounded once
+//! on every path: an FMA instruction on AVX2 and AVX-512 machines, a correctly rounded software fma on
+//! the SSE2 baseline, where it is slow), and the log-σ sums' factor `1 + e^(−|z|)` is its own fused
+//! function (`one_plus_exp_nonpositive_fused`: a shorter polynomial and reduction, accurate to an ulp
+//! of the factor, which is all the sum needs). On a 2-core AVX2 EPYC the fused exp made the
+//! `bo_iteration` bench's ask 16 % faster (n = 200: 623 → 524 ms), and the shorter factor, a plain
+//! logits loop and skipping the finiteness pass where no logit can overflow another 22–25 % (medians
+//! 698 → 544 ms; docs/behavior_kernel.md, "Speed"); fusing the logits' multiply-adds as well gained
+//! nothing measurable (528 ms), so they stay unfused.
 
 use super::{
     Policy, PolicyKind, dot_rescaled, exp_nonpositive_fused, one_plus_exp_nonpositive_fused,
@@ -117,10 +120,11 @@ impl StepColumns {
 /// the step's action sets bit f) into `buf`; the rare non-finite ones repaired; then
 /// `Σ_t min(z, 0) − log Π_t (1 + e^(−|z|))` in [`LANES`] interleaved accumulators, with one `log` of the lanes' product per choice instead of one
 /// `log1p` per step. Each factor lies in [1, 2], so the product of all lanes stays below 2^len: finite for
-/// blocks of fewer than 1024 steps (the behaviour kernel's are 256). Rounding `1 + u` and each product step
-/// cost at most 2⁻⁵³ of absolute error in the log per step, so a block of b steps is within ≈ 2b·1.1e-16
-/// of the exact sum (in practice √b times that); the behaviour kernel only needs absolute accuracy ≪ 1 on
-/// these sums (an absolute error δ in log w is a relative error δ in the importance weight w).
+/// blocks of fewer than 1024 steps (the behaviour kernel's are 256). Each factor is within an ulp (2⁻⁵²)
+/// of `1 + u` and each product step rounds by at most 2⁻⁵³, so a step costs at most ≈ 3·1.1e-16 of
+/// absolute error in the log and a block of b steps is within ≈ 3b·1.1e-16 of the exact sum (in practice
+/// √b times that); the behaviour kernel only needs absolute accuracy ≪ 1 on these sums (an absolute error
+/// δ in log w is a relative error δ in the importance weight w).
 ///
 /// `#[inline(always)]` down to the arithmetic: it is instantiated inside the caller's
 /// [`pulp::Arch::dispatch`] and must be compiled with the dispatched target features. The passes are
@@ -425,7 +429,7 @@ mod tests {
 
         /// The column-layout block sum against the step-by-step reference, for blocks of 1 to 300 steps
         /// (every remainder modulo LANES) and both logistic families. Tolerance: the documented bound
-        /// 2b·1.1e-16 of absolute error per block of b steps, plus the reference's own rounding of each
+        /// 3b·1.1e-16 of absolute error per block of b steps, plus the reference's own rounding of each
         /// step (≤ 4 ulp of |log π| by `log_sigmoid_fast`'s contract).
         #[test]
         fn block_sums_match_the_step_by_step_reference(
@@ -447,7 +451,7 @@ mod tests {
                 let got = block_sum(policy, &theta, &features, &actions);
                 let want = reference_sum(policy, &theta, &features, &actions);
                 let terms = (len * policy.num_actions().trailing_zeros() as usize) as f64;
-                let tol = 2.0 * terms * 1.2e-16 + 4.0 * f64::EPSILON * want.abs();
+                let tol = 3.0 * terms * 1.2e-16 + 4.0 * f64::EPSILON * want.abs();
                 prop_assert!((got - want).abs() <= tol, "{} vs {} (tol {})", got, want, tol);
             }
         }

@@ -61,7 +61,7 @@ pub(crate) fn exp_nonpositive_fused(x: f64) -> f64 {
     exp_nonpositive_by(x, f64::mul_add)
 }
 
-/// `1 + e^x` for x ≤ 0 (or −∞), within 0.6 ulp of the result (an ulp of a value in [1, 2] is 2⁻⁵²),
+/// `1 + e^x` for x ≤ 0 (or −∞), within an ulp of the result (an ulp of a value in [1, 2] is 2⁻⁵²),
 /// branch-free and fused (FMA): the factor of the log-σ block sums, `Σ log(1 + e^(−|z|))` in product form.
 ///
 /// Cheaper than `1 + e^x` by [`exp_nonpositive_fused`] (15 multiplications and FMAs instead of 21), because only

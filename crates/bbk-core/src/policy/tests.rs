@@ -80,8 +80,8 @@ fn ulps(a: f64, b: f64) -> u64 {
 }
 
 /// The log-σ block sums' factor 1 + e^x against libm's exp: the error `(got − 1) − e^x` (got − 1 is
-/// exact, as got ∈ [1, 2]) within one ulp of a value in [1, 2], 2⁻⁵², which covers the function's own
-/// documented 0.6 ulp and libm's exp, itself within an ulp of e^x ≤ 1. A wrong coefficient of the
+/// exact, as got ∈ [1, 2]) within one ulp of a value in [1, 2], 2⁻⁵², the function's documented bound
+/// (the measure includes libm's own error, under an ulp of e^x ≤ 1, i.e. half an ulp here). A wrong coefficient of the
 /// polynomial (even the last, 2.5e-8, off by 1 %: 2.5e-10·(ln2/2)¹¹ = 2e-15 ≈ 9 ulp at |r| = ln2/2) or a
 /// reduction off by one k fails it.
 #[test]
