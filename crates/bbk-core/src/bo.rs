@@ -60,7 +60,7 @@ use serde::{Deserialize, Serialize};
 use crate::acquisition::Acquisition;
 use crate::direct::{self, Batch};
 use crate::error::{Error, Result, ensure_finite, ensure_len};
-use crate::gp::{Gp, GpConfig, MAX_TARGET_MAGNITUDE, RepairStats};
+use crate::gp::{Curvature, Gp, GpConfig, MAX_TARGET_MAGNITUDE, RepairStats};
 use crate::kernel::{ClippedEstimates, Dataset, Kernel, Points};
 
 mod config;
@@ -80,6 +80,7 @@ struct Refit<K: Kernel> {
     previous_gp: Option<Gp<K>>,
     previous_refitted_at: Option<usize>,
     previous_warm_refits: usize,
+    previous_curvature: Option<Curvature>,
     previous_retired_repairs: RepairStats,
     event: Event<'static>,
 }
@@ -179,6 +180,8 @@ pub struct BayesOpt<K: Kernel<Query = Points>> {
     refitted_at: Option<usize>,
     /// Refits since the last one that ran the full set of starts.
     warm_refits: usize,
+    /// The quasi-Newton model of the last gradient refit, which the next refit starts from.
+    curvature: Option<Curvature>,
     /// Repairs counted by the GPs that refits replaced.
     retired_repairs: RepairStats,
     scratch: Scratch,
@@ -285,6 +288,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             failed: Vec::new(),
             refitted_at: None,
             warm_refits: 0,
+            curvature: None,
             retired_repairs: RepairStats::default(),
             scratch: Scratch {
                 query,
@@ -389,6 +393,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                         self.gp = refit.previous_gp;
                         self.refitted_at = refit.previous_refitted_at;
                         self.warm_refits = refit.previous_warm_refits;
+                        self.curvature = refit.previous_curvature;
                         self.retired_repairs = refit.previous_retired_repairs;
                         return Err(e);
                     }
@@ -503,25 +508,32 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         }
         let start = Instant::now();
         let full = self.refitted_at.is_none() || self.warm_refits + 1 >= *fresh_starts_every;
+        let curvature = self.curvature.as_ref();
         let (fit, evaluations, starts, ran_full) = if full || options.starts() == 1 {
-            let fit =
-                gp.config()
-                    .fit_hyperparameters(gp.data().clone(), gp.targets(), options, rng)?;
+            let fit = gp.config().fit_hyperparameters_warm(
+                gp.data().clone(),
+                gp.targets(),
+                options,
+                curvature,
+                rng,
+            )?;
             let (evaluations, starts) = (fit.report.evaluations, fit.report.starts);
             (fit, evaluations, starts, true)
         } else {
             let warm_options = options.clone().with_starts(1)?;
-            let warm = gp.config().fit_hyperparameters(
+            let warm = gp.config().fit_hyperparameters_warm(
                 gp.data().clone(),
                 gp.targets(),
                 &warm_options,
+                curvature,
                 rng,
             )?;
             if moved(gp.config(), warm.gp.config(), *restart_factor) {
-                let fit = warm.gp.config().fit_hyperparameters(
+                let fit = warm.gp.config().fit_hyperparameters_warm(
                     gp.data().clone(),
                     gp.targets(),
                     options,
+                    warm.curvature.as_ref(),
                     rng,
                 )?;
                 let evaluations = warm.report.evaluations + fit.report.evaluations;
@@ -535,6 +547,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         let refit = Refit {
             previous_refitted_at: self.refitted_at,
             previous_warm_refits: self.warm_refits,
+            previous_curvature: self.curvature.take(),
             previous_retired_repairs: self.retired_repairs,
             event: Event::Refit {
                 observations: n,
@@ -546,6 +559,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             previous_gp: None,
         };
         self.retired_repairs = self.retired_repairs.combined(&gp.repair_stats());
+        self.curvature = fit.curvature;
         let previous_gp = self.gp.replace(fit.gp);
         self.refitted_at = Some(n);
         self.warm_refits = if ran_full { 0 } else { self.warm_refits + 1 };
@@ -795,6 +809,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             log_hyperparameters: hyper.iter().map(|h| h.log_value).collect(),
             refitted_at: self.refitted_at,
             warm_refits: self.warm_refits,
+            curvature: self.curvature.clone(),
             retired_repairs: self.retired_repairs,
             pending: self.pending.clone(),
             failed: self.failures().map(<[f64]>::to_vec).collect(),
@@ -906,6 +921,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         self.failed = state.failed.concat();
         self.refitted_at = state.refitted_at;
         self.warm_refits = state.warm_refits;
+        self.curvature = state.curvature.clone();
         self.retired_repairs = state.retired_repairs;
         Ok(())
     }
@@ -1101,6 +1117,11 @@ pub struct ModelState {
     /// checkpoints written before warm refits existed, whose refits all ran the full set.
     #[serde(default)]
     pub warm_refits: usize,
+    /// The quasi-Newton model of the last gradient refit ([`HyperFit::curvature`](crate::gp::HyperFit::curvature)), which the next
+    /// refit starts from; absent from checkpoints written before it was kept (the next refit then
+    /// starts without one, as they all did).
+    #[serde(default)]
+    pub curvature: Option<Curvature>,
     /// Repair counts of the GPs that refits replaced.
     pub retired_repairs: RepairStats,
     /// Points asked and not yet told, oldest first.

@@ -1147,10 +1147,29 @@ fn restore_rebuilds_the_model_bit_for_bit_and_continues_the_same_asks() {
     let options = crate::gp::FitOptions::default()
         .with_starts(2)
         .expect("valid");
+    restore_continues_bit_for_bit(HyperPolicy::refit_every(2, options).expect("valid"), true);
+}
+
+/// Warm gradient refits start from the last fit's curvature ([`crate::gp::Curvature`]), which the
+/// model state must carry: a restored optimiser whose next refit started without it would take other
+/// steps and ask other points.
+#[test]
+fn restore_keeps_the_curvature_that_warm_gradient_refits_start_from() {
+    let options = crate::gp::FitOptions::default()
+        .with_starts(2)
+        .expect("valid")
+        .with_method(crate::gp::FitMethod::Gradient);
+    let policy = HyperPolicy::refit_schedule(1, 1000, f64::INFINITY, options).expect("valid");
+    restore_continues_bit_for_bit(policy, false);
+}
+
+/// Seven asks and tells, a pending ask, then a restore into a fresh optimiser; `appended` says that
+/// the policy leaves observations appended since the last refit at that point.
+fn restore_continues_bit_for_bit(policy: HyperPolicy, appended: bool) {
     let config = BayesOptConfig::new(vec![(0.0, 1.0), (-1.0, 1.0)])
         .and_then(|c| c.with_initial_points(2))
         .and_then(|c| c.with_inner_budget(150))
-        .and_then(|c| c.with_hyperparameters(HyperPolicy::refit_every(2, options).expect("valid")))
+        .and_then(|c| c.with_hyperparameters(policy))
         .expect("valid");
     let mut free = matern(2);
     for i in 0..2 {
@@ -1165,7 +1184,8 @@ fn restore_rebuilds_the_model_bit_for_bit_and_continues_the_same_asks() {
             .expect("tell");
     }
     let pending = bo.ask(&mut rng).expect("ask");
-    assert!(bo.model_state().refitted_at.is_some_and(|at| at < bo.len()));
+    let at = bo.model_state().refitted_at.expect("refitted");
+    assert_eq!(at < bo.len(), appended);
     let mut restored = fresh();
     let history: Vec<(Vec<f64>, f64)> = bo.history().map(|(t, v)| (t.to_vec(), v)).collect();
     restored
@@ -1289,7 +1309,8 @@ fn pending_points_form_a_set_told_in_any_order() {
 
 /// A warm refit adds one observation to data the previous fit was made on, so its optimum is close to
 /// the previous one: by gradient it must cost a small fraction of a full refit's evaluations (five
-/// starts, four of them random). (Measured: 6–11 evaluations against 49–226.)
+/// starts, four of them random). (Measured: 3–10 evaluations against 54–698, with the last fit's
+/// curvature; 6–11 against 49–226 before it was kept.)
 #[test]
 fn warm_gradient_refits_cost_a_fraction_of_full_ones() {
     let tf = test_functions::by_name("hartman3").expect("known");

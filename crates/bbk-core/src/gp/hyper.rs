@@ -16,7 +16,7 @@
 use faer::Mat;
 use rand::{Rng, RngExt};
 
-use super::lbfgs::{LbfgsSettings, minimize_in_box};
+use super::lbfgs::{CorrectionPair, LbfgsSettings, minimize_in_box};
 use super::{Gp, GpConfig};
 use crate::error::{Error, Result};
 use crate::kernel::{Dataset, Kernel};
@@ -146,6 +146,38 @@ pub struct HyperFit<K: Kernel> {
     pub gp: Gp<K>,
     /// How the search went.
     pub report: FitReport,
+    /// The quasi-Newton model the winning start ended with, for the next fit to start from
+    /// ([`GpConfig::fit_hyperparameters_warm`]); `None` unless the search was by L-BFGS
+    /// ([`FitMethod::Gradient`] over some of the kernel's own hyper-parameters).
+    pub curvature: Option<Curvature>,
+}
+
+/// The curvature of the negative log likelihood that an L-BFGS fit learned: its correction pairs
+/// (steps in the free log hyper-parameters and the gradient's changes along them), and which
+/// hyper-parameters were free.
+///
+/// A refit after one more observation faces nearly the same likelihood. Started from the last fit's
+/// optimum *and* this model, its first quasi-Newton step is nearly right; started from the optimum
+/// alone, steepest descent overshoots and the model is rebuilt over many short steps (docs/gp.md: at
+/// n = 500, d = 5, 2–3 likelihood evaluations a warm SE refit instead of 10–16). A model that no longer
+/// fits is dropped after one rejected step. Serialisable, so that a checkpoint keeps it and a resumed
+/// search continues bit for bit.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Curvature {
+    free: Vec<usize>,
+    pairs: Vec<CorrectionPair>,
+}
+
+impl Curvature {
+    /// Number of correction pairs.
+    pub fn len(&self) -> usize {
+        self.pairs.len()
+    }
+
+    /// True when the model holds no pair.
+    pub fn is_empty(&self) -> bool {
+        self.pairs.is_empty()
+    }
 }
 
 impl<K: Kernel> GpConfig<K> {
@@ -174,6 +206,47 @@ impl<K: Kernel> GpConfig<K> {
         data: K::Data,
         y: &[f64],
         options: &FitOptions,
+        rng: &mut R,
+    ) -> Result<HyperFit<K>> {
+        self.fit_hyperparameters_warm(data, y, options, None, rng)
+    }
+
+    /// [`GpConfig::fit_hyperparameters`], with the first start (the configuration's own values)
+    /// searched from `curvature`, the quasi-Newton model of an earlier fit ([`HyperFit::curvature`]),
+    /// when the search is by L-BFGS over the same free hyper-parameters; otherwise `curvature` is
+    /// ignored. The random starts begin without one, as they begin far from the earlier optimum.
+    ///
+    /// ```
+    /// use bbk_core::gp::{FitMethod, FitOptions, GpConfig};
+    /// use bbk_core::kernel::{Points, SquaredExponential};
+    /// use rand::SeedableRng;
+    ///
+    /// # fn main() -> bbk_core::Result<()> {
+    /// let x: Vec<f64> = (0..40).map(|i| i as f64 / 40.0).collect();
+    /// let y: Vec<f64> = x.iter().map(|v| (6.0 * v).sin()).collect();
+    /// let options = FitOptions::default().with_method(FitMethod::Gradient).with_starts(1)?;
+    /// let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+    /// let config = GpConfig::new(SquaredExponential::new(&[1.0])?);
+    /// let first = config.fit_hyperparameters(Points::from_flat(1, x.clone())?, &y, &options, &mut rng)?;
+    /// // One more observation: refit from the last optimum and its curvature.
+    /// let (mut x, mut y) = (x, y);
+    /// x.push(0.99);
+    /// y.push((6.0f64 * 0.99).sin());
+    /// let again = first.gp.config().fit_hyperparameters_warm(
+    ///     Points::from_flat(1, x)?, &y, &options, first.curvature.as_ref(), &mut rng)?;
+    /// assert!(again.report.evaluations < first.report.evaluations);
+    /// # Ok(())
+    /// # }
+    /// ```
+    ///
+    /// # Errors
+    /// As [`GpConfig::fit_hyperparameters`].
+    pub fn fit_hyperparameters_warm<R: Rng + ?Sized>(
+        &self,
+        data: K::Data,
+        y: &[f64],
+        options: &FitOptions,
+        curvature: Option<&Curvature>,
         rng: &mut R,
     ) -> Result<HyperFit<K>> {
         super::validate_training(&self.kernel, &data, y)?;
@@ -250,6 +323,8 @@ impl<K: Kernel> GpConfig<K> {
         };
 
         let mut best: Option<(f64, Vec<f64>, usize)> = None;
+        // The winning L-BFGS start's correction pairs (the general path with gradients only).
+        let mut best_pairs: Option<Vec<CorrectionPair>> = None;
         let mut start_values = Vec::with_capacity(options.starts);
         let mut evaluations = 0usize;
         if free.is_empty() {
@@ -361,6 +436,7 @@ impl<K: Kernel> GpConfig<K> {
                             &inner_bounds.0,
                             &inner_bounds.1,
                             settings,
+                            &[],
                         )?;
                         if found.value < best.1 || best.0.is_empty() {
                             best = (found.x, found.value);
@@ -416,7 +492,17 @@ impl<K: Kernel> GpConfig<K> {
                 .collect();
             // `stopped` says that the fit was interrupted: the remaining evaluations of the start return
             // at once, and its search ends at its next poll (its result is never used then).
+            // The earlier fit's model, for the first start only, and only over the same free set.
+            let warm_pairs: &[CorrectionPair] = match curvature {
+                Some(c) if c.free == free => &c.pairs,
+                _ => &[],
+            };
             let search = |x0: &Vec<f64>, stopped: &dyn Fn() -> bool| {
+                let pairs = if std::ptr::eq(x0, &starting_points[0]) {
+                    warm_pairs
+                } else {
+                    &[]
+                };
                 let mut trial = self.clone();
                 let mut count = 0usize;
                 let mut objective = |x: &[f64], gradient: Option<&mut [f64]>| {
@@ -426,7 +512,7 @@ impl<K: Kernel> GpConfig<K> {
                     count += 1;
                     negative_lml(&mut trial, x, gradient)
                 };
-                let (x, value) = if use_gradient {
+                let (x, value, learned) = if use_gradient {
                     let settings = LbfgsSettings {
                         max_evaluations: options.max_evaluations_per_start,
                         relative_tolerance: options.tolerance,
@@ -434,28 +520,31 @@ impl<K: Kernel> GpConfig<K> {
                         memory: LBFGS_MEMORY,
                     };
                     let mut with_gradient = |x: &[f64], g: &mut [f64]| objective(x, Some(g));
-                    let result = minimize_in_box(&mut with_gradient, x0, &lower, &upper, settings)?;
-                    (result.x, result.value)
+                    let result =
+                        minimize_in_box(&mut with_gradient, x0, &lower, &upper, settings, pairs)?;
+                    (result.x, result.value, Some(result.pairs))
                 } else {
-                    nelder_mead_in_box(
+                    let (x, value) = nelder_mead_in_box(
                         &mut |x: &[f64]| objective(x, None),
                         x0,
                         &lower,
                         &upper,
                         options.max_evaluations_per_start,
                         options.tolerance,
-                    )?
+                    )?;
+                    (x, value, None)
                 };
-                Ok::<_, Error>((x, value, count))
+                Ok::<_, Error>((x, value, count, learned))
             };
             let searched = run_starts(&starting_points, &search);
             crate::interrupt::poll()?;
             for (start, result) in searched.into_iter().enumerate() {
-                let (x, value, count) = result?;
+                let (x, value, count, learned) = result?;
                 evaluations += count;
                 start_values.push(-value);
                 if value.is_finite() && best.as_ref().is_none_or(|(b, _, _)| value < *b) {
                     best = Some((value, x, start));
+                    best_pairs = learned;
                 }
             }
         }
@@ -478,7 +567,12 @@ impl<K: Kernel> GpConfig<K> {
             starts: if free.is_empty() { 1 } else { options.starts },
             evaluations,
         };
-        Ok(HyperFit { gp, report })
+        let curvature = best_pairs.map(|pairs| Curvature { free, pairs });
+        Ok(HyperFit {
+            gp,
+            report,
+            curvature,
+        })
     }
 }
 

@@ -10,7 +10,15 @@
 //! hyper-parameters), so the simple projection suffices where L-BFGS-B's generalised Cauchy point
 //! would add little.
 //!
-//! Deterministic: no randomness, and the same objective gives the same iterates.
+//! **Warm curvature.** A run may start from the correction pairs another run ended with
+//! ([`LbfgsResult::pairs`]): a refit after one more observation faces nearly the same likelihood, and
+//! its quasi-Newton model from the last fit makes the first step nearly right, where steepest descent
+//! from the last optimum overshoots by one to two orders of magnitude and then rebuilds the model
+//! over many small steps (at n = 500, d = 5: 10–16 evaluations a warm SE refit instead of 2–3). A
+//! model that has gone stale shows itself at once: if its first step is rejected, the carried pairs
+//! are dropped and the run goes on as a cold one.
+//!
+//! Deterministic: no randomness, and the same objective and pairs give the same iterates.
 
 use crate::error::Result;
 
@@ -27,6 +35,14 @@ pub(crate) struct LbfgsSettings {
     pub memory: usize,
 }
 
+/// One correction pair of the quasi-Newton model: a step `s` and the change `y` of the gradient along
+/// it (`sᵀy > 0`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub(crate) struct CorrectionPair {
+    pub s: Vec<f64>,
+    pub y: Vec<f64>,
+}
+
 /// Where a run ended.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct LbfgsResult {
@@ -34,9 +50,13 @@ pub(crate) struct LbfgsResult {
     /// Objective at `x` (`+∞` if no finite value was found).
     pub value: f64,
     pub evaluations: usize,
+    /// The model's correction pairs at the end, oldest first, for a later run to start from.
+    pub pairs: Vec<CorrectionPair>,
 }
 
-/// Minimises `objective` over the box `[lower, upper]` from `x0` (projected onto the box).
+/// Minimises `objective` over the box `[lower, upper]` from `x0` (projected onto the box), starting
+/// the quasi-Newton model from `warm_pairs` (empty for a cold start; pairs of another dimension, or
+/// with `sᵀy ≤ 0`, are ignored; at most `settings.memory` of the newest are used).
 /// `objective(x, gradient)` returns the value and fills the gradient; a non-finite value marks a point
 /// the objective cannot be evaluated at (the line search backs away from it).
 ///
@@ -48,6 +68,7 @@ pub(crate) fn minimize_in_box(
     lower: &[f64],
     upper: &[f64],
     settings: LbfgsSettings,
+    warm_pairs: &[CorrectionPair],
 ) -> Result<LbfgsResult> {
     let d = x0.len();
     let project = |x: &mut [f64]| {
@@ -65,11 +86,23 @@ pub(crate) fn minimize_in_box(
             x,
             value: f64::INFINITY,
             evaluations,
+            pairs: Vec::new(),
         });
     }
     // Correction pairs (s, y, 1/(yᵀs)), oldest first.
     let mut pairs: std::collections::VecDeque<(Vec<f64>, Vec<f64>, f64)> =
         std::collections::VecDeque::with_capacity(settings.memory);
+    let usable = warm_pairs
+        .iter()
+        .filter(|p| p.s.len() == d && p.y.len() == d)
+        .filter_map(|p| {
+            let sy = dot(&p.s, &p.y);
+            (sy > 0.0 && sy.is_finite()).then(|| (p.s.clone(), p.y.clone(), 1.0 / sy))
+        })
+        .collect::<Vec<_>>();
+    pairs.extend(usable.into_iter().rev().take(settings.memory).rev());
+    // True until the first accepted step of a run that started from carried pairs.
+    let mut carried = !pairs.is_empty();
     let mut direction = vec![0.0; d];
     let mut trial = vec![0.0; d];
     let mut trial_gradient = vec![0.0; d];
@@ -131,6 +164,7 @@ pub(crate) fn minimize_in_box(
             1.0
         };
         let mut accepted = None;
+        let mut stale = false;
         for _ in 0..40 {
             if evaluations >= settings.max_evaluations {
                 break;
@@ -140,7 +174,14 @@ pub(crate) fn minimize_in_box(
             }
             project(&mut trial);
             let moved: f64 = (0..d).map(|i| gradient[i] * (trial[i] - x[i])).sum();
-            if trial == x {
+            // A descent step whose first-order decrease is below the tolerance cannot lower the
+            // objective by more than the tolerance, nor by more than its rounding noise (at n = 500 the
+            // likelihood's last digits vary by 1e-5 from one step of 1e-10 to the next, where the
+            // tolerance asks for 2e-5): converged. (A projected step can point uphill, `moved > 0`; it
+            // is shortened until it does not.)
+            let negligible =
+                moved <= 0.0 && -moved <= settings.relative_tolerance * value.abs().max(1.0);
+            if trial == x || negligible {
                 break;
             }
             let trial_value = objective(&trial, &mut trial_gradient);
@@ -150,8 +191,19 @@ pub(crate) fn minimize_in_box(
                 accepted = Some(trial_value);
                 break;
             }
-            step *= 0.5;
+            if carried {
+                stale = true;
+                break;
+            }
+            step *= backtracking_factor(value, moved, trial_value);
         }
+        if stale {
+            // The carried model's first step failed: forget it and go on from steepest descent.
+            pairs.clear();
+            carried = false;
+            continue;
+        }
+        carried = false;
         let Some(new_value) = accepted else {
             break;
         };
@@ -177,11 +229,29 @@ pub(crate) fn minimize_in_box(
         x,
         value,
         evaluations,
+        pairs: pairs
+            .into_iter()
+            .map(|(s, y, _)| CorrectionPair { s, y })
+            .collect(),
     })
 }
 
 /// Length (in log space, the projected gradient's norm) of the first step of steepest descent.
 const FIRST_STEP: f64 = 0.05;
+
+/// The factor by which a rejected step shrinks: the minimiser of the parabola through the objective at
+/// the start (`value`), its first-order change along the step (`moved`, negative) and the rejected
+/// value, kept in [0.01, 0.5] (Nocedal & Wright, *Numerical Optimization*, 2nd ed., §3.5, whose
+/// safeguard is [0.1, 0.5]; a warm start's first step of steepest descent overshoots a nearby minimum
+/// by a factor 10–100, so the lower end is lower). A point that could not be evaluated, or a step
+/// along which the parabola has no minimum, is halved.
+fn backtracking_factor(value: f64, moved: f64, trial_value: f64) -> f64 {
+    let curvature = trial_value - value - moved;
+    if !trial_value.is_finite() || moved >= 0.0 || curvature <= 0.0 {
+        return 0.5;
+    }
+    (-moved / (2.0 * curvature)).clamp(0.01, 0.5)
+}
 
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
@@ -230,6 +300,7 @@ mod tests {
             &[-2.0, -2.0],
             &[2.0, 2.0],
             SETTINGS,
+            &[],
         )
         .expect("no interrupt check");
         assert!(result.value < 1e-12, "f = {}", result.value);
@@ -251,6 +322,7 @@ mod tests {
             &[-2.0, -2.0],
             &[0.5, 0.5],
             SETTINGS,
+            &[],
         )
         .expect("no interrupt check");
         assert!((result.x[0] - 0.5).abs() < 1e-9, "{:?}", result.x);
@@ -259,9 +331,113 @@ mod tests {
             g.iter_mut().zip(x).for_each(|(g, x)| *g = 2.0 * (x - 5.0));
             x.iter().map(|x| (x - 5.0).powi(2)).sum()
         };
-        let corner = minimize_in_box(&mut f, &[0.0, 0.0, 0.0], &[-1.0; 3], &[1.0; 3], SETTINGS)
-            .expect("no interrupt check");
+        let corner = minimize_in_box(
+            &mut f,
+            &[0.0, 0.0, 0.0],
+            &[-1.0; 3],
+            &[1.0; 3],
+            SETTINGS,
+            &[],
+        )
+        .expect("no interrupt check");
         assert_eq!(corner.x, [1.0, 1.0, 1.0]);
+    }
+
+    /// An ill-conditioned quadratic in 5 dimensions (curvatures 1 to 10⁴) with its minimum at `centre`.
+    fn valley(centre: [f64; 5]) -> impl FnMut(&[f64], &mut [f64]) -> f64 {
+        move |x: &[f64], g: &mut [f64]| {
+            let mut f = 0.0;
+            for i in 0..5 {
+                let c = 10f64.powi(i as i32);
+                let e = x[i] - centre[i];
+                g[i] = c * e;
+                f += 0.5 * c * e * e;
+            }
+            f
+        }
+    }
+
+    const WARM: LbfgsSettings = LbfgsSettings {
+        max_evaluations: 500,
+        relative_tolerance: 1e-12,
+        gradient_tolerance: 1e-8,
+        memory: 10,
+    };
+
+    #[test]
+    fn a_run_started_from_the_last_runs_curvature_converges_in_a_few_evaluations() {
+        // A refit's situation: the last run converged near 0; the objective's minimum has since moved a
+        // little, and the new run starts at the old optimum.
+        let (lower, upper) = ([-10.0; 5], [10.0; 5]);
+        let first = minimize_in_box(&mut valley([0.0; 5]), &[3.0; 5], &lower, &upper, WARM, &[])
+            .expect("no interrupt");
+        assert!(!first.pairs.is_empty());
+        let moved = [1e-3, -2e-3, 1e-3, 5e-4, -1e-3];
+        let cold = minimize_in_box(&mut valley(moved), &first.x, &lower, &upper, WARM, &[])
+            .expect("no interrupt");
+        let warm = minimize_in_box(
+            &mut valley(moved),
+            &first.x,
+            &lower,
+            &upper,
+            WARM,
+            &first.pairs,
+        )
+        .expect("no interrupt");
+        // The runs stop once a step gains at most 1e-12 (`relative_tolerance` · max(|f|, 1)).
+        for result in [&cold, &warm] {
+            assert!(result.value < 1e-10, "f = {}", result.value);
+        }
+        // Measured: cold 26 evaluations, warm 7 (to a gain of 1e-12 from 5e-3).
+        assert!(
+            warm.evaluations <= 10 && 3 * warm.evaluations < cold.evaluations,
+            "warm {} evaluations, cold {}",
+            warm.evaluations,
+            cold.evaluations
+        );
+    }
+
+    #[test]
+    fn curvature_that_no_longer_fits_is_dropped_and_the_run_still_converges() {
+        // Pairs learned on curvatures 1..10⁴, carried to a function whose curvatures are reversed
+        // (10⁴..1): the first quasi-Newton step overshoots along the first axis by a factor of 10⁴.
+        let (lower, upper) = ([-10.0; 5], [10.0; 5]);
+        let learned = minimize_in_box(&mut valley([0.0; 5]), &[3.0; 5], &lower, &upper, WARM, &[])
+            .expect("no interrupt");
+        let mut reversed = |x: &[f64], g: &mut [f64]| {
+            let mut f = 0.0;
+            for i in 0..5 {
+                let c = 10f64.powi(4 - i as i32);
+                g[i] = c * (x[i] - 1.0);
+                f += 0.5 * c * (x[i] - 1.0) * (x[i] - 1.0);
+            }
+            f
+        };
+        let result = minimize_in_box(
+            &mut reversed,
+            &[0.5; 5],
+            &lower,
+            &upper,
+            WARM,
+            &learned.pairs,
+        )
+        .expect("no interrupt");
+        assert!(result.value < 1e-10, "f = {}", result.value);
+        assert!(
+            result.x.iter().all(|v| (v - 1.0).abs() < 1e-6),
+            "{:?}",
+            result.x
+        );
+        // Pairs of another dimension are ignored.
+        let other = [CorrectionPair {
+            s: vec![1.0],
+            y: vec![1.0],
+        }];
+        let plain = minimize_in_box(&mut reversed, &[0.5; 5], &lower, &upper, WARM, &[])
+            .expect("no interrupt");
+        let ignored = minimize_in_box(&mut reversed, &[0.5; 5], &lower, &upper, WARM, &other)
+            .expect("no interrupt");
+        assert_eq!(plain, ignored);
     }
 
     #[test]
@@ -275,8 +451,8 @@ mod tests {
                 (x[0] - 3.0).powi(2)
             }
         };
-        let result =
-            minimize_in_box(&mut f, &[0.0], &[-10.0], &[10.0], SETTINGS).expect("no interrupt");
+        let result = minimize_in_box(&mut f, &[0.0], &[-10.0], &[10.0], SETTINGS, &[])
+            .expect("no interrupt");
         assert!(result.value.is_finite() && result.x[0] <= 1.0 && result.x[0] > 0.9);
     }
 }

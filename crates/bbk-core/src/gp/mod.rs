@@ -39,7 +39,7 @@ use crate::error::{Error, Result, ensure_finite, ensure_positive};
 use crate::kernel::{Dataset, HyperParameter, Kernel};
 use crate::linalg::{Cholesky, EigenvalueClip, JitterLadder, Repair};
 
-pub use hyper::{FitMethod, FitOptions, FitReport, HyperFit};
+pub use hyper::{Curvature, FitMethod, FitOptions, FitReport, HyperFit};
 
 /// Prior mean of the standardised targets.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
