@@ -5,8 +5,8 @@
 //!
 //! The problem is the script's: d = 5, the unit cube, n uniform points of a sum of sines, told as
 //! unasked evaluations; then one untimed ask (the first refit runs every start), then
-//! `BBK_BENCH_STEPS` (default 10) timed steps, the tenth of which refits from all five starts. Sizes
-//! from `BBK_BENCH_N` (default `500`). Run with `cargo bench --bench ard_step`; figures in docs/gp.md
+//! `BBK_BENCH_STEPS` (default 10) timed steps, the tenth of which refits from all five starts
+//! (`BBK_BENCH_FRESH`, default 10, sets `fresh-every`). Sizes from `BBK_BENCH_N` (default `500`). Run with `cargo bench --bench ard_step`; figures in docs/gp.md
 //! ("One BO step against BoTorch's").
 #![allow(clippy::unwrap_used)]
 
@@ -41,10 +41,10 @@ fn steps<K: Kernel<Data = Points, Query = Points> + 'static>(
     label: &str,
     kernel: K,
     n: usize,
-    steps: usize,
+    (steps, fresh_every): (usize, usize),
 ) {
     let options = FitOptions::default().with_method(FitMethod::Gradient);
-    let policy = HyperPolicy::refit_schedule(1, 10, 2.0, options).unwrap();
+    let policy = HyperPolicy::refit_schedule(1, fresh_every, 2.0, options).unwrap();
     let config = BayesOptConfig::new(vec![(0.0, 1.0); D])
         .and_then(|c| c.with_hyperparameters(policy))
         .unwrap()
@@ -92,6 +92,7 @@ fn steps<K: Kernel<Data = Points, Query = Points> + 'static>(
 /// The parts of one likelihood evaluation with its gradient at n points (SE, ρ = 3), the mean of 20.
 fn evaluation_parts(n: usize) {
     let x = Points::from_flat(D, uniform_points(n, 1).concat()).unwrap();
+    // Precisions of 3 give a Gram matrix that is far from both the identity and all ones.
     let kernel = SquaredExponential::new(&[3.0; D]).unwrap();
     let repeats = 20;
     let time = |f: &mut dyn FnMut()| {
@@ -128,10 +129,13 @@ fn main() {
         .split(',')
         .map(|v| v.trim().parse().unwrap())
         .collect();
-    let count: usize = std::env::var("BBK_BENCH_STEPS")
-        .ok()
-        .map(|v| v.parse().unwrap())
-        .unwrap_or(10);
+    let setting = |name: &str| -> usize {
+        std::env::var(name)
+            .ok()
+            .map(|v| v.parse().unwrap())
+            .unwrap_or(10)
+    };
+    let count = (setting("BBK_BENCH_STEPS"), setting("BBK_BENCH_FRESH"));
     println!("| kernel | n | step | s | of it fit, s | evaluations (starts) |");
     println!("| --- | --: | --- | --: | --: | --- |");
     for &n in &sizes {
