@@ -159,7 +159,7 @@ pub struct HyperFit<K: Kernel> {
 /// A refit after one more observation faces nearly the same likelihood. Started from the last fit's
 /// optimum *and* this model, its first quasi-Newton step is nearly right; started from the optimum
 /// alone, steepest descent overshoots and the model is rebuilt over many short steps (docs/gp.md: at
-/// n = 500, d = 5, 2–3 likelihood evaluations a warm SE refit instead of 10–16). A model that no longer
+/// n = 500, d = 5, 2–5 likelihood evaluations a warm SE refit instead of 9–21). A model that no longer
 /// fits is dropped after one rejected step. Serialisable, so that a checkpoint keeps it and a resumed
 /// search continues bit for bit.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -14,7 +14,7 @@
 //! ([`LbfgsResult::pairs`]): a refit after one more observation faces nearly the same likelihood, and
 //! its quasi-Newton model from the last fit makes the first step nearly right, where steepest descent
 //! from the last optimum overshoots by one to two orders of magnitude and then rebuilds the model
-//! over many small steps (at n = 500, d = 5: 10–16 evaluations a warm SE refit instead of 2–3). A
+//! over many small steps (at n = 500, d = 5: 9–21 evaluations a warm SE refit instead of 2–5). A
 //! model that has gone stale shows itself at once: if its first step is rejected, the carried pairs
 //! are dropped and the run goes on as a cold one.
 //!
