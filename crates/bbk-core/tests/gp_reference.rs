@@ -4,7 +4,7 @@
 //! scikit-learn 1.9.1 and numpy 2.x (the versions are recorded in the file). Run the script from the
 //! repository root to regenerate it.
 
-use bbk_core::gp::{FitOptions, GpConfig};
+use bbk_core::gp::{FitMethod, FitOptions, GpConfig};
 use bbk_core::kernel::{Kernel, Matern52, Points, SquaredExponential};
 use rand::SeedableRng;
 use serde_json::Value;
@@ -149,24 +149,53 @@ fn incremental_append_matches_sklearn_too() {
 
 #[test]
 fn maximum_likelihood_fit_is_at_least_as_good_as_sklearn() {
+    for method in [FitMethod::NelderMead, FitMethod::Gradient] {
+        fit_as_good_as_sklearn(method);
+    }
+}
+
+fn fit_as_good_as_sklearn(method: FitMethod) {
     let data = reference();
     let case = &data["fitted"][0];
     let x = points(&case["x"]);
     let y = floats(&case["y"]);
     let config = GpConfig::new(SquaredExponential::new(&[1.0, 1.0]).expect("valid"));
     let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-    let options = FitOptions::default().with_starts(10).expect("valid");
+    let options = FitOptions::default()
+        .with_starts(10)
+        .expect("valid")
+        .with_method(method);
     let fit = config
-        .fit_hyperparameters(x, &y, &options, &mut rng)
+        .fit_hyperparameters(x.clone(), &y, &options, &mut rng)
         .expect("fit");
     let ours = fit.report.log_marginal_likelihood;
     let theirs = case["log_marginal_likelihood"].as_f64().expect("number");
-    // Both search the same bounded log-space box; sklearn uses L-BFGS-B with 21 starts, we use Nelder–Mead.
-    // Ours must reach the same optimum to within the simplex's convergence tolerance.
+    // Both search the same bounded log-space box; sklearn uses L-BFGS-B with 21 starts, we use the
+    // simplex or our L-BFGS. Ours must reach the same optimum to within the searches' convergence
+    // tolerance (a relative 1e-8 of |log p| ≈ 1e-6 here; 1e-4 leaves room for sklearn's own stop).
     assert!(
         ours >= theirs - 1e-4,
-        "our optimum {ours} below sklearn's {theirs}"
+        "{method:?}: our optimum {ours} below sklearn's {theirs}"
     );
+    if method == FitMethod::Gradient {
+        // A warm refit from that optimum and its curvature (one start) stays at it.
+        let warm = fit
+            .gp
+            .config()
+            .fit_hyperparameters_warm(
+                x,
+                &y,
+                &options.clone().with_starts(1).expect("valid"),
+                fit.curvature.as_ref(),
+                &mut rng,
+            )
+            .expect("fit");
+        assert!(
+            warm.report.log_marginal_likelihood >= theirs - 1e-4,
+            "warm refit {} below sklearn's {theirs}",
+            warm.report.log_marginal_likelihood
+        );
+    }
     let rho = fit.gp.config().kernel().precisions();
     for (r, t) in rho.iter().zip(floats(&case["fitted_scales"])) {
         assert!((r / t - 1.0).abs() < 0.02, "rho {r} vs sklearn {t}");
