@@ -256,9 +256,15 @@ impl<P: Profile> Kernel for Stationary<P> {
         for j in 0..data.len() {
             let xj = data.row(j);
             for i in j + 1..data.len() {
+                let weight = weights[(i, j)];
+                // A zero weight contributes nothing (the slope is finite); skipping it before the
+                // slope's exp makes the fit's check for derivatives, a contraction with zeros, cheap.
+                if weight == 0.0 {
+                    continue;
+                }
                 let xi = data.row(i);
                 let slope = P::correlation_slope(weighted_squared_distance(xi, xj, &self.weights));
-                let w = 2.0 * weights[(i, j)] * slope;
+                let w = 2.0 * weight * slope;
                 if w != 0.0 {
                     for ((o, a), b) in out[..d].iter_mut().zip(xi).zip(xj) {
                         *o += w * (a - b) * (a - b);
