@@ -22,6 +22,8 @@ DATA = Path(__file__).resolve().parent / "data"
 # The domains' solved thresholds (docs/domains.md): a return at or above it solves the task.
 SOLVED = {"cartpole": 1000.0, "mountain-car": -100.0, "acrobot": -100.0, "arm": -10.0}
 CHECKPOINTS = [10, 25, 50, 100, 200]
+# Mountain car's episode limit (docs/domains.md).
+HORIZON = 500
 
 
 def runs(part, env, method):
@@ -40,14 +42,43 @@ def runs(part, env, method):
     return out
 
 
+def central_mass(t, df):
+    """P(|T| <= t) for Student's T with integer df >= 1: the finite series of Abramowitz & Stegun
+    26.7.3, as bbk-cli's stats.rs (exact for integer degrees of freedom)."""
+    theta = math.atan(t / math.sqrt(df))
+    sin, cos = math.sin(theta), math.cos(theta)
+    cos2 = cos * cos
+    if df % 2 == 1:
+        series, term = 0.0, cos
+        if df > 1:
+            series = term
+            for k in range(1, (df - 3) // 2 + 1):
+                term *= cos2 * (2 * k) / (2 * k + 1)
+                series += term
+        return 2 / math.pi * (theta + sin * series)
+    term = series = 1.0
+    for k in range(1, (df - 2) // 2 + 1):
+        term *= cos2 * (2 * k - 1) / (2 * k)
+        series += term
+    return sin * series
+
+
 def t975(n):
-    """Student-t 0.975 quantile for n − 1 degrees of freedom (table; normal beyond 30)."""
-    table = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
-             9: 2.262, 10: 2.228, 15: 2.131, 20: 2.086, 25: 2.060, 29: 2.045}
-    df = n - 1
-    if df in table:
-        return table[df]
-    return 1.96 if df > 29 else table[min(k for k in table if k >= df)]
+    """Student's t 0.975 quantile for n − 1 degrees of freedom, exact (bisection of the central mass
+    to the last bit; scipy.stats.t.ppf(0.975, 29) = 2.045230, (0.975, 299) = 1.967930)."""
+    df = max(n - 1, 1)
+    lo, hi = 0.0, 2.0
+    while central_mass(hi, df) < 0.95:
+        lo, hi = hi, 2 * hi
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        if central_mass(mid, df) < 0.95:
+            lo = mid
+        else:
+            hi = mid
+    return hi
 
 
 def interval(values):
@@ -83,16 +114,19 @@ def table(part, env, methods, note=""):
         wall = f"{statistics.median(times):.1f}" if times else "n/a"
         extra = ""
         if env == "mountain-car":
-            # return = 100 − steps for an episode that reaches the goal (docs/domains.md).
-            steps = [100 - r[-1]["best_return"] for r, _ in rs if r[-1]["best_return"] > -400]
-            extra = f" | {statistics.median(steps):g} ({min(steps):g}–{max(steps):g})" if steps else " | never"
+            # return = 100 − steps for an episode that reaches the goal (docs/domains.md); a run whose
+            # best episode never reaches it counts as the 500-step limit, so that every run is counted.
+            steps = [100 - r[-1]["best_return"] if r[-1]["best_return"] > -400 else HORIZON
+                     for r, _ in rs]
+            extra = f" | {statistics.median(steps):g} ({min(steps):g}–{max(steps):g})"
         label = method if source == part else f"{method} (from `{source}`)"
         rows_out.append(f"| {label} | {len(rs)} | " + " | ".join(cells) +
                         f" | {median} ({solved}/{len(rs)}) | {final} | {wall}{extra} |")
     if not rows_out:
         return
     print(f"### {env}{note}\n")
-    steps_head = " best policy's steps, median (range) |" if env == "mountain-car" else ""
+    steps_head = (" best policy's steps, median (range; 500: never at the goal) |"
+                  if env == "mountain-car" else "")
     print("| method | runs | " + " | ".join(f"return at {c}" for c in CHECKPOINTS) +
           " | median episodes to solved (runs solved) | final best return | median s / run |" + steps_head)
     print("| --- | --: | " + " | ".join("--:" for _ in CHECKPOINTS) + " | --: | --: | --: |" +
