@@ -6,11 +6,14 @@
 //! per-domain defaults. The behaviour kernel's variants that the paper's sensitivity study and the
 //! estimator comparison need have names of their own: `behavior-alpha-0.1`, `-alpha-3`, `-alpha-10`
 //! (α fixed at that value; `behavior` is α = 1), `behavior-fit-alpha` (α fitted by marginal likelihood
-//! from 1), `behavior-per-step` and `behavior-exact-kl` (those estimators with α = 1). A new method is one
-//! arm of [`method`] and one entry of [`method_names`].
+//! from 1), `behavior-per-step` and `behavior-exact-kl` (those estimators with α = 1). `se-ard` is the
+//! squared exponential at its strongest, as a user would run it: one precision per dimension, all of them
+//! and both variances fitted by marginal likelihood before every ask (`bbk-cli run --kernel se
+//! --fit-rho`), where `se` keeps the paper's fixed ρ = 1. A new method is one arm of [`method`] and one
+//! entry of [`method_names`].
 
 use bbk_core::kernel::Estimator;
-use bbk_core::session::{KernelKind, KernelSpec, Scale};
+use bbk_core::session::{DEFAULT_SCALE, KernelKind, KernelSpec, Scale, Scales};
 
 use crate::baselines::cma_es::CmaEsMethod;
 use crate::baselines::lspi::Lspi;
@@ -41,6 +44,14 @@ pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
         }
         "behavior-per-step" => behavior_variant(name, Scale::Fixed(1.0), Estimator::PerStep),
         "behavior-exact-kl" => behavior_variant(name, Scale::Fixed(1.0), Estimator::ExactKl),
+        "se-ard" => variant(
+            name,
+            KernelSpec::Se {
+                rho: Scales::Fitted {
+                    initial: DEFAULT_SCALE,
+                },
+            },
+        ),
         _ => return None,
     })
 }
@@ -61,22 +72,26 @@ pub fn method_names() -> &'static [&'static str] {
         "behavior-fit-alpha",
         "behavior-per-step",
         "behavior-exact-kl",
+        "se-ard",
     ]
 }
 
-/// The behaviour kernel with the given α and estimator, under its own name (the runner derives run
-/// seeds and file names from it).
+/// The behaviour kernel with the given α and estimator, under its own name.
 fn behavior_variant(name: &str, alpha: Scale, estimator: Estimator) -> Box<dyn EpisodeMethod> {
+    variant(name, KernelSpec::Behavior { alpha, estimator })
+}
+
+/// BO with `kernel` under its own name `name` (one of [`method_names`]): the runner derives run seeds
+/// and file names from it.
+fn variant(name: &str, kernel: KernelSpec) -> Box<dyn EpisodeMethod> {
     let name = method_names()
         .iter()
         .find(|&&n| n == name)
         .copied()
-        .unwrap_or("behavior");
+        .unwrap_or_else(|| kernel.kind().name());
     Box::new(Named {
         name,
-        inner: BayesianOptimisation {
-            kernel: KernelSpec::Behavior { alpha, estimator },
-        },
+        inner: BayesianOptimisation { kernel },
     })
 }
 
@@ -154,7 +169,7 @@ mod tests {
     }
 
     #[test]
-    fn se_is_what_bbk_cli_run_uses_by_default_fixed_unit_precisions() {
+    fn se_is_bbk_cli_runs_fixed_unit_precisions_and_se_ard_its_fit_rho() {
         // `bbk-cli run --kernel se` fixes ρ = 1 per dimension: the registry's `se` must run the same
         // search, episode for episode.
         let expected = search_returns(
@@ -171,6 +186,22 @@ mod tests {
             .run("arm", 4, 5, &mut |e| seen.push(e.episode_return.to_bits()))
             .expect("runs");
         assert_eq!(seen, expected);
+        // `se-ard` is `bbk-cli run --kernel se --fit-rho`: every precision fitted from 1.
+        let fitted = search_returns(
+            "arm",
+            KernelSpec::Se {
+                rho: Scales::Fitted { initial: 1.0 },
+            },
+            4,
+            5,
+        );
+        let mut seen = Vec::new();
+        method("se-ard")
+            .expect("se-ard")
+            .run("arm", 4, 5, &mut |e| seen.push(e.episode_return.to_bits()))
+            .expect("runs");
+        assert_eq!(seen, fitted);
+        assert_ne!(fitted, expected, "fitting ρ changes the search");
         assert!(matches!(
             method("matern")
                 .expect("matern")
