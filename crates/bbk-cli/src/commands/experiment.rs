@@ -68,35 +68,38 @@ impl Plan {
             "runs": self.runs,
             "episodes": self.episodes,
             "seed": self.seed,
-            "run_seed": "SeedSequence([seed lo, seed hi, run lo, run hi, 0xE79E75, env byte count, env UTF-8 bytes packed little-endian 4 per word, method byte count, method bytes likewise]).generate_state(1, uint64)[0], run counted from 0",
+            "run_seed": "SeedSequence([seed lo, seed hi, run lo, run hi, 0xE79E75, env byte count, env UTF-8 bytes packed little-endian 4 per word]).generate_state(1, uint64)[0], run counted from 0; the same for every method (common random numbers)",
             "episode_seeds": "bbk_envs::baselines::reset_seed(run seed, episode index from 0)",
             "interval": "mean ± t_{0.975, n−1} · s/√n over the runs",
         })
     }
 }
 
-/// The seed of run `run` (zero-based) of `method` on `env` in an experiment seeded with `seed`: the
-/// first 64-bit word of numpy's `SeedSequence(entropy).generate_state(1, np.uint64)` for the entropy
-/// words `[seed lo, seed hi, run lo, run hi, RUN_STREAM_TAG, len(env), env…, len(method), method…]`,
-/// where a name is its UTF-8 bytes packed four to a little-endian word (the last zero-padded) and
-/// preceded by its byte count. Fixed-width numbers and counted names make distinct (seed, run, env,
-/// method) give distinct entropy, so no two runs share a seed by construction of the input; the
-/// seed depends on nothing else (not the job count, not the order runs finish in).
-pub fn run_seed(seed: u64, env: &str, method: &str, run: u64) -> u64 {
+/// The seed of run `run` (zero-based) on `env` in an experiment seeded with `seed`, for every method:
+/// the first 64-bit word of numpy's `SeedSequence(entropy).generate_state(1, np.uint64)` for the
+/// entropy words `[seed lo, seed hi, run lo, run hi, RUN_STREAM_TAG, len(env), env…]`, where the name
+/// is its UTF-8 bytes packed four to a little-endian word (the last zero-padded) and preceded by its
+/// byte count. Fixed-width numbers and the counted name make distinct (seed, run, env) give distinct
+/// entropy; the seed depends on nothing else (not the method, not the job count, not the order runs
+/// finish in).
+///
+/// The method is left out on purpose: run r of every method resets its episodes with the same seeds,
+/// so the methods face the same start states and can be compared run by run (common random numbers,
+/// the paired comparisons of docs/experiments.md). Until 2026-12-22 the method's name was part of the
+/// entropy, and the runs of docs/results.md were made that way.
+pub fn run_seed(seed: u64, env: &str, run: u64) -> u64 {
     let halves = |x: u64| [(x & 0xFFFF_FFFF) as u32, (x >> 32) as u32];
     let mut words = Vec::with_capacity(16);
     words.extend(halves(seed));
     words.extend(halves(run));
     words.push(RUN_STREAM_TAG);
-    for name in [env, method] {
-        let bytes = name.as_bytes();
-        words.push(bytes.len() as u32);
-        words.extend(bytes.chunks(4).map(|chunk| {
-            let mut word = [0_u8; 4];
-            word[..chunk.len()].copy_from_slice(chunk);
-            u32::from_le_bytes(word)
-        }));
-    }
+    let bytes = env.as_bytes();
+    words.push(bytes.len() as u32);
+    words.extend(bytes.chunks(4).map(|chunk| {
+        let mut word = [0_u8; 4];
+        word[..chunk.len()].copy_from_slice(chunk);
+        u32::from_le_bytes(word)
+    }));
     SeedSequence::from_entropy_words(&words).generate_state_u64(1)[0]
 }
 
@@ -362,7 +365,7 @@ fn execute(
 ) -> anyhow::Result<()> {
     let name = method.name();
     let failed = || format!("run {run} of {name} on {env}");
-    let seed = run_seed(plan.seed, env, name, run as u64);
+    let seed = run_seed(plan.seed, env, run as u64);
     let mut episodes: Vec<EpisodeRecord> = Vec::with_capacity(plan.episodes);
     let started = std::time::Instant::now();
     method
@@ -555,32 +558,44 @@ mod tests {
 
     #[test]
     fn run_seeds_are_numpys_seed_sequence_of_the_documented_words() {
-        // np.random.SeedSequence([seed lo, seed hi, run lo, run hi, 0xE79E75, len(env), env…,
-        // len(method), method…]).generate_state(1, np.uint64)[0], computed with numpy 2.4.6.
-        assert_eq!(
-            run_seed(0, "acrobot", "behavior", 0),
-            6_036_298_376_794_165_812
-        );
-        assert_eq!(
-            run_seed(7, "mountain-car", "se", 29),
-            5_995_309_629_095_870_834
-        );
-        assert_eq!(
-            run_seed((1 << 40) + 3, "arm", "matern", 5),
-            2_669_398_659_455_101_270
-        );
+        // np.random.SeedSequence([seed lo, seed hi, run lo, run hi, 0xE79E75, len(env),
+        // env…]).generate_state(1, np.uint64)[0], computed with numpy 2.4.6.
+        assert_eq!(run_seed(0, "acrobot", 0), 9_034_545_445_646_190_858);
+        assert_eq!(run_seed(7, "mountain-car", 29), 7_073_575_245_832_720_664);
+        assert_eq!(run_seed((1 << 40) + 3, "arm", 5), 9_353_250_216_831_462_326);
+    }
+
+    /// Common random numbers: run r of `behavior` and of `se` on cart-pole draws its first θ from the
+    /// same run seed and resets its first episode from the same seed, so the first episodes are the same
+    /// θ from the same start state, with the same return bit for bit. (With the method in the seed, as
+    /// before 2026-12-22, they differ.)
+    #[test]
+    fn run_r_of_every_method_sees_the_same_start_states() {
+        for run in 0..3 {
+            let seed = run_seed(11, "cartpole", run);
+            let first_episode = |name: &str| {
+                let mut first = None;
+                method(name)
+                    .expect("known")
+                    .run("cartpole", 1, seed, &mut |e: &EpisodeRecord| {
+                        first = Some((e.theta.clone(), e.episode_return.to_bits(), e.length))
+                    })
+                    .expect("runs");
+                first.expect("one episode")
+            };
+            assert_eq!(first_episode("behavior"), first_episode("se"), "run {run}");
+        }
     }
 
     #[test]
     fn run_seeds_differ_in_every_argument() {
-        let base = run_seed(1, "arm", "se", 0);
+        let base = run_seed(1, "arm", 0);
         for other in [
-            run_seed(2, "arm", "se", 0),
-            run_seed(1, "cartpole", "se", 0),
-            run_seed(1, "arm", "behavior", 0),
-            run_seed(1, "arm", "se", 1),
-            // The counted names keep "arm"+"se" apart from "arms"+"e".
-            run_seed(1, "arms", "e", 0),
+            run_seed(2, "arm", 0),
+            run_seed(1, "cartpole", 0),
+            run_seed(1, "arm", 1),
+            // The counted name keeps run 0 of "arm" apart from other words that start alike.
+            run_seed(1, "arms", 0),
         ] {
             assert_ne!(other, base);
         }
