@@ -7,6 +7,7 @@ mod cli;
 mod commands;
 mod lock;
 mod output;
+mod paired;
 mod plot;
 mod progress;
 mod stats;

@@ -164,6 +164,37 @@ fn run_files_summary_and_figures_agree() {
         }
     }
 
+    // paired.csv: per domain the one pair (se listed before behavior), both metrics; the final best
+    // return's mean difference is the mean over runs of behavior's last best minus se's.
+    let (header, paired) = csv(&dir.join("paired.csv"));
+    assert_eq!(
+        header,
+        "env,metric,method_a,method_b,runs,mean_a,mean_b,mean_difference,ci_low,ci_high,p,p_holm,\
+         solved_a,solved_b,distinct_a,distinct_b"
+    );
+    assert_eq!(paired.len(), 2 * 2);
+    for row in &paired {
+        assert_eq!(
+            (&row[2][..], &row[3][..], &row[4][..]),
+            ("se", "behavior", "3")
+        );
+        let (low, mean, high) = (number(&row[8]), number(&row[7]), number(&row[9]));
+        assert!(low <= mean && mean <= high, "{row:?}");
+        let (p, holm) = (number(&row[10]), number(&row[11]));
+        assert!(p > 0.0 && p <= 1.0 && holm >= p && holm <= 1.0, "{row:?}");
+        if row[1] == "final_best_return" {
+            let last = |m: &str| -> Vec<f64> {
+                best[&(row[0].clone(), m.to_string())]
+                    .iter()
+                    .map(|r| r[r.len() - 1])
+                    .collect()
+            };
+            let (a, b) = (last("se"), last("behavior"));
+            let expected = b.iter().zip(&a).map(|(y, x)| y - x).sum::<f64>() / 3.0;
+            assert!(close(mean, expected), "{row:?}: {mean} vs {expected}");
+        }
+    }
+
     let (header, rows) = csv(&dir.join("summary.csv"));
     assert_eq!(
         header,
@@ -212,7 +243,8 @@ fn run_files_summary_and_figures_agree() {
     }
     // Nothing else: no temporary files, no figures of domains not asked for.
     let files: Vec<PathBuf> = tree(&dir).into_keys().collect();
-    assert_eq!(files.len(), 1 + 12 + 1 + 2, "{files:?}");
+    // experiment.json, 12 runs, summary.csv, paired.csv, 2 figures.
+    assert_eq!(files.len(), 1 + 12 + 2 + 2, "{files:?}");
 }
 
 #[test]
@@ -320,7 +352,7 @@ fn the_job_count_changes_no_byte() {
     experiment(&two, &args("2", "5"));
     experiment(&other, &args("2", "6"));
     let reference = tree(&one);
-    assert_eq!(reference.len(), 1 + 8 + 1 + 2);
+    assert_eq!(reference.len(), 1 + 8 + 2 + 2);
     assert_eq!(tree(&two), reference);
     let summary = Path::new("summary.csv");
     assert_ne!(

@@ -4,7 +4,8 @@
 //!
 //! The order of work is what makes the command resumable and its bad input harmless: everything the
 //! user typed is checked before anything is written; `experiment.json` (the resolved configuration) is
-//! written before the first run; every run is written atomically the moment it ends; `summary.csv` and
+//! written before the first run; every run is written atomically the moment it ends; `summary.csv`,
+//! `paired.csv` (the methods compared run by run, [`crate::paired`]) and
 //! the figures are computed from the run files alone, after all runs exist.
 
 use std::collections::BTreeSet;
@@ -46,6 +47,9 @@ pub const RUN_STREAM_TAG: u32 = bbk_core::random::streams::RUN;
 /// The header of every run file.
 pub const RUN_HEADER: &str = "episode,return,length,terminated,best_return";
 
+/// The header of `paired.csv`.
+pub const PAIRED_HEADER: &str = "env,metric,method_a,method_b,runs,mean_a,mean_b,mean_difference,ci_low,ci_high,p,p_holm,solved_a,solved_b,distinct_a,distinct_b";
+
 /// The header of `summary.csv`.
 pub const SUMMARY_HEADER: &str = "env,method,episode,runs,return_mean,return_se,return_ci_low,return_ci_high,best_mean,best_se,best_ci_low,best_ci_high";
 
@@ -71,6 +75,7 @@ impl Plan {
             "run_seed": "SeedSequence([seed lo, seed hi, run lo, run hi, 0xE79E75, env byte count, env UTF-8 bytes packed little-endian 4 per word]).generate_state(1, uint64)[0], run counted from 0; the same for every method (common random numbers)",
             "episode_seeds": "bbk_envs::baselines::reset_seed(run seed, episode index from 0)",
             "interval": "mean ± t_{0.975, n−1} · s/√n over the runs",
+            "paired": "per env and pair of methods (a listed before b), over run r of each: b − a in episodes to solve (the first episode whose return reaches the env's solved threshold; episodes + 1 if none) and in the final best return; mean, 95 % bootstrap percentile interval (10 000 resamples), two-sided sign-flip p (exact up to 16 runs, else 20 000 random patterns), Holm-adjusted over every row; draws from Pcg64(seed)",
         })
     }
 }
@@ -175,6 +180,8 @@ pub fn run_experiment(args: &ExperimentArgs) -> anyhow::Result<ExitCode> {
     let summary = aggregate(&args.out, &plan)?;
     write_atomically(&args.out, "summary.csv", summary.csv.as_bytes())
         .with_context(|| format!("writing {}", args.out.join("summary.csv").display()))?;
+    write_atomically(&args.out, "paired.csv", summary.paired_csv.as_bytes())
+        .with_context(|| format!("writing {}", args.out.join("paired.csv").display()))?;
     for env in &plan.envs {
         let curves: Vec<Curve<'_>> = plan
             .methods
@@ -341,6 +348,7 @@ fn remove_results(dir: &Path) -> std::io::Result<()> {
     ignore_missing(fs::remove_dir_all(dir.join("runs")))?;
     ignore_missing(fs::remove_dir_all(dir.join(TIMINGS)))?;
     ignore_missing(fs::remove_file(dir.join("summary.csv")))?;
+    ignore_missing(fs::remove_file(dir.join("paired.csv")))?;
     for env in registry::domain_names() {
         ignore_missing(fs::remove_file(dir.join(format!("{env}.svg"))))?;
     }
@@ -410,6 +418,9 @@ const TIMINGS: &str = "timings";
 /// best return so far over the runs.
 struct Summary {
     csv: String,
+    /// `paired.csv`, and its rows for the report.
+    paired_csv: String,
+    paired: Vec<PairedRow>,
     returns: std::collections::HashMap<(String, String), Vec<Interval>>,
     best: std::collections::HashMap<(String, String), Vec<Interval>>,
 }
@@ -418,23 +429,32 @@ struct Summary {
 fn aggregate(out: &Path, plan: &Plan) -> anyhow::Result<Summary> {
     let mut summary = Summary {
         csv: String::from(SUMMARY_HEADER) + "\n",
+        paired_csv: String::from(PAIRED_HEADER) + "\n",
+        paired: Vec::new(),
         returns: Default::default(),
         best: Default::default(),
     };
+    let mut outcomes: Vec<(String, String, RunOutcomes)> = Vec::new();
     for env in &plan.envs {
+        let threshold = registry::spec(env)
+            .with_context(|| format!("the solved threshold of {env}"))?
+            .solved_threshold;
         for name in &plan.methods {
             // returns[episode][run], best[episode][run].
             let mut returns = vec![Vec::with_capacity(plan.runs); plan.episodes];
             let mut best = vec![Vec::with_capacity(plan.runs); plan.episodes];
+            let mut runs = RunOutcomes::default();
             for run in 0..plan.runs {
                 let path = run_dir(out, env, name).join(run_file(run));
                 let rows = read_run(&path, plan.episodes)
                     .with_context(|| format!("reading {}", path.display()))?;
-                for (e, (ret, b)) in rows.into_iter().enumerate() {
-                    returns[e].push(ret);
-                    best[e].push(b);
+                runs.add(&rows, threshold, plan.episodes);
+                for (e, row) in rows.into_iter().enumerate() {
+                    returns[e].push(row.episode_return);
+                    best[e].push(row.best_return);
                 }
             }
+            outcomes.push((env.clone(), name.clone(), runs));
             let returns: Vec<Interval> = returns.iter().map(|s| interval(s)).collect();
             let best: Vec<Interval> = best.iter().map(|s| interval(s)).collect();
             for (e, (r, b)) in returns.iter().zip(&best).enumerate() {
@@ -456,11 +476,126 @@ fn aggregate(out: &Path, plan: &Plan) -> anyhow::Result<Summary> {
             summary.best.insert((env.clone(), name.clone()), best);
         }
     }
+    summary.paired = paired_rows(&outcomes, plan.seed);
+    for row in &summary.paired {
+        let c = &row.comparison;
+        summary.paired_csv.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            row.env,
+            row.metric,
+            row.method_a,
+            row.method_b,
+            c.runs,
+            c.mean_a,
+            c.mean_b,
+            c.mean_difference,
+            c.low,
+            c.high,
+            c.p,
+            row.p_holm,
+            row.solved.0,
+            row.solved.1,
+            row.distinct.0,
+            row.distinct.1
+        ));
+    }
     Ok(summary)
 }
 
-/// The (return, best_return) of every episode of a run file, which must hold `episodes` of them.
-fn read_run(path: &Path, episodes: usize) -> anyhow::Result<Vec<(f64, f64)>> {
+/// What the paired comparisons need of one method's runs on one domain, in run order.
+#[derive(Debug, Default)]
+struct RunOutcomes {
+    /// The first episode (from 1) whose return reaches the solved threshold; episodes + 1 if none.
+    episodes_to_solve: Vec<f64>,
+    /// The best return of the last episode.
+    final_best: Vec<f64>,
+    /// Runs that reached the threshold.
+    solved: usize,
+    /// The distinct sequences of (return, length, terminated) up to the first solve (all episodes
+    /// of a run that never solves), as bits.
+    sequences: BTreeSet<Vec<(u64, u64, bool)>>,
+}
+
+impl RunOutcomes {
+    fn add(&mut self, rows: &[RunRow], threshold: f64, episodes: usize) {
+        let first = rows.iter().position(|r| r.episode_return >= threshold);
+        self.episodes_to_solve
+            .push(first.map_or(episodes + 1, |i| i + 1) as f64);
+        self.final_best
+            .push(rows.last().map_or(f64::NAN, |r| r.best_return));
+        self.solved += usize::from(first.is_some());
+        let end = first.map_or(rows.len(), |i| i + 1);
+        self.sequences.insert(
+            rows[..end]
+                .iter()
+                .map(|r| (r.episode_return.to_bits(), r.length, r.terminated))
+                .collect(),
+        );
+    }
+}
+
+/// One row of `paired.csv`.
+#[derive(Debug)]
+struct PairedRow {
+    env: String,
+    metric: &'static str,
+    method_a: String,
+    method_b: String,
+    comparison: crate::paired::Paired,
+    p_holm: f64,
+    solved: (usize, usize),
+    distinct: (usize, usize),
+}
+
+/// Every pair of methods per domain (a listed before b), for both metrics, Holm-adjusted together;
+/// the random draws come from one `Pcg64(seed)` in row order.
+fn paired_rows(outcomes: &[(String, String, RunOutcomes)], seed: u64) -> Vec<PairedRow> {
+    let mut rng = bbk_core::random::Pcg64::from_seed(seed);
+    let mut rows = Vec::new();
+    for (i, (env, a, first)) in outcomes.iter().enumerate() {
+        for (other_env, b, second) in &outcomes[i + 1..] {
+            if other_env != env {
+                continue;
+            }
+            for (metric, x, y) in [
+                (
+                    "episodes_to_solve",
+                    &first.episodes_to_solve,
+                    &second.episodes_to_solve,
+                ),
+                ("final_best_return", &first.final_best, &second.final_best),
+            ] {
+                rows.push(PairedRow {
+                    env: env.clone(),
+                    metric,
+                    method_a: a.clone(),
+                    method_b: b.clone(),
+                    comparison: crate::paired::compare(x, y, &mut rng),
+                    p_holm: f64::NAN,
+                    solved: (first.solved, second.solved),
+                    distinct: (first.sequences.len(), second.sequences.len()),
+                });
+            }
+        }
+    }
+    let p: Vec<f64> = rows.iter().map(|r| r.comparison.p).collect();
+    for (row, adjusted) in rows.iter_mut().zip(crate::paired::holm(&p)) {
+        row.p_holm = adjusted;
+    }
+    rows
+}
+
+/// One episode of a run file.
+#[derive(Debug, Clone, Copy)]
+struct RunRow {
+    episode_return: f64,
+    length: u64,
+    terminated: bool,
+    best_return: f64,
+}
+
+/// Every episode of a run file, which must hold `episodes` of them.
+fn read_run(path: &Path, episodes: usize) -> anyhow::Result<Vec<RunRow>> {
     let text = fs::read_to_string(path)?;
     let mut lines = text.lines();
     if lines.next() != Some(RUN_HEADER) {
@@ -478,7 +613,20 @@ fn read_run(path: &Path, episodes: usize) -> anyhow::Result<Vec<(f64, f64)>> {
         if fields.len() != 5 || fields[0] != (i + 1).to_string() {
             bail!("line {}: expected episode {} and 5 columns", i + 2, i + 1);
         }
-        rows.push((number(1)?, number(4)?));
+        let length: u64 = fields[2]
+            .parse()
+            .with_context(|| format!("line {}: the length is not a count", i + 2))?;
+        let terminated = match fields[3] {
+            "true" => true,
+            "false" => false,
+            other => bail!("line {}: terminated is `{other}`, not true or false", i + 2),
+        };
+        rows.push(RunRow {
+            episode_return: number(1)?,
+            length,
+            terminated,
+            best_return: number(4)?,
+        });
     }
     if rows.len() != episodes {
         bail!("{} episodes, the experiment has {episodes}", rows.len());
@@ -508,6 +656,7 @@ fn print_report(
         started.elapsed().as_secs_f64()
     );
     println!("summary      {out}/summary.csv");
+    println!("paired       {out}/paired.csv");
     let figures: Vec<String> = plan.envs.iter().map(|e| format!("{e}.svg")).collect();
     println!("figures      {}", figures.join(", "));
     println!(
@@ -526,6 +675,35 @@ fn print_report(
                 r.mean, r.low, r.high, b.mean, b.low, b.high
             );
         }
+    }
+    let pairs: Vec<&PairedRow> = summary
+        .paired
+        .iter()
+        .filter(|row| row.metric == "episodes_to_solve")
+        .collect();
+    if !pairs.is_empty() {
+        println!(
+            "episodes to solve, b − a run by run: mean [95 % bootstrap], Holm p over paired.csv, runs solved, distinct runs"
+        );
+    }
+    for row in pairs {
+        let c = &row.comparison;
+        println!(
+            "  {:<13} {} − {}: {:+.2} [{:+.2}, {:+.2}], p {:.3}, solved {}/{} vs {}/{}, distinct {} vs {}",
+            row.env,
+            row.method_b,
+            row.method_a,
+            c.mean_difference,
+            c.low,
+            c.high,
+            row.p_holm,
+            row.solved.1,
+            c.runs,
+            row.solved.0,
+            c.runs,
+            row.distinct.1,
+            row.distinct.0
+        );
     }
 }
 
@@ -563,6 +741,68 @@ mod tests {
         assert_eq!(run_seed(0, "acrobot", 0), 9_034_545_445_646_190_858);
         assert_eq!(run_seed(7, "mountain-car", 29), 7_073_575_245_832_720_664);
         assert_eq!(run_seed((1 << 40) + 3, "arm", 5), 9_353_250_216_831_462_326);
+    }
+
+    fn row(episode_return: f64, length: u64, best_return: f64) -> RunRow {
+        RunRow {
+            episode_return,
+            length,
+            terminated: false,
+            best_return,
+        }
+    }
+
+    #[test]
+    fn paired_rows_count_episodes_to_solve_and_distinct_runs_and_pair_every_method() {
+        // Threshold 10, 3 episodes. Method a: run 0 solves at episode 2, run 1 never (counts as 4),
+        // run 2 is run 0 up to its solve and differs after it (the same run, as counted). Method b:
+        // every run solves at episode 1, in three different ways.
+        let mut a = RunOutcomes::default();
+        a.add(
+            &[row(1.0, 5, 1.0), row(10.0, 5, 10.0), row(2.0, 5, 10.0)],
+            10.0,
+            3,
+        );
+        a.add(
+            &[row(1.0, 5, 1.0), row(3.0, 5, 3.0), row(4.0, 5, 4.0)],
+            10.0,
+            3,
+        );
+        a.add(
+            &[row(1.0, 5, 1.0), row(10.0, 5, 10.0), row(7.0, 6, 10.0)],
+            10.0,
+            3,
+        );
+        assert_eq!(a.episodes_to_solve, [2.0, 4.0, 2.0]);
+        assert_eq!(a.final_best, [10.0, 4.0, 10.0]);
+        assert_eq!((a.solved, a.sequences.len()), (2, 2));
+        let mut b = RunOutcomes::default();
+        for length in [1, 2, 3] {
+            b.add(&[row(11.0, length, 11.0); 3], 10.0, 3);
+        }
+        assert_eq!(b.episodes_to_solve, [1.0; 3]);
+        assert_eq!((b.solved, b.sequences.len()), (3, 3));
+        let mut c = RunOutcomes::default();
+        c.add(&[row(0.0, 1, 0.0); 3], 10.0, 3);
+        let outcomes = vec![
+            ("arm".to_string(), "a".to_string(), a),
+            ("arm".to_string(), "b".to_string(), b),
+            ("cartpole".to_string(), "c".to_string(), c),
+        ];
+        let rows = paired_rows(&outcomes, 0);
+        // One pair on arm (c is on another domain), two metrics.
+        assert_eq!(rows.len(), 2);
+        let solve = &rows[0];
+        assert_eq!(
+            (solve.metric, &solve.method_a[..], &solve.method_b[..]),
+            ("episodes_to_solve", "a", "b")
+        );
+        // b − a = (−1, −3, −1): mean −5/3; all three negative, so p = 2/8 exactly.
+        assert!((solve.comparison.mean_difference + 5.0 / 3.0).abs() < 1e-15);
+        assert!((solve.comparison.p - 0.25).abs() < 1e-15);
+        assert_eq!((solve.solved, solve.distinct), ((2, 3), (2, 3)));
+        // Holm over the two rows: the final-best row's p is 0.25 too (differences 1, 7, 1).
+        assert!(rows.iter().all(|r| (r.p_holm - 0.5).abs() < 1e-15));
     }
 
     /// Common random numbers: run r of `behavior` and of `se` on cart-pole draws its first θ from the
