@@ -132,18 +132,33 @@ fn run_files_summary_and_figures_agree() {
     // returns[(env, method)][run][episode], best likewise, from the run files.
     let mut returns: BTreeMap<(String, String), Vec<Vec<f64>>> = BTreeMap::new();
     let mut best: BTreeMap<(String, String), Vec<Vec<f64>>> = BTreeMap::new();
+    let mut first_thetas: BTreeMap<(String, String), Vec<Vec<String>>> = BTreeMap::new();
     for env in ["arm", "cartpole"] {
         for method in ["se", "behavior"] {
             let key = (env.to_string(), method.to_string());
             for run in 0..3 {
                 let path = dir.join(format!("runs/{env}/{method}/{run}.csv"));
                 let (header, rows) = csv(&path);
-                assert_eq!(header, "episode,return,length,terminated,best_return");
+                // The five columns, then each episode's θ (BO executes one θ per episode).
+                let thetas: Vec<&str> = header
+                    .strip_prefix("episode,return,length,terminated,best_return,")
+                    .expect("the run header")
+                    .split(',')
+                    .collect();
+                assert!(!thetas.is_empty());
+                for (d, name) in thetas.iter().enumerate() {
+                    assert_eq!(*name, format!("theta_{d}"));
+                }
                 assert_eq!(rows.len(), 4, "{}", path.display());
                 let mut running = f64::NEG_INFINITY;
                 let (mut rs, mut bs) = (Vec::new(), Vec::new());
+                first_thetas
+                    .entry(key.clone())
+                    .or_default()
+                    .push(rows[0][5..].to_vec());
                 for (i, row) in rows.iter().enumerate() {
-                    assert_eq!(row.len(), 5);
+                    assert_eq!(row.len(), 5 + thetas.len());
+                    assert!(row[5..].iter().all(|v| number(v).is_finite()), "{row:?}");
                     assert_eq!(row[0], (i + 1).to_string());
                     assert!(number(&row[2]) >= 1.0);
                     assert!(row[3] == "true" || row[3] == "false", "{row:?}");
@@ -155,7 +170,12 @@ fn run_files_summary_and_figures_agree() {
                 returns.entry(key.clone()).or_default().push(rs);
                 best.entry(key.clone()).or_default().push(bs);
             }
-            // Each run has its own seed, so its own episodes.
+            // Each run has its own seed, so its own first θ (a uniform draw) and its own episodes.
+            let firsts = &first_thetas[&key];
+            assert!(
+                firsts[0] != firsts[1] && firsts[1] != firsts[2] && firsts[0] != firsts[2],
+                "{env} {method}: runs share their first θ"
+            );
             let runs = &returns[&key];
             assert!(
                 runs[0] != runs[1] || runs[1] != runs[2],
@@ -292,7 +312,9 @@ fn a_rerun_computes_only_the_missing_runs_and_aggregates_the_files() {
             if i == 0 {
                 l.to_string()
             } else {
-                format!("{i},1000,7,true,1000")
+                // The five columns replaced, the θ kept.
+                let thetas: Vec<&str> = l.split(',').skip(5).collect();
+                format!("{i},1000,7,true,1000,{}", thetas.join(","))
             }
         })
         .collect::<Vec<_>>()

@@ -44,7 +44,8 @@ pub const QUICK_EPISODES: usize = 10;
 /// the same user seed (all the tags live in `bbk_core::random::streams`).
 pub const RUN_STREAM_TAG: u32 = bbk_core::random::streams::RUN;
 
-/// The header of every run file.
+/// The header of every run file, followed by `theta_0,…,theta_{d−1}` for a method that executes one
+/// parameter vector θ per episode (the BO methods, random search, CMA-ES; not Q-learning or LSPI).
 pub const RUN_HEADER: &str = "episode,return,length,terminated,best_return";
 
 /// The header of `paired.csv`.
@@ -389,15 +390,27 @@ fn execute(
             plan.episodes
         );
     }
+    // Each episode's θ, so that anyone can check which policies a run evaluated.
+    let dim = episodes.first().map_or(0, |e| e.theta.len());
+    if episodes.iter().any(|e| e.theta.len() != dim) {
+        bail!("{}: the method reported θ of different lengths", failed());
+    }
     let mut csv = String::from(RUN_HEADER);
+    for d in 0..dim {
+        csv.push_str(&format!(",theta_{d}"));
+    }
     csv.push('\n');
     let mut best = f64::NEG_INFINITY;
     for e in &episodes {
         best = best.max(e.episode_return);
         csv.push_str(&format!(
-            "{},{},{},{},{}\n",
+            "{},{},{},{},{}",
             e.episode, e.episode_return, e.length, e.terminated, best
         ));
+        for v in &e.theta {
+            csv.push_str(&format!(",{v}"));
+        }
+        csv.push('\n');
     }
     // The wall time goes to a tree of its own, before the run file that marks the run done: it is the
     // one output that differs between identical experiments.
@@ -598,9 +611,20 @@ struct RunRow {
 fn read_run(path: &Path, episodes: usize) -> anyhow::Result<Vec<RunRow>> {
     let text = fs::read_to_string(path)?;
     let mut lines = text.lines();
-    if lines.next() != Some(RUN_HEADER) {
-        bail!("the header is not `{RUN_HEADER}`");
-    }
+    let header = lines.next().unwrap_or_default();
+    let theta_columns = header
+        .strip_prefix(RUN_HEADER)
+        .map(|rest| rest.split(',').skip(1).collect::<Vec<&str>>())
+        .filter(|thetas| {
+            thetas
+                .iter()
+                .enumerate()
+                .all(|(d, name)| *name == format!("theta_{d}"))
+        });
+    let Some(theta_columns) = theta_columns else {
+        bail!("the header is not `{RUN_HEADER}` followed by theta_0, theta_1, …");
+    };
+    let columns = 5 + theta_columns.len();
     let mut rows = Vec::with_capacity(episodes);
     for (i, line) in lines.enumerate() {
         let fields: Vec<&str> = line.split(',').collect();
@@ -610,8 +634,15 @@ fn read_run(path: &Path, episodes: usize) -> anyhow::Result<Vec<RunRow>> {
                 .and_then(|f| f.parse().ok())
                 .with_context(|| format!("line {}: not a number in column {}", i + 2, k + 1))
         };
-        if fields.len() != 5 || fields[0] != (i + 1).to_string() {
-            bail!("line {}: expected episode {} and 5 columns", i + 2, i + 1);
+        if fields.len() != columns || fields[0] != (i + 1).to_string() {
+            bail!(
+                "line {}: expected episode {} and {columns} columns",
+                i + 2,
+                i + 1
+            );
+        }
+        for k in 5..columns {
+            number(k)?;
         }
         let length: u64 = fields[2]
             .parse()
