@@ -170,37 +170,21 @@ mod tests {
 
     #[test]
     fn se_is_bbk_cli_runs_fixed_unit_precisions_and_se_ard_its_fit_rho() {
-        // `bbk-cli run --kernel se` fixes ρ = 1 per dimension: the registry's `se` must run the same
-        // search, episode for episode.
-        let expected = search_returns(
-            "arm",
-            KernelSpec::Se {
-                rho: bbk_core::session::Scales::Fixed(1.0),
-            },
-            4,
-            5,
-        );
-        let mut seen = Vec::new();
-        method("se")
-            .expect("se")
-            .run("arm", 4, 5, &mut |e| seen.push(e.episode_return.to_bits()))
-            .expect("runs");
-        assert_eq!(seen, expected);
-        // `se-ard` is `bbk-cli run --kernel se --fit-rho`: every precision fitted from 1.
-        let fitted = search_returns(
-            "arm",
-            KernelSpec::Se {
-                rho: Scales::Fitted { initial: 1.0 },
-            },
-            4,
-            5,
-        );
-        let mut seen = Vec::new();
-        method("se-ard")
-            .expect("se-ard")
-            .run("arm", 4, 5, &mut |e| seen.push(e.episode_return.to_bits()))
-            .expect("runs");
-        assert_eq!(seen, fitted);
+        // The registry's method runs the search of its kernel, episode for episode (arm, 4 episodes,
+        // seed 5): `se` is `bbk-cli run --kernel se` (ρ = 1 fixed per dimension), `se-ard` is
+        // `--fit-rho` (every precision fitted from 1).
+        let same_search = |name: &str, rho: Scales| {
+            let expected = search_returns("arm", KernelSpec::Se { rho }, 4, 5);
+            let mut seen = Vec::new();
+            method(name)
+                .expect("listed")
+                .run("arm", 4, 5, &mut |e| seen.push(e.episode_return.to_bits()))
+                .expect("runs");
+            assert_eq!(seen, expected, "{name}");
+            expected
+        };
+        let expected = same_search("se", Scales::Fixed(1.0));
+        let fitted = same_search("se-ard", Scales::Fitted { initial: 1.0 });
         assert_ne!(fitted, expected, "fitting ρ changes the search");
         assert!(matches!(
             method("matern")
