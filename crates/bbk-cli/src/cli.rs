@@ -136,8 +136,8 @@ pub struct ExperimentArgs {
     /// Seed every run's seed is derived from.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Directory of experiment.json, runs/, summary.csv and the figures; an existing experiment there
-    /// with the same configuration is resumed.
+    /// Directory of experiment.json, runs/, summary.csv, paired.csv and the figures; an existing
+    /// experiment there with the same configuration is resumed.
     #[arg(long, default_value = "experiment")]
     pub out: PathBuf,
     /// Runs executed at once [default: rayon's, the number of cores or RAYON_NUM_THREADS].
