@@ -92,7 +92,7 @@ fn sign_flip_p(differences: &[f64], rng: &mut Pcg64) -> f64 {
         differences
             .iter()
             .enumerate()
-            .map(|(i, d)| if signs >> (i % 64) & 1 == 1 { -d } else { *d })
+            .map(|(i, d)| if signs >> i & 1 == 1 { -d } else { *d })
             .sum::<f64>()
     };
     if n <= EXACT_SIGN_FLIP_RUNS {

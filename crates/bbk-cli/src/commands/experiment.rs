@@ -612,8 +612,10 @@ fn read_run(path: &Path, episodes: usize) -> anyhow::Result<Vec<RunRow>> {
     let text = fs::read_to_string(path)?;
     let mut lines = text.lines();
     let header = lines.next().unwrap_or_default();
+    // The five columns exactly, then `,theta_0,theta_1,…` or nothing.
     let theta_columns = header
         .strip_prefix(RUN_HEADER)
+        .filter(|rest| rest.is_empty() || rest.starts_with(','))
         .map(|rest| rest.split(',').skip(1).collect::<Vec<&str>>())
         .filter(|thetas| {
             thetas
@@ -856,6 +858,34 @@ mod tests {
             };
             assert_eq!(first_episode("behavior"), first_episode("se"), "run {run}");
         }
+    }
+
+    #[test]
+    fn run_files_need_the_five_columns_and_numbered_thetas() {
+        let dir = std::env::temp_dir().join(format!("bbk-read-run-{}", std::process::id()));
+        fs::create_dir_all(&dir).expect("temporary directory");
+        let path = dir.join("0.csv");
+        let read = |text: &str| {
+            fs::write(&path, text).expect("write");
+            read_run(&path, 1)
+        };
+        let rows = read(
+            "episode,return,length,terminated,best_return,theta_0,theta_1\n1,-3,7,true,-3,0.5,-1\n",
+        )
+        .expect("θ columns");
+        assert_eq!((rows[0].length, rows[0].terminated), (7, true));
+        assert!(read("episode,return,length,terminated,best_return\n1,-3,7,false,-3\n").is_ok());
+        for bad in [
+            // A glued-on suffix is not the header.
+            "episode,return,length,terminated,best_returns\n1,-3,7,true,-3\n",
+            "episode,return,length,terminated,best_return,theta_1\n1,-3,7,true,-3,0.5\n",
+            "episode,return,length,terminated,best_return,theta_0\n1,-3,7,true,-3\n",
+            "episode,return,length,terminated,best_return,theta_0\n1,-3,7,true,-3,x\n",
+            "episode,return,length,terminated,best_return\n1,-3,7,maybe,-3\n",
+        ] {
+            assert!(read(bad).is_err(), "{bad}");
+        }
+        fs::remove_dir_all(&dir).expect("clean up");
     }
 
     #[test]
