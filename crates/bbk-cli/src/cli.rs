@@ -83,9 +83,13 @@ pub struct RunArgs {
     /// Seed of all randomness (optimiser and episode start states).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Uniform random policies before the GP is used.
-    #[arg(long, default_value_t = 1)]
+    /// Policies of the initial design, evaluated before the GP is used.
+    #[arg(long, default_value_t = bbk_core::session::DEFAULT_INITIAL_DESIGN.points())]
     pub initial_points: usize,
+    /// How the initial policies are placed: a Latin hypercube drawn from --seed, or independent
+    /// uniform draws (the paper's design is `--initial-design uniform --initial-points 1`).
+    #[arg(long, value_enum, default_value_t = Design::LatinHypercube)]
+    pub initial_design: Design,
     /// DIRECT variant maximising the acquisition function.
     #[arg(long, value_enum, default_value_t = Variant::DirectL)]
     pub direct_variant: Variant,
@@ -222,6 +226,26 @@ pub struct DirectArgs {
     /// Print the result as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The kind of initial design.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Design {
+    /// One point in each of N strata of every coordinate (McKay, Beckman & Conover 1979).
+    LatinHypercube,
+    /// N independent uniform draws in the box.
+    Uniform,
+}
+
+impl Design {
+    /// The core library's design of `points` points.
+    pub fn with_points(self, points: usize) -> bbk_core::session::InitialDesign {
+        use bbk_core::session::InitialDesign;
+        match self {
+            Design::LatinHypercube => InitialDesign::LatinHypercube { points },
+            Design::Uniform => InitialDesign::Uniform { points },
+        }
+    }
 }
 
 /// A DIRECT variant.

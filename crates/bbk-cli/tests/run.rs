@@ -112,15 +112,17 @@ fn summary_files_and_records_agree_on_every_paper_domain() {
     }
 }
 
-/// The repair and clip fields of a summary of `evaluations` evaluated θ's (one episode each, one
-/// initial point, a refit before every model-based ask from the second observation on).
+/// The repair and clip fields of a summary of `evaluations` evaluated θ's (one episode each, the
+/// default initial design, a refit before every model-based ask from the second observation on).
 fn check_reports(summary: &Value, kernel: &str, evaluations: u64) {
+    let initial = bbk_core::session::DEFAULT_INITIAL_DESIGN.points() as u64;
     let count = |field: &str| {
         summary["gram_repairs"][field]
             .as_u64()
             .unwrap_or_else(|| panic!("gram_repairs.{field} in {summary}"))
     };
-    let refits = evaluations - 2;
+    // Model-based asks start after the design; the first needs two observations to fit.
+    let refits = evaluations - initial.max(2);
     let refactoring = count("refactoring_appends");
     assert_eq!(count("fast_appends") + refactoring, evaluations - 1);
     assert_eq!(count("factorisations"), 1 + refits + refactoring);
@@ -146,7 +148,7 @@ fn check_reports(summary: &Value, kernel: &str, evaluations: u64) {
 
 #[test]
 fn the_text_summary_reports_repairs_and_clips_when_there_are_any() {
-    // Cart-pole, seed 0, 16 episodes: the search clips negative divergence estimates and repairs the
+    // Cart-pole, seed 1, 16 episodes: the search clips negative divergence estimates and repairs the
     // Gram (see `search::tests::an_indefinite_gram_matrix_is_repaired_not_fatal`).
     let run = |json: bool| {
         let mut args = vec![
@@ -158,7 +160,7 @@ fn the_text_summary_reports_repairs_and_clips_when_there_are_any() {
             "--episodes",
             "16",
             "--seed",
-            "0",
+            "1",
             "--max-jitter",
             "1",
             "--quiet",

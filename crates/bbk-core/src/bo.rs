@@ -64,12 +64,14 @@ use crate::gp::{Curvature, Gp, GpConfig, MAX_TARGET_MAGNITUDE, RepairStats};
 use crate::kernel::{ClippedEstimates, Dataset, Kernel, Points};
 
 mod config;
+mod design;
 mod events;
 
 pub use config::{
     BayesOptConfig, DEFAULT_DUPLICATE_TOLERANCE, DEFAULT_RESTART_FACTOR, HyperPolicy,
     MAX_DUPLICATE_TOLERANCE,
 };
+pub use design::{InitialDesign, latin_hypercube};
 pub use events::{AskSource, Event, Observer};
 
 /// Uniform draws tried before an ask gives up finding a point that is not a duplicate.
@@ -92,6 +94,26 @@ enum DirectOutcome {
     /// No candidate to return or to prefer: [`AskSource::AllDuplicates`] or
     /// [`AskSource::FlatAcquisition`].
     Fallback(AskSource),
+    /// Several candidates share the best value (to [`TIE_TOLERANCE`]); they are in
+    /// `Scratch::tied`, and `value` is the best.
+    Tied { value: f64 },
+}
+
+/// Two acquisition values within this distance relative to max(|value|, 1) count as equal: far below
+/// any difference the model means (log-EI differences of 1e-9 are a factor 1 + 1e-9 in EI), far above
+/// the rounding of evaluating one value twice.
+const TIE_TOLERANCE: f64 = 1e-9;
+
+/// Uniform draws an ask tries, in one batch, to find a point of a tied maximum's level set before it
+/// picks one of DIRECT's tied candidates instead.
+const TIE_DRAWS: usize = 256;
+
+/// Most tied candidates of one DIRECT run kept to choose from (the first ones DIRECT evaluated).
+const MAX_TIED_KEPT: usize = 4096;
+
+/// Whether `a` is within [`TIE_TOLERANCE`] of `b`.
+fn tied(a: f64, b: f64) -> bool {
+    (a - b).abs() <= TIE_TOLERANCE * b.abs().max(1.0)
 }
 
 /// Buffers of the acquisition evaluation, reused across DIRECT batches and asks.
@@ -102,6 +124,8 @@ struct Scratch {
     variance: Vec<f64>,
     std: Vec<f64>,
     score: Vec<f64>,
+    /// DIRECT's candidates tied at the best acquisition value of the last ask, row-major.
+    tied: Vec<f64>,
 }
 
 impl Scratch {
@@ -176,6 +200,10 @@ pub struct BayesOpt<K: Kernel<Query = Points>> {
     pending: Vec<Vec<f64>>,
     /// θ's whose evaluation failed ([`BayesOpt::tell_failure`]), flat: excluded like evaluated points.
     failed: Vec<f64>,
+    /// The drawn initial design, row-major (empty until a Latin hypercube's first ask draws it).
+    design: Vec<f64>,
+    /// Points of `design` handed out or skipped so far.
+    design_used: usize,
     /// Number of observations at the last refit.
     refitted_at: Option<usize>,
     /// Refits since the last one that ran the full set of starts.
@@ -286,6 +314,8 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             best: None,
             pending: Vec::new(),
             failed: Vec::new(),
+            design: Vec::new(),
+            design_used: 0,
             refitted_at: None,
             warm_refits: 0,
             curvature: None,
@@ -296,6 +326,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                 variance: Vec::new(),
                 std: Vec::new(),
                 score: Vec::new(),
+                tied: Vec::new(),
             },
             observers: Vec::new(),
         })
@@ -361,7 +392,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// observations). Observations are unchanged on error; a refit that failed stays due.
     pub fn ask<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<Vec<f64>> {
         let start = Instant::now();
-        let model_based = self.values.len() >= self.config.initial_points;
+        let model_based = self.values.len() >= self.config.initial_points();
         let (theta, source, acquisition_value, direct_evaluations) = match model_based {
             true if self.gp.is_some() => {
                 // A failed or interrupted ask leaves the optimiser as it was: a refit is undone.
@@ -377,6 +408,10 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                                 let theta = self.uniform_non_duplicate(rng)?;
                                 let value = self.acquisition_at(&theta)?;
                                 (theta, source, Some(value), evaluations)
+                            }
+                            DirectOutcome::Tied { value } => {
+                                let (theta, value) = self.point_of_tied_maximum(value, rng)?;
+                                (theta, AskSource::TiedAcquisition, Some(value), evaluations)
                             }
                         })
                     });
@@ -400,12 +435,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                     (Err(e), None) => return Err(e),
                 }
             }
-            _ => (
-                self.uniform_non_duplicate(rng)?,
-                AskSource::Initial,
-                None,
-                0,
-            ),
+            _ => (self.initial_point(rng)?, AskSource::Initial, None, 0),
         };
         let seconds = start.elapsed().as_secs_f64();
         let event = Event::Asked {
@@ -420,6 +450,77 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         }
         self.pending.push(theta.clone());
         Ok(theta)
+    }
+
+    /// A point where the acquisition reaches `value`, the maximum that several of DIRECT's candidates
+    /// share, and its acquisition value. Which tied point DIRECT returns is an artefact of its fixed
+    /// sampling lattice, the same in every run, so runs with different data would ask the same θ.
+    /// Under the model every point of the level set is as good, so this takes the first of
+    /// [`TIE_DRAWS`] uniform draws (one batch, duplicates left out) whose value reaches it (to
+    /// [`TIE_TOLERANCE`]); if none does (a narrow tie, such as two candidates placed symmetrically
+    /// about the data), one of DIRECT's tied candidates, picked uniformly.
+    fn point_of_tied_maximum<R: Rng + ?Sized>(
+        &mut self,
+        value: f64,
+        rng: &mut R,
+    ) -> Result<(Vec<f64>, f64)> {
+        let Some(gp) = &self.gp else {
+            return Err(Error::Empty {
+                what: "observations",
+            });
+        };
+        let dim = self.config.dim();
+        let mut draws = Vec::with_capacity(TIE_DRAWS * dim);
+        for _ in 0..TIE_DRAWS {
+            draws.extend(
+                self.config
+                    .bounds
+                    .iter()
+                    .map(|&(lo, hi)| rng.random_range(lo..hi)),
+            );
+        }
+        let mut negated = vec![0.0; TIE_DRAWS];
+        self.scratch.negated_acquisition(
+            gp,
+            self.config.acquisition,
+            gp.best_target(),
+            &draws,
+            &mut negated,
+        )?;
+        let found = draws
+            .chunks_exact(dim)
+            .zip(&negated)
+            .find(|&(theta, &n)| (-n > value || tied(-n, value)) && !self.excluded(theta))
+            .map(|(theta, &n)| (theta.to_vec(), -n));
+        if let Some(found) = found {
+            return Ok(found);
+        }
+        let candidates = self.scratch.tied.len() / dim;
+        let pick = rng.random_range(0..candidates);
+        Ok((self.scratch.tied[pick * dim..][..dim].to_vec(), value))
+    }
+
+    /// The next point of the initial design: the next unused point of a Latin hypercube (drawn whole
+    /// from `rng` at the first call) that neither duplicates an evaluated or failed point nor is
+    /// pending, or, for a uniform design or once the hypercube is used up (more initial asks than its
+    /// points, with tells outstanding), a uniform draw.
+    fn initial_point<R: Rng + ?Sized>(&mut self, rng: &mut R) -> Result<Vec<f64>> {
+        if let InitialDesign::LatinHypercube { points } = self.config.initial_design {
+            if self.design.is_empty() {
+                self.design = latin_hypercube(&self.config.bounds, points, rng);
+                self.design_used = 0;
+            }
+            let dim = self.config.dim();
+            while self.design_used < points {
+                let theta = self.design[self.design_used * dim..][..dim].to_vec();
+                self.design_used += 1;
+                let pending = self.config.duplicate_in(&self.pending.concat(), &theta);
+                if !self.excluded(&theta) && pending.is_none() {
+                    return Ok(theta);
+                }
+            }
+        }
+        self.uniform_non_duplicate(rng)
     }
 
     /// A uniform draw in the box, drawn again while it duplicates an evaluated point. Without
@@ -584,6 +685,10 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         let mut failure = None;
         // Extremes and number of the feasible (non-duplicate) values, to recognise a flat acquisition.
         let (mut lowest, mut highest, mut feasible) = (f64::INFINITY, f64::NEG_INFINITY, 0_usize);
+        // The candidates at the best (lowest negated) value so far, to within TIE_TOLERANCE.
+        let mut tied_at = f64::INFINITY;
+        let mut tied_points = std::mem::take(&mut scratch.tied);
+        tied_points.clear();
         let result = direct::minimize(
             &config.inner,
             &config.bounds,
@@ -600,6 +705,16 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                                     lowest = lowest.min(*o);
                                     highest = highest.max(*o);
                                     feasible += 1;
+                                    if tied_at.is_infinite() || (*o < tied_at && !tied(*o, tied_at))
+                                    {
+                                        tied_at = *o;
+                                        tied_points.clear();
+                                        tied_points.extend_from_slice(x);
+                                    } else if tied(*o, tied_at)
+                                        && tied_points.len() < MAX_TIED_KEPT * x.len()
+                                    {
+                                        tied_points.extend_from_slice(x);
+                                    }
                                 }
                             }
                             return;
@@ -611,6 +726,8 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                 out.fill(f64::NAN);
             },
         );
+        let tied_count = tied_points.len() / config.dim();
+        self.scratch.tied = tied_points;
         if let Some(e) = failure {
             return Err(e);
         }
@@ -620,6 +737,8 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             DirectOutcome::Fallback(AskSource::AllDuplicates)
         } else if feasible >= 2 && highest <= lowest {
             DirectOutcome::Fallback(AskSource::FlatAcquisition)
+        } else if tied_count >= 2 {
+            DirectOutcome::Tied { value: -tied_at }
         } else {
             DirectOutcome::Found {
                 theta: result.x,
@@ -813,6 +932,12 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             retired_repairs: self.retired_repairs,
             pending: self.pending.clone(),
             failed: self.failures().map(<[f64]>::to_vec).collect(),
+            initial_design: self
+                .design
+                .chunks_exact(self.config.dim())
+                .map(<[f64]>::to_vec)
+                .collect(),
+            initial_design_used: self.design_used,
         }
     }
 
@@ -917,6 +1042,27 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             self.check_point(theta)
                 .map_err(|e| invalid(format!("pending or failed θ: {e}")))?;
         }
+        let design_points = self.config.initial_points();
+        let design_fits = match self.config.initial_design {
+            InitialDesign::LatinHypercube { .. } => {
+                state.initial_design.is_empty() || state.initial_design.len() == design_points
+            }
+            InitialDesign::Uniform { .. } => state.initial_design.is_empty(),
+        };
+        if !design_fits || state.initial_design_used > state.initial_design.len() {
+            return Err(invalid(format!(
+                "an initial design of {} points, {} of them used, does not fit the configured {}",
+                state.initial_design.len(),
+                state.initial_design_used,
+                self.config.initial_design
+            )));
+        }
+        for theta in &state.initial_design {
+            self.check_point(theta)
+                .map_err(|e| invalid(format!("initial design point: {e}")))?;
+        }
+        self.design = state.initial_design.concat();
+        self.design_used = state.initial_design_used;
         self.pending = state.pending.clone();
         self.failed = state.failed.concat();
         self.refitted_at = state.refitted_at;
@@ -1128,6 +1274,13 @@ pub struct ModelState {
     pub pending: Vec<Vec<f64>>,
     /// Points whose evaluation failed.
     pub failed: Vec<Vec<f64>>,
+    /// The drawn initial design ([`BayesOptConfig::with_initial_design`]; empty for a uniform design
+    /// and before the first ask); absent from checkpoints written before Latin hypercubes existed.
+    #[serde(default)]
+    pub initial_design: Vec<Vec<f64>>,
+    /// How many of its points were handed out or skipped.
+    #[serde(default)]
+    pub initial_design_used: usize,
 }
 
 /// Whether some free hyper-parameter of `after` lies more than a factor `factor` from its value in

@@ -425,18 +425,19 @@ mod tests {
 
     #[test]
     fn an_indefinite_gram_matrix_is_repaired_not_fatal() {
-        // Cart-pole, seed 0, α = 1, jitter up to the signal variance: without the repair the 15th
-        // policy's Gram matrix cannot be factorised and the search aborts with NotPositiveDefinite
-        // (which policies are reached, and so whether this happens, depends on the whole path).
+        // Cart-pole, seed 1, α = 1, jitter up to the signal variance: without the repair a Gram matrix
+        // of this search cannot be factorised and the search aborts with NotPositiveDefinite (which
+        // policies are reached, and so whether this happens, depends on the whole path).
         let mut search =
             DomainSearch::new("cartpole", KernelKind::Behavior.default_spec()).expect("known");
         search.budget.episodes = 16;
+        search.spec.seed = 1;
         search.spec.max_jitter = 1.0;
         let (records, summary) = collect(&search);
         assert_eq!(records.len(), 16);
         assert!(summary.best_return.is_finite());
         // The summary says so: this search clips negative divergences and repairs the Gram (measured:
-        // 6 of 120 pairs clipped, three factorisations jittered).
+        // 8 of 120 pairs clipped, one factorisation jittered).
         check_reports(&search, &summary);
         assert!(
             summary.gram_repairs.repaired() > 0,

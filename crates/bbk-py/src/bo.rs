@@ -120,8 +120,9 @@ fn rows<'py>(
 
 /// Bayesian optimisation of an episode return over policy parameters θ in a box, by ask and tell.
 ///
-/// ``ask()`` returns the next θ to run (uniform in the box for the first ``initial_points`` policies,
-/// afterwards the maximiser of log Expected Improvement found by DIRECT-L); run the policy for an
+/// ``ask()`` returns the next θ to run (the points of the initial design first: ``initial_points``
+/// policies of a Latin hypercube drawn from ``seed``, or of independent uniform draws with
+/// ``initial_design="uniform"``; afterwards the maximiser of log Expected Improvement found by DIRECT-L); run the policy for an
 /// episode and ``tell(theta, episode_return, features=..., actions=...)``. A θ that was not asked may be
 /// told too (an earlier evaluation seeding the search). With ``kernel="behavior"`` (the default; Wilson,
 /// Fern & Tadepalli 2011) the GP relates policies by the divergence of their trajectory distributions,
@@ -179,7 +180,8 @@ impl PyBayesOpt {
         rho = None,
         length_scale = None,
         seed = Some(0),
-        initial_points = 1,
+        initial_points = 4,
+        initial_design = "latin-hypercube",
         direct = "direct-l",
         // Literals, so that the text signature (and the stubs checked against it) show them; the
         // compile-time assertions at the end of this file keep them equal to the session's defaults.
@@ -189,7 +191,7 @@ impl PyBayesOpt {
     ))]
     // Written out because pyo3 renders the default `Some(0)` as `...`.
     #[pyo3(
-        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=1, direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001, refit=None)"
+        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=4, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001, refit=None)"
     )]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -203,6 +205,7 @@ impl PyBayesOpt {
         length_scale: Option<&Bound<'_, PyAny>>,
         #[pyo3(from_py_with = crate::convert::optional_seed)] seed: Option<u64>,
         #[pyo3(from_py_with = crate::convert::initial_points)] initial_points: usize,
+        initial_design: &str,
         direct: &str,
         #[pyo3(from_py_with = crate::convert::direct_budget)] direct_budget: usize,
         max_jitter: f64,
@@ -218,6 +221,7 @@ impl PyBayesOpt {
             length_scale,
             seed,
             initial_points,
+            initial_design,
             direct,
             direct_budget,
             max_jitter,
@@ -450,4 +454,8 @@ impl PyBayesOpt {
 // The signature's literal defaults above are the session's: a build fails if either drifts (checked
 // when compiling, so that `cargo test` need not build this crate's lib as a test).
 const _: () = assert!(bbk_core::session::DEFAULT_DIRECT_BUDGET == 2000);
+const _: () = assert!(matches!(
+    bbk_core::session::DEFAULT_INITIAL_DESIGN,
+    bbk_core::session::InitialDesign::LatinHypercube { points: 4 }
+));
 const _: () = assert!(bbk_core::session::DEFAULT_MAX_JITTER.to_bits() == 1e-4f64.to_bits());

@@ -246,7 +246,7 @@ fn differences(a: &SearchSpec, b: &SearchSpec) -> Vec<&'static str> {
         out.push("direct or direct_budget");
     }
     if a.initial_design != b.initial_design {
-        out.push("initial_points");
+        out.push("initial_design or initial_points");
     }
     if a.refit != b.refit {
         out.push("refit");

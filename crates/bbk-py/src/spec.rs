@@ -30,6 +30,7 @@ pub(crate) struct Arguments<'a, 'py> {
     pub(crate) length_scale: Option<&'a Bound<'py, PyAny>>,
     pub(crate) seed: Option<u64>,
     pub(crate) initial_points: usize,
+    pub(crate) initial_design: &'a str,
     pub(crate) direct: &'a str,
     pub(crate) direct_budget: usize,
     pub(crate) max_jitter: f64,
@@ -105,8 +106,20 @@ impl Arguments<'_, '_> {
             Some(seed) => seed,
             None => draw_seed(py)?,
         };
-        spec.initial_design = bbk_core::session::InitialDesign::Uniform {
-            points: self.initial_points,
+        spec.initial_design = match self.initial_design {
+            "latin-hypercube" | "latin_hypercube" | "lhs" => {
+                bbk_core::session::InitialDesign::LatinHypercube {
+                    points: self.initial_points,
+                }
+            }
+            "uniform" => bbk_core::session::InitialDesign::Uniform {
+                points: self.initial_points,
+            },
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "initial_design: unknown design {other:?}; known: \"latin-hypercube\", \"uniform\""
+                )));
+            }
         };
         spec.inner.variant = match self.direct {
             "direct-l" | "direct_l" => DirectVariant::LocallyBiased,

@@ -179,9 +179,7 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
     search.budget.episodes_per_theta = args.episodes_per_theta;
     search.spec.seed = args.seed;
     search.spec.refit = args.refit;
-    search.spec.initial_design = bbk_core::session::InitialDesign::Uniform {
-        points: args.initial_points,
-    };
+    search.spec.initial_design = args.initial_design.with_points(args.initial_points);
     search.spec.inner.variant = args.direct_variant.to_core();
     search.spec.inner.budget = args.direct_budget;
     search.spec.max_jitter = args.max_jitter;

@@ -7,6 +7,8 @@ use crate::direct::{DirectOptions, DirectVariant};
 use crate::error::{Error, Result};
 use crate::gp::FitOptions;
 
+use super::InitialDesign;
+
 /// Default [`BayesOptConfig::with_duplicate_tolerance`]: a candidate within this distance of an evaluated
 /// point, per coordinate and relative to the width of the box (the ∞-norm in the unit cube), counts as
 /// that point. It is far above the rounding of DIRECT's mapping from the unit cube (~1e-16) and far
@@ -157,7 +159,8 @@ impl Default for HyperPolicy {
 /// Validated settings of a [`BayesOpt`]. Build with [`BayesOptConfig::new`] and the setters, which
 /// check their argument and return an error when it is out of range.
 ///
-/// Defaults: 1 initial random point (as in the paper), log-EI with ξ = 0, DIRECT-L with 2000 evaluations
+/// Defaults: 1 initial uniform point (as in the paper; the session layer's default is a Latin hypercube,
+/// [`DEFAULT_INITIAL_DESIGN`](crate::session::DEFAULT_INITIAL_DESIGN)), log-EI with ξ = 0, DIRECT-L with 2000 evaluations
 /// per ask, [`HyperPolicy::default`], and tells restricted to the last asked point.
 ///
 /// ```
@@ -182,7 +185,7 @@ impl Default for HyperPolicy {
 #[derive(Debug, Clone, PartialEq)]
 pub struct BayesOptConfig {
     pub(super) bounds: Vec<(f64, f64)>,
-    pub(super) initial_points: usize,
+    pub(super) initial_design: InitialDesign,
     pub(super) acquisition: Acquisition,
     pub(super) inner: DirectOptions,
     pub(super) hyper: HyperPolicy,
@@ -224,7 +227,7 @@ impl BayesOptConfig {
         }
         Ok(Self {
             bounds,
-            initial_points: 1,
+            initial_design: InitialDesign::Uniform { points: 1 },
             acquisition: Acquisition::LogExpectedImprovement { xi: 0.0 },
             inner: DirectOptions::default(),
             hyper: HyperPolicy::default(),
@@ -233,8 +236,8 @@ impl BayesOptConfig {
         })
     }
 
-    /// Number of uniform random points (≥ 1, default 1) before the acquisition function is used. Told
-    /// foreign points count towards it.
+    /// Number of initial points (≥ 1, default 1) before the acquisition function is used, keeping the
+    /// design's kind ([`BayesOptConfig::with_initial_design`]). Told foreign points count towards it.
     ///
     /// ```
     /// # use bbk_core::bo::BayesOptConfig;
@@ -252,8 +255,29 @@ impl BayesOptConfig {
             initial_points as u64,
             crate::limits::MAX_EVALUATIONS,
         )?;
-        self.initial_points = initial_points;
+        self.initial_design = self.initial_design.with_points(initial_points);
         Ok(self)
+    }
+
+    /// The initial design: how many points are evaluated before the acquisition function is used,
+    /// and how they are placed (default one uniform point). A
+    /// [`LatinHypercube`](InitialDesign::LatinHypercube) is drawn whole from the ask's RNG at the
+    /// first initial ask and handed out in order (a design point that duplicates a told foreign point
+    /// is skipped); [`Uniform`](InitialDesign::Uniform) points are drawn one per ask.
+    ///
+    /// ```
+    /// # use bbk_core::bo::{BayesOptConfig, InitialDesign};
+    /// let design = InitialDesign::LatinHypercube { points: 4 };
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().with_initial_design(design).unwrap();
+    /// assert_eq!((config.initial_design(), config.initial_points()), (design, 4));
+    /// ```
+    ///
+    /// # Errors
+    /// As [`BayesOptConfig::with_initial_points`] for the number of points.
+    pub fn with_initial_design(self, design: InitialDesign) -> Result<Self> {
+        let mut config = self.with_initial_points(design.points())?;
+        config.initial_design = design;
+        Ok(config)
     }
 
     /// The acquisition function maximised over the box (default log-EI with ξ = 0; prefer it to
@@ -403,14 +427,19 @@ impl BayesOptConfig {
         self.bounds.len()
     }
 
-    /// Number of initial random points.
+    /// Number of initial points.
     ///
     /// ```
     /// # use bbk_core::bo::BayesOptConfig;
     /// assert_eq!(BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap().initial_points(), 1);
     /// ```
     pub fn initial_points(&self) -> usize {
-        self.initial_points
+        self.initial_design.points()
+    }
+
+    /// The initial design ([`BayesOptConfig::with_initial_design`]).
+    pub fn initial_design(&self) -> InitialDesign {
+        self.initial_design
     }
 
     /// The acquisition function.

@@ -9,8 +9,8 @@ use crate::kernel::ClippedEstimates;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum AskSource {
-    /// A uniform draw in the box, while fewer than [`BayesOptConfig::with_initial_points`] observations are
-    /// held.
+    /// A point of the initial design ([`BayesOptConfig::with_initial_design`]), while fewer than
+    /// [`BayesOptConfig::with_initial_points`] observations are held.
     Initial,
     /// The best acquisition value DIRECT found among the candidates that are not duplicates of an
     /// evaluated point (DIRECT sees duplicates as infeasible).
@@ -23,6 +23,13 @@ pub enum AskSource {
     /// point is a uniform draw as for [`AskSource::AllDuplicates`]. This is the behaviour kernel far from
     /// all data, where D = +∞ and K = 0 exactly, and EI where it underflows to 0.
     FlatAcquisition,
+    /// Several of DIRECT's candidates shared the best acquisition value (to a relative 1e-9), so which
+    /// one DIRECT returns would be an artefact of its sampling lattice, the same in every run: the
+    /// point is instead a uniform draw in the box with that value (the first of 256 drawn), or, when
+    /// none of the draws reaches it, one of the tied candidates picked uniformly. This is the plateau at
+    /// the start of mountain car and acrobot, where every evaluated policy scores the same and the
+    /// variance is at its prior value everywhere far from the data.
+    TiedAcquisition,
 }
 
 /// What a [`BayesOpt`] reports to its [`Observer`]s.

@@ -37,10 +37,12 @@ fn bits(v: &[f64]) -> Vec<u64> {
     v.iter().map(|f| f.to_bits()).collect()
 }
 
-/// The settings used on the test functions: the defaults (1 random point as in the paper, log-EI maximised
-/// by DIRECT-L with 2000 evaluations, ML-II before every model-based ask) with 3 starts per refit.
+/// The settings used on the test functions: the session's defaults (its Latin hypercube initial design,
+/// log-EI maximised by DIRECT-L with 2000 evaluations, ML-II before every model-based ask) with 3 starts
+/// per refit.
 fn benchmark_config(bounds: &[(f64, f64)]) -> BayesOptConfig {
     BayesOptConfig::new(bounds.to_vec())
+        .and_then(|c| c.with_initial_design(crate::session::DEFAULT_INITIAL_DESIGN))
         .and_then(|c| {
             c.with_hyperparameters(HyperPolicy::refit_every(
                 1,
@@ -93,6 +95,7 @@ fn check_benchmark<K: Kernel<Data = Points, Query = Points>>(
         let (_, best) = bo.best().expect("observations");
         let bo_error = tf.relative_error(-best);
         let random_error = tf.relative_error(-random_search(tf, 30, seed));
+        eprintln!("{name} seed {seed}: BO {bo_error:.5}, random {random_error:.5}");
         assert!(
             bo_error <= 0.01,
             "{name} seed {seed}: BO best {best} is {bo_error:.4} from the optimum {}",
@@ -775,7 +778,11 @@ fn an_acquisition_maximum_on_an_evaluated_point_is_not_asked_again() {
     assert!(mean_at(0.0) > mean_at(theta[0]) + 0.1, "{theta:?}");
     assert_eq!(bo.duplicate_of(&theta), None, "{theta:?}");
     let (source, asked, value, evaluations) = last_ask(&asks);
-    assert_eq!(source, AskSource::Direct);
+    // The spike is symmetric, so DIRECT's best candidates come in tied pairs on either side of it.
+    assert!(
+        matches!(source, AskSource::Direct | AskSource::TiedAcquisition),
+        "{source:?}"
+    );
     assert_eq!(bits(&asked), bits(&theta));
     assert!(evaluations > 1);
     let value = value.expect("model-based");
@@ -830,7 +837,12 @@ fn the_behavior_kernel_does_not_re_ask_the_best_evaluated_policy() {
     assert!(log_ei(0.0) > log_ei(theta[0]) + 1e-3, "{theta:?}");
     assert!(log_ei(0.0) > log_ei(-3.0) + 1e-3);
     assert_eq!(bo.duplicate_of(&theta), None, "{theta:?}");
-    assert_eq!(last_ask(&asks).0, AskSource::Direct);
+    // The trajectories are symmetric about θ = 0, so DIRECT's best candidates can tie in pairs.
+    let source = last_ask(&asks).0;
+    assert!(
+        matches!(source, AskSource::Direct | AskSource::TiedAcquisition),
+        "{source:?}"
+    );
 }
 
 #[test]
@@ -898,13 +910,17 @@ fn a_flat_behavior_kernel_acquisition_gives_a_uniform_draw() {
     assert_eq!(source, AskSource::FlatAcquisition);
     assert!(evaluations >= 2 && value.is_some_and(f64::is_finite));
 
-    // The rule needs ties: with SE the same budget finds a maximiser.
+    // The rule needs every candidate tied: with Matérn the candidates near the data score lower than
+    // the plateau far from it, and the plateau's tie is broken by a draw that reaches its level.
     let mut bo =
         BayesOpt::for_points(fixed_config(vec![(-5.0, 5.0)], 30), matern(1)).expect("valid");
     bo.tell_point(&[-4.1234], 1.0).expect("inside");
     let asks = record_asks(&mut bo);
-    bo.ask(&mut Pcg64::seed_from_u64(8)).expect("ask");
-    assert_eq!(last_ask(&asks).0, AskSource::Direct);
+    let theta = bo.ask(&mut Pcg64::seed_from_u64(8)).expect("ask");
+    let (source, _, value, _) = last_ask(&asks);
+    assert_eq!(source, AskSource::TiedAcquisition);
+    let value = value.expect("model-based");
+    assert!(bo.acquisition_at(&theta).expect("finite") >= value - 1e-9 * value.abs().max(1.0));
 }
 
 #[test]
@@ -958,7 +974,9 @@ fn long_runs_never_repeat_a_point_and_say_where_each_came_from() {
     // Branin with SE, seed 3, re-asked an evaluated point before duplicates were excluded.
     let tf = test_functions::by_name("branin").expect("known");
     let gp = GpConfig::new(SquaredExponential::new(&[10.0; 2]).expect("valid"));
-    let mut bo = BayesOpt::for_points(benchmark_config(tf.bounds), gp).expect("valid");
+    let config = benchmark_config(tf.bounds);
+    let initial = config.initial_points();
+    let mut bo = BayesOpt::for_points(config, gp).expect("valid");
     let asks = record_asks(&mut bo);
     let mut rng = Pcg64::seed_from_u64(3);
     for _ in 0..30 {
@@ -972,8 +990,8 @@ fn long_runs_never_repeat_a_point_and_say_where_each_came_from() {
         .iter()
         .map(|a| a.0)
         .collect();
-    assert_eq!(sources[0], AskSource::Initial);
-    assert!(sources[1..].iter().all(|&s| s != AskSource::Initial));
+    assert!(sources[..initial].iter().all(|&s| s == AskSource::Initial));
+    assert!(sources[initial..].iter().all(|&s| s != AskSource::Initial));
 }
 
 // ---- Repair and clip reports ----
@@ -1359,5 +1377,139 @@ fn warm_gradient_refits_cost_a_fraction_of_full_ones() {
     assert!(
         mean(&warm_evaluations) < 0.2 * mean(&full_evaluations),
         "warm {warm_evaluations:?} vs full {full_evaluations:?}"
+    );
+}
+
+#[test]
+fn a_latin_hypercube_design_is_handed_out_whole_across_pending_asks_and_restores() {
+    let bounds = vec![(0.0, 1.0), (-3.0, 3.0)];
+    let config = BayesOptConfig::new(bounds.clone())
+        .and_then(|c| c.with_initial_design(InitialDesign::LatinHypercube { points: 5 }))
+        .and_then(|c| c.with_inner_budget(150))
+        .and_then(|c| c.with_hyperparameters(HyperPolicy::Fixed))
+        .expect("valid");
+    let design = latin_hypercube(&bounds, 5, &mut Pcg64::seed_from_u64(21));
+    let row = |i: usize| bits(&design[2 * i..2 * i + 2]);
+    let fresh = || BayesOpt::for_points(config.clone(), matern(2)).expect("valid");
+    let mut bo = fresh();
+    let mut rng = Pcg64::seed_from_u64(21);
+    // Three asks before any tell: the first three rows, in order, all pending.
+    let asked: Vec<Vec<f64>> = (0..3).map(|_| bo.ask(&mut rng).expect("ask")).collect();
+    for (i, theta) in asked.iter().enumerate() {
+        assert_eq!(bits(theta), row(i), "ask {i}");
+    }
+    assert_eq!(bo.pending().len(), 3);
+    // Told out of order.
+    for &i in &[2, 0, 1] {
+        bo.tell_point(&asked[i], asked[i][0] + asked[i][1])
+            .expect("tell");
+    }
+    let state = bo.model_state();
+    assert_eq!(state.initial_design.concat(), design);
+    assert_eq!(state.initial_design_used, 3);
+    // The state survives its serialised form, and a restored optimiser continues the design.
+    let state: ModelState =
+        serde_json::from_str(&serde_json::to_string(&state).expect("serialises")).expect("reads");
+    let mut restored = fresh();
+    let history: Vec<(Vec<f64>, f64)> = bo.history().map(|(t, v)| (t.to_vec(), v)).collect();
+    restored
+        .restore(&state, history.iter().map(|(t, v)| (&t[..], &t[..], *v)))
+        .expect("restores");
+    let mut copy = rng.clone();
+    for i in 3..5 {
+        let theta = bo.ask(&mut rng).expect("ask");
+        assert_eq!(bits(&theta), row(i), "ask {i}");
+        assert_eq!(bits(&restored.ask(&mut copy).expect("ask")), row(i));
+        bo.tell_point(&theta, theta[0] + theta[1]).expect("tell");
+        restored
+            .tell_point(&theta, theta[0] + theta[1])
+            .expect("tell");
+    }
+    // The design is used up: the next ask is the model's, the same in both.
+    let asks = record_asks(&mut bo);
+    let theta = bo.ask(&mut rng).expect("ask");
+    assert_ne!(last_ask(&asks).0, AskSource::Initial);
+    assert_eq!(bits(&restored.ask(&mut copy).expect("ask")), bits(&theta));
+
+    // A state whose design does not fit the configuration is refused.
+    let mut wrong = state.clone();
+    wrong.initial_design.pop();
+    let error = fresh()
+        .restore(&wrong, history.iter().map(|(t, v)| (&t[..], &t[..], *v)))
+        .expect_err("refused");
+    assert!(error.to_string().contains("initial design"), "{error}");
+}
+
+#[test]
+fn a_design_point_that_duplicates_a_told_point_is_skipped() {
+    let bounds = vec![(0.0, 1.0)];
+    let config = BayesOptConfig::new(bounds.clone())
+        .and_then(|c| c.with_initial_design(InitialDesign::LatinHypercube { points: 3 }))
+        .expect("valid")
+        .with_foreign_points(true);
+    let design = latin_hypercube(&bounds, 3, &mut Pcg64::seed_from_u64(5));
+    let mut bo = BayesOpt::for_points(config, matern(1)).expect("valid");
+    let mut rng = Pcg64::seed_from_u64(5);
+    let first = bo.ask(&mut rng).expect("ask");
+    assert_eq!(bits(&first), bits(&design[..1]));
+    // An earlier evaluation of the design's second point, told as a foreign point.
+    bo.tell_point(&design[1..2], 0.5).expect("tell");
+    assert_eq!(bits(&bo.ask(&mut rng).expect("ask")), bits(&design[2..3]));
+}
+
+/// Two optimisers whose acquisition is tied on the plateau far from their (different) data: DIRECT's
+/// first candidate, the box centre, is among the tied maximisers of both, and so is most of the box.
+fn plateau_optimiser(data: &[[f64; 2]]) -> BayesOpt<Matern52> {
+    let config = fixed_config(vec![(0.0, 1.0), (0.0, 1.0)], 300);
+    let gp = GpConfig::new(Matern52::new(&[0.01, 0.01]).expect("valid"));
+    let mut bo = BayesOpt::for_points(config, gp).expect("valid");
+    for theta in data {
+        // Equal values: the plateau of mountain car and acrobot, where every policy scores −500.
+        bo.tell_point(theta, -500.0).expect("inside");
+    }
+    bo
+}
+
+#[test]
+fn tied_maxima_are_broken_at_random_not_at_directs_first_lattice_point() {
+    let mut thetas = Vec::new();
+    for (seed, data) in [
+        (3, [[0.1, 0.15], [0.2, 0.8]]),
+        (4, [[0.7, 0.3], [0.9, 0.9]]),
+    ] {
+        let mut bo = plateau_optimiser(&data);
+        // The setup does what it claims: the centre and a far corner have the same acquisition,
+        // and a point next to the data a lower one (so the acquisition is not flat).
+        let centre = bo.acquisition_at(&[0.5, 0.5]).expect("finite");
+        let corner = bo.acquisition_at(&[0.02, 0.5]).expect("finite");
+        let near = bo
+            .acquisition_at(&[data[0][0] + 0.005, data[0][1]])
+            .expect("finite");
+        assert!(
+            tied(corner, centre) && near < centre - 1e-3,
+            "{centre} {corner} {near}"
+        );
+        let asks = record_asks(&mut bo);
+        let theta = bo.ask(&mut Pcg64::seed_from_u64(seed)).expect("ask");
+        let (source, _, value, _) = last_ask(&asks);
+        assert_eq!(source, AskSource::TiedAcquisition);
+        let value = value.expect("model-based");
+        assert!(tied(bo.acquisition_at(&theta).expect("finite"), value));
+        assert!(tied(value, centre));
+        // DIRECT's lattice (the centre, thirds, ninths, …) is not where the point comes from.
+        let on_lattice = theta.iter().all(|&x| {
+            let scaled = x * 3_f64.powi(8);
+            (scaled - scaled.round()).abs() < 1e-6
+        });
+        assert!(!on_lattice, "{theta:?}");
+        thetas.push(theta);
+    }
+    // Before ties were broken at random both asked the box centre.
+    assert_ne!(bits(&thetas[0]), bits(&thetas[1]));
+    // Deterministic: the same data and seed give the same point.
+    let mut again = plateau_optimiser(&[[0.1, 0.15], [0.2, 0.8]]);
+    assert_eq!(
+        bits(&again.ask(&mut Pcg64::seed_from_u64(3)).expect("ask")),
+        bits(&thetas[0])
     );
 }

@@ -27,7 +27,7 @@ impl SearchSpec {
         self.validate()?;
         let dim = self.dim();
         let config = BayesOptConfig::new(self.bounds.clone())?
-            .with_initial_points(self.initial_design.points())?
+            .with_initial_design(self.initial_design)?
             .with_acquisition(self.acquisition)?
             .with_inner_variant(self.inner.variant)
             .with_inner_budget(self.inner.budget)?

@@ -67,9 +67,9 @@ pub use optimizer::{
     Observation, ObservationData, Optimizer, OwnedTrajectories, StoredObservation, Trajectories,
 };
 pub use spec::{
-    DEFAULT_ALPHA, DEFAULT_DIRECT_BUDGET, DEFAULT_MAX_JITTER, DEFAULT_SCALE, InitialDesign,
-    InnerOptimizer, KernelKind, KernelSettings, KernelSpec, PolicySpec, RefitPolicy, Scale, Scales,
-    SearchSpec, estimator_from_name, estimator_name,
+    DEFAULT_ALPHA, DEFAULT_DIRECT_BUDGET, DEFAULT_INITIAL_DESIGN, DEFAULT_MAX_JITTER,
+    DEFAULT_SCALE, InitialDesign, InnerOptimizer, KernelKind, KernelSettings, KernelSpec,
+    PolicySpec, RefitPolicy, Scale, Scales, SearchSpec, estimator_from_name, estimator_name,
 };
 
 use crate::error::{Error, Result};

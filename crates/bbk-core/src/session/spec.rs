@@ -10,6 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::acquisition::Acquisition;
+pub use crate::bo::InitialDesign;
 use crate::direct::DirectVariant;
 use crate::error::{Error, Result};
 use crate::gp::FitMethod;
@@ -30,6 +31,11 @@ pub const DEFAULT_DIRECT_BUDGET: usize = 2000;
 /// kernel's indefinite Gram matrices are repaired by the GP itself (eigenvalue clipping); jitter alone
 /// did not suffice (cart-pole, seed 0, failed even at 1.0).
 pub const DEFAULT_MAX_JITTER: f64 = 1e-4;
+
+/// The initial design of every search unless set: a Latin hypercube drawn from the search's seed, so
+/// that runs of different seeds start from different, space-filling designs. Its size was chosen by the
+/// paired study of docs/method.md ("The initial design").
+pub const DEFAULT_INITIAL_DESIGN: InitialDesign = InitialDesign::LatinHypercube { points: 4 };
 
 /// A positive scalar hyper-parameter, fixed or fitted by maximum marginal likelihood.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -509,26 +515,6 @@ impl Default for InnerOptimizer {
     }
 }
 
-/// The points evaluated before the model is used.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum InitialDesign {
-    /// `points` (≥ 1) independent uniform draws in the box (the paper uses 1).
-    Uniform {
-        /// How many.
-        points: usize,
-    },
-}
-
-impl InitialDesign {
-    /// Number of points of the design.
-    pub fn points(self) -> usize {
-        match self {
-            Self::Uniform { points } => points,
-        }
-    }
-}
-
 /// When the GP's free hyper-parameters (the signal and noise variances always, and the kernel's
 /// fitted scales) are chosen by maximum marginal likelihood, and how
 /// ([`HyperPolicy::Refit`](crate::bo::HyperPolicy::Refit) says what each field does).
@@ -784,7 +770,7 @@ pub struct SearchSpec {
     pub acquisition: Acquisition,
     /// The inner optimiser of the acquisition.
     pub inner: InnerOptimizer,
-    /// The initial design (default one uniform point, the paper's).
+    /// The initial design (default [`DEFAULT_INITIAL_DESIGN`]; the paper's is one uniform point).
     pub initial_design: InitialDesign,
     /// When hyper-parameters are refitted.
     pub refit: RefitPolicy,
@@ -796,7 +782,8 @@ pub struct SearchSpec {
 
 impl SearchSpec {
     /// The defaults on `bounds` with `kernel`: log-EI, DIRECT-L with [`DEFAULT_DIRECT_BUDGET`]
-    /// evaluations, one uniform initial point, refit before every model-based ask, seed 0.
+    /// evaluations, the initial design [`DEFAULT_INITIAL_DESIGN`], refit before every model-based ask,
+    /// seed 0.
     pub fn new(bounds: Vec<(f64, f64)>, kernel: KernelSpec) -> Self {
         Self {
             bounds,
@@ -804,7 +791,7 @@ impl SearchSpec {
             kernel,
             acquisition: Acquisition::LogExpectedImprovement { xi: 0.0 },
             inner: InnerOptimizer::default(),
-            initial_design: InitialDesign::Uniform { points: 1 },
+            initial_design: DEFAULT_INITIAL_DESIGN,
             refit: RefitPolicy::default(),
             max_jitter: DEFAULT_MAX_JITTER,
             seed: 0,

@@ -170,15 +170,15 @@ mod tests {
 
     #[test]
     fn se_is_bbk_cli_runs_fixed_unit_precisions_and_se_ard_its_fit_rho() {
-        // The registry's method runs the search of its kernel, episode for episode (arm, 4 episodes,
-        // seed 5): `se` is `bbk-cli run --kernel se` (ρ = 1 fixed per dimension), `se-ard` is
+        // The registry's method runs the search of its kernel, episode for episode (arm, 8 episodes,
+        // seed 5, the last past the initial design): `se` is `bbk-cli run --kernel se` (ρ = 1 fixed per dimension), `se-ard` is
         // `--fit-rho` (every precision fitted from 1).
         let same_search = |name: &str, rho: Scales| {
-            let expected = search_returns("arm", KernelSpec::Se { rho }, 4, 5);
+            let expected = search_returns("arm", KernelSpec::Se { rho }, 8, 5);
             let mut seen = Vec::new();
             method(name)
                 .expect("listed")
-                .run("arm", 4, 5, &mut |e| seen.push(e.episode_return.to_bits()))
+                .run("arm", 8, 5, &mut |e| seen.push(e.episode_return.to_bits()))
                 .expect("runs");
             assert_eq!(seen, expected, "{name}");
             expected
