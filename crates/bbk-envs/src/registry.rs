@@ -57,6 +57,11 @@ pub struct EnvSpec {
     pub goal: bool,
     /// The time limit: episodes are truncated at this many steps.
     pub max_episode_steps: usize,
+    /// `(lowest, highest)`: every episode's undiscounted return lies in this closed interval. It
+    /// follows from the reward definition and the time limit (each module's `RETURN_RANGE`, whose doc
+    /// comment says why each bound holds); an interval of returns is clipped to it when drawn
+    /// (`bbk-cli experiment`'s figures), since no mean of returns can leave it.
+    pub return_range: (f64, f64),
     /// The plain environment.
     pub env: fn() -> Box<dyn Env>,
     /// The environment with the policy family the search uses. It is handed its own row so that a
@@ -107,6 +112,7 @@ pub static REGISTRY: &[EnvSpec] = &[
         solved_threshold: 475.0,
         goal: false,
         max_episode_steps: classic::cartpole::MAX_EPISODE_STEPS,
+        return_range: classic::cartpole::RETURN_RANGE,
         env: plain::<CartPole>,
         domain: observed::<CartPole>,
         features: observation_features::<CartPole>,
@@ -118,6 +124,7 @@ pub static REGISTRY: &[EnvSpec] = &[
         solved_threshold: -110.0,
         goal: true,
         max_episode_steps: classic::mountain_car::MAX_EPISODE_STEPS,
+        return_range: classic::mountain_car::RETURN_RANGE,
         env: plain::<MountainCar>,
         domain: observed::<MountainCar>,
         features: observation_features::<MountainCar>,
@@ -129,6 +136,7 @@ pub static REGISTRY: &[EnvSpec] = &[
         solved_threshold: -100.0,
         goal: true,
         max_episode_steps: classic::acrobot::MAX_EPISODE_STEPS,
+        return_range: classic::acrobot::RETURN_RANGE,
         env: plain::<Acrobot>,
         domain: observed::<Acrobot>,
         features: observation_features::<Acrobot>,
@@ -140,6 +148,7 @@ pub static REGISTRY: &[EnvSpec] = &[
         solved_threshold: domains::cartpole::SOLVED_RETURN,
         goal: false,
         max_episode_steps: domains::cartpole::HORIZON,
+        return_range: domains::cartpole::RETURN_RANGE,
         env: plain::<PaperCartPole>,
         domain: paper::<PaperCartPole>,
         features: paper_features::<PaperCartPole>,
@@ -151,6 +160,7 @@ pub static REGISTRY: &[EnvSpec] = &[
         solved_threshold: domains::mountain_car::SOLVED_RETURN,
         goal: true,
         max_episode_steps: domains::mountain_car::HORIZON,
+        return_range: domains::mountain_car::RETURN_RANGE,
         env: plain::<PaperMountainCar>,
         domain: paper::<PaperMountainCar>,
         features: paper_features::<PaperMountainCar>,
@@ -162,6 +172,7 @@ pub static REGISTRY: &[EnvSpec] = &[
         solved_threshold: domains::acrobot::SOLVED_RETURN,
         goal: true,
         max_episode_steps: domains::acrobot::HORIZON,
+        return_range: domains::acrobot::RETURN_RANGE,
         env: plain::<PaperAcrobot>,
         domain: paper::<PaperAcrobot>,
         features: paper_features::<PaperAcrobot>,
@@ -173,6 +184,7 @@ pub static REGISTRY: &[EnvSpec] = &[
         solved_threshold: domains::arm::SOLVED_RETURN,
         goal: false,
         max_episode_steps: domains::arm::HORIZON,
+        return_range: domains::arm::RETURN_RANGE,
         env: plain::<PaperArm>,
         domain: paper::<PaperArm>,
         features: paper_features::<PaperArm>,

@@ -239,6 +239,80 @@ fn goal_flag_agrees_with_rollouts() {
     }
 }
 
+/// The return of one episode of `env` from reset seed `seed`, each action chosen by `act` from the
+/// step number.
+fn episode_return(
+    env: &mut dyn bbk_envs::Env,
+    seed: u64,
+    mut act: impl FnMut(usize) -> usize,
+) -> f64 {
+    env.reset(Some(seed)).expect("resets");
+    let mut total = 0.0;
+    for t in 0.. {
+        let step = env.step(act(t).into()).expect("steps");
+        total += step.reward;
+        if step.done() {
+            break;
+        }
+    }
+    total
+}
+
+/// Every registered environment's return range holds: no episode of many policies leaves it
+/// (deterministic policies drawn from the parameter box, actions drawn uniformly at every step, and
+/// every constant action, which for the goal tasks never reaches the goal), the solved threshold lies
+/// inside it, and where some episode never reaches the goal the lower bound is attained exactly (the
+/// analytic extreme: the time limit's worth of −1 rewards), so it is not looser than it must be.
+#[test]
+fn no_episode_leaves_the_return_range_and_the_goal_tasks_attain_its_lower_bound() {
+    for spec in registry::all() {
+        let id = spec.id;
+        let (lowest, highest) = spec.return_range;
+        assert!(
+            lowest.is_finite() && highest.is_finite() && lowest < highest,
+            "{id}"
+        );
+        assert!(
+            (lowest..=highest).contains(&spec.solved_threshold),
+            "{id}: the solved threshold {} cannot be reached in {:?}",
+            spec.solved_threshold,
+            spec.return_range
+        );
+        let mut returns: Vec<f64> = random_policy_episodes(spec).iter().map(|e| e.0).collect();
+        let mut env = spec.make();
+        let bbk_envs::spaces::ActionSpace::Discrete(space) = env.action_space() else {
+            panic!("{id}: every registered environment is discrete today");
+        };
+        let mut rng = Pcg64::from_seed(23);
+        for seed in 0..64 {
+            let mut draw = |_| ((rng.next_f64() * space.n as f64) as usize).min(space.n - 1);
+            returns.push(episode_return(env.as_mut(), seed, &mut draw));
+        }
+        for action in 0..space.n {
+            returns.push(episode_return(env.as_mut(), 3, |_| action));
+        }
+        for r in &returns {
+            assert!(
+                (lowest..=highest).contains(r),
+                "{id}: return {r} outside {:?}",
+                spec.return_range
+            );
+        }
+        if spec.goal {
+            let floor = -(spec.max_episode_steps as f64);
+            assert_eq!(lowest.to_bits(), floor.to_bits(), "{id}");
+            assert!(
+                returns.iter().any(|r| r.to_bits() == floor.to_bits()),
+                "{id}: no episode ran out of time, so the lower bound went untested"
+            );
+        }
+    }
+    // The arm's bound rests on the reach and the goal's distance from the base.
+    use bbk_envs::domains::arm;
+    let reach = 3.0 * arm::LINK_LENGTH;
+    assert!(reach + arm::GOAL[0].hypot(arm::GOAL[1]) <= arm::MAX_GOAL_DISTANCE);
+}
+
 #[test]
 fn unknown_names_list_every_registered_id() {
     let all = registry::names();

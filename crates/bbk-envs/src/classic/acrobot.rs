@@ -40,6 +40,10 @@ pub const GRAVITY: f64 = 9.8;
 pub const START_HALF_WIDTH: f64 = 0.1;
 /// `max_episode_steps=500` in Gymnasium's registration of `Acrobot-v1`.
 pub const MAX_EPISODE_STEPS: usize = 500;
+/// Every episode's return lies in `[−500, 0]`: the reward is −1 on every step but the one that reaches
+/// the goal (0), and an episode takes at most [`MAX_EPISODE_STEPS`] steps; 0 would be the goal on the
+/// first step.
+pub const RETURN_RANGE: (f64, f64) = (-(MAX_EPISODE_STEPS as f64), 0.0);
 
 /// `x**2` as Python evaluates it for a float: the C library's `pow(x, 2.0)`.
 ///

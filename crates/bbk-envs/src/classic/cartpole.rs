@@ -32,6 +32,9 @@ pub const X_THRESHOLD: f64 = 2.4;
 pub const START_HALF_WIDTH: f64 = 0.05;
 /// `max_episode_steps=500` in Gymnasium's registration of `CartPole-v1`.
 pub const MAX_EPISODE_STEPS: usize = 500;
+/// Every episode's return lies in `[1, 500]`: the reward is 1 on every step, the terminating one
+/// included, an episode takes at least one step and at most [`MAX_EPISODE_STEPS`].
+pub const RETURN_RANGE: (f64, f64) = (1.0, MAX_EPISODE_STEPS as f64);
 
 /// One Euler step of the cart-pole: `state = [x, ẋ, θ, θ̇]`, action 0 pushes left, 1 right.
 /// Returns the new state and whether it is outside the thresholds.

@@ -25,6 +25,9 @@ pub const GRAVITY: f64 = 0.0025;
 pub const START_POSITION: (f64, f64) = (-0.6, -0.4);
 /// `max_episode_steps=200` in Gymnasium's registration of `MountainCar-v0`.
 pub const MAX_EPISODE_STEPS: usize = 200;
+/// Every episode's return lies in `[−200, −1]`: the reward is −1 on every step, the one at the flag
+/// included, and an episode takes at least one step and at most [`MAX_EPISODE_STEPS`].
+pub const RETURN_RANGE: (f64, f64) = (-(MAX_EPISODE_STEPS as f64), -1.0);
 
 /// One step of the car: `state = [position, velocity]`, actions 0 (push left), 1 (none), 2 (right).
 /// Returns the new state and whether the car is at the flag.

@@ -22,6 +22,10 @@ pub const HORIZON: usize = 500;
 pub const GOAL_BONUS: f64 = 100.0;
 /// A return of at least −100 means the goal within 200 steps (about 40 s of simulated time).
 pub const SOLVED_RETURN: f64 = -100.0;
+/// Every episode's return lies in `[−500, 99]`: −1 per step for at most [`HORIZON`] steps (−500 when
+/// the goal height is never reached); reaching it on step k ends the episode with `GOAL_BONUS − k`, at
+/// most 99 (the goal on the first step).
+pub const RETURN_RANGE: (f64, f64) = (-(HORIZON as f64), GOAL_BONUS - 1.0);
 
 /// One step: Gymnasium's RK4 step, θ1 wrapped as in Gymnasium, but θ2 stopped at ±π with its velocity
 /// zeroed (the lower link cannot swing through the upper one) instead of wrapped.

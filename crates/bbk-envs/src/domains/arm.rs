@@ -21,6 +21,14 @@ pub const GOAL: [f64; 2] = [0.5, 0.5];
 pub const HORIZON: usize = 100;
 /// A return of at least −10 (mean distance to the goal under 0.1 over the 100 steps).
 pub const SOLVED_RETURN: f64 = -10.0;
+/// The largest distance from the tip to the [`GOAL`]: the tip is at most the reach `3 ·`
+/// [`LINK_LENGTH`] `= 1` from the base and the goal `|GOAL| = √½` from it (checked against `GOAL` in
+/// the tests), so their distance is at most `1 + √½` (not attained: the joint limits keep the tip
+/// away from the far side).
+pub const MAX_GOAL_DISTANCE: f64 = 1.0 + std::f64::consts::FRAC_1_SQRT_2;
+/// Every episode's return lies in `[−100 · (1 + √½), 0]` ≈ `[−170.7, 0]`: [`HORIZON`] rewards, each
+/// minus a distance in `[0, MAX_GOAL_DISTANCE]`, and no early end.
+pub const RETURN_RANGE: (f64, f64) = (-(HORIZON as f64) * MAX_GOAL_DISTANCE, 0.0);
 
 /// Position of the tip for joint angles `q` (each relative to the previous link).
 #[inline]

@@ -23,6 +23,10 @@ pub const FEATURE_SCALES: [f64; 4] = [X_THRESHOLD, 2.0, THETA_THRESHOLD, 2.0];
 /// Return at or above which the domain counts as solved: all 1000 steps survived (bonus 100) with an
 /// average shaped reward of at least 0.9.
 pub const SOLVED_RETURN: f64 = 1000.0;
+/// Every episode's return lies in `[0, 1100]`: the shaped reward is `max(0, …)` of 1 minus squares, so
+/// in `[0, 1]`, the terminating step earns 0, and the [`COMPLETION_BONUS`] comes once, on step
+/// [`HORIZON`], so at most `HORIZON · 1 + COMPLETION_BONUS`.
+pub const RETURN_RANGE: (f64, f64) = (0.0, HORIZON as f64 + COMPLETION_BONUS);
 
 /// Per-step reward `max(0, 1 − ½(θ/θmax)² − ½(θ̇/2)²)`.
 #[inline]

@@ -26,6 +26,10 @@ pub const POSITION_SCALE: (f64, f64) = (
 /// A return of at least −100 means the goal within 200 steps, Gymnasium's own time limit for this task
 /// (the paper's best policies take 117–130 steps, a return of −17 to −30).
 pub const SOLVED_RETURN: f64 = -100.0;
+/// Every episode's return lies in `[−500, 99]`: −1 per step for at most [`HORIZON`] steps (−500 when
+/// the flag is never reached); reaching it on step k ends the episode with `GOAL_BONUS − k`, at most
+/// 99 (the flag on the first step).
+pub const RETURN_RANGE: (f64, f64) = (-(HORIZON as f64), GOAL_BONUS - 1.0);
 
 /// Mountain car as in Wilson et al. (2011): push full left (action 0) or full right (action 1), −1 per
 /// step, +100 at the goal (which ends the episode), start at rest at −0.5, 500 steps.
