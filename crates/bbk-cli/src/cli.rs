@@ -153,6 +153,13 @@ pub struct ExperimentArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Formats of the figures, comma-separated: svg, png, pdf (DIR/<env>.svg, .png, .pdf).
+    #[arg(long, default_value = "svg", value_name = "FORMATS")]
+    pub figure_format: String,
+    /// Size of the figures in pixels (PDF: points), WIDTHxHEIGHT, each side 320 to 8000; text and
+    /// lines scale with it.
+    #[arg(long, default_value_t = crate::plot::FigureSize::default().to_string(), value_name = "WIDTHxHEIGHT")]
+    pub figure_size: String,
 }
 
 fn ids(specs: impl Iterator<Item = &'static EnvSpec>) -> String {

@@ -253,7 +253,14 @@ fn run_files_summary_and_figures_agree() {
 
     for env in ["arm", "cartpole"] {
         let svg = std::fs::read_to_string(dir.join(format!("{env}.svg"))).expect("figure");
-        for text in ["se", "behavior", "episodes", "return"] {
+        for text in [
+            "se",
+            "behavior",
+            "episode",
+            "return",
+            "(a) executed return per episode",
+            "(b) best return so far",
+        ] {
             // plotters puts the text of an element on a line of its own.
             let element = |t: &str| {
                 svg.contains(&format!(">\n{t}\n</text>")) || svg.contains(&format!(">{t}</text>"))
@@ -265,6 +272,53 @@ fn run_files_summary_and_figures_agree() {
     let files: Vec<PathBuf> = tree(&dir).into_keys().collect();
     // experiment.json, 12 runs, summary.csv, paired.csv, 2 figures.
     assert_eq!(files.len(), 1 + 12 + 2 + 2, "{files:?}");
+}
+
+/// `--figure-format svg,png,pdf --figure-size 640x480`: one file of each format per domain, at that
+/// size, and a rerun on the finished directory rewrites them byte for byte.
+#[test]
+fn figures_come_in_the_formats_and_size_asked_for() {
+    let dir = fresh_dir("figure-formats");
+    let args = [
+        "--env",
+        "arm",
+        "--methods",
+        "se,random",
+        "--runs",
+        "2",
+        "--episodes",
+        "3",
+        "--figure-format",
+        "svg,png,pdf",
+        "--figure-size",
+        "640x480",
+    ];
+    let output = experiment(&dir, &args);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("arm.svg, arm.png, arm.pdf"), "{stdout}");
+    let svg = std::fs::read_to_string(dir.join("arm.svg")).expect("svg");
+    assert!(svg.contains("width=\"640\"") && svg.contains("height=\"480\""));
+    let png = std::fs::read(dir.join("arm.png")).expect("png");
+    assert_eq!(&png[1..4], b"PNG");
+    assert_eq!(
+        u32::from_be_bytes([png[16], png[17], png[18], png[19]]),
+        640
+    );
+    assert_eq!(
+        u32::from_be_bytes([png[20], png[21], png[22], png[23]]),
+        480
+    );
+    let pdf = std::fs::read(dir.join("arm.pdf")).expect("pdf");
+    assert!(pdf.starts_with(b"%PDF-"));
+    // 640 × 480 pixels are 640 × 480 points.
+    assert!(String::from_utf8_lossy(&pdf).contains("/MediaBox [0 0 640 480]"));
+    let before = tree(&dir);
+    experiment(&dir, &args);
+    let after = tree(&dir);
+    for name in ["arm.svg", "arm.png", "arm.pdf"] {
+        let path = PathBuf::from(name);
+        assert!(before[&path] == after[&path], "{name} changed on the rerun");
+    }
 }
 
 #[test]
@@ -426,6 +480,26 @@ fn bad_input_exits_with_code_2_writes_nothing_and_says_why_in_one_line() {
         (with(&[("--runs", "0")]), &unused, "--runs"),
         (with(&[("--episodes", "0")]), &unused, "--episodes"),
         (with(&[("--jobs", "0")]), &unused, "--jobs"),
+        (
+            with(&[("--figure-format", "svg,gif")]),
+            &unused,
+            "--figure-format: unknown format `gif`; valid: svg, png, pdf",
+        ),
+        (
+            with(&[("--figure-format", "png,png")]),
+            &unused,
+            "listed twice",
+        ),
+        (
+            with(&[("--figure-size", "800by600")]),
+            &unused,
+            "--figure-size: `800by600` is not WIDTHxHEIGHT",
+        ),
+        (
+            with(&[("--figure-size", "100x600")]),
+            &unused,
+            "the width 100 is outside 320..=8000",
+        ),
         (with(&[]), &blocker, "not a directory"),
         (with(&[]), &under_file, "cannot create"),
     ];

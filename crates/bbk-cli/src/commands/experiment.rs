@@ -27,7 +27,7 @@ use crate::UsageError;
 use crate::cli::ExperimentArgs;
 use crate::lock::{DirLock, meaningful_entries, remove_temporaries};
 use crate::output::write_atomically;
-use crate::plot::{Curve, learning_curves_svg};
+use crate::plot::{self, Curve, Figure, FigureFormat, FigureSize};
 use crate::progress::RunsProgress;
 use crate::stats::{Interval, interval};
 
@@ -113,6 +113,7 @@ pub fn run_seed(seed: u64, env: &str, run: u64) -> u64 {
 pub fn run_experiment(args: &ExperimentArgs) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
     let plan = resolve(args)?;
+    let (figure_formats, figure_size) = figure_options(args)?;
     let methods: Vec<Box<dyn EpisodeMethod>> = plan
         .methods
         .iter()
@@ -183,26 +184,42 @@ pub fn run_experiment(args: &ExperimentArgs) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("writing {}", args.out.join("summary.csv").display()))?;
     write_atomically(&args.out, "paired.csv", summary.paired_csv.as_bytes())
         .with_context(|| format!("writing {}", args.out.join("paired.csv").display()))?;
+    let mut figures = Vec::new();
     for env in &plan.envs {
+        let key = |name: &String| (env.clone(), name.clone());
         let curves: Vec<Curve<'_>> = plan
             .methods
             .iter()
-            .map(|name| {
-                let rows = &summary.returns[&(env.clone(), name.clone())];
-                Curve {
-                    method: name,
-                    mean: rows.iter().map(|i| i.mean).collect(),
-                    low: rows.iter().map(|i| i.low).collect(),
-                    high: rows.iter().map(|i| i.high).collect(),
-                }
+            .map(|name| Curve {
+                method: name,
+                executed: summary.returns[&key(name)].as_slice().into(),
+                best: summary.best[&key(name)].as_slice().into(),
             })
             .collect();
-        let svg = learning_curves_svg(env, plan.runs, &curves)?;
-        let name = format!("{env}.svg");
-        write_atomically(&args.out, &name, svg.as_bytes())
-            .with_context(|| format!("writing {}", args.out.join(&name).display()))?;
+        let figure = Figure {
+            env,
+            runs: plan.runs,
+            return_range: registry::spec(env)
+                .with_context(|| format!("the return range of {env}"))?
+                .return_range,
+            curves,
+        };
+        figures.extend(plot::write_figures(
+            &args.out,
+            &figure,
+            &figure_formats,
+            figure_size,
+        )?);
     }
-    print_report(args, &plan, &summary, total - resumed, resumed, started);
+    print_report(
+        args,
+        &plan,
+        &summary,
+        &figures,
+        total - resumed,
+        resumed,
+        started,
+    );
     Ok(ExitCode::SUCCESS)
 }
 
@@ -251,6 +268,15 @@ fn resolve(args: &ExperimentArgs) -> anyhow::Result<Plan> {
         episodes,
         seed: args.seed,
     })
+}
+
+/// `--figure-format` and `--figure-size`, or the [`UsageError`] of the first thing wrong with them.
+/// They are not part of the configuration: the figures are drawn anew on every run.
+fn figure_options(args: &ExperimentArgs) -> anyhow::Result<(Vec<FigureFormat>, FigureSize)> {
+    let usage = |e: plot::render::FigureOptionError| UsageError(e.to_string());
+    let formats = plot::render::parse_formats(&args.figure_format).map_err(usage)?;
+    let size = args.figure_size.parse().map_err(usage)?;
+    Ok((formats, size))
 }
 
 /// The names of a comma-separated `value` of `flag`, each one of `known` and none twice.
@@ -351,7 +377,10 @@ fn remove_results(dir: &Path) -> std::io::Result<()> {
     ignore_missing(fs::remove_file(dir.join("summary.csv")))?;
     ignore_missing(fs::remove_file(dir.join("paired.csv")))?;
     for env in registry::domain_names() {
-        ignore_missing(fs::remove_file(dir.join(format!("{env}.svg"))))?;
+        for format in FigureFormat::ALL {
+            let name = format!("{env}.{}", format.extension());
+            ignore_missing(fs::remove_file(dir.join(name)))?;
+        }
     }
     Ok(())
 }
@@ -671,6 +700,7 @@ fn print_report(
     args: &ExperimentArgs,
     plan: &Plan,
     summary: &Summary,
+    figures: &[String],
     computed: usize,
     resumed: usize,
     started: Instant,
@@ -690,7 +720,6 @@ fn print_report(
     );
     println!("summary      {out}/summary.csv");
     println!("paired       {out}/paired.csv");
-    let figures: Vec<String> = plan.envs.iter().map(|e| format!("{e}.svg")).collect();
     println!("figures      {}", figures.join(", "));
     println!(
         "episode {}    return mean [95 % interval]    best so far mean [95 % interval]",
