@@ -127,6 +127,12 @@ pub struct ExperimentArgs {
     /// Methods, comma-separated (see the error message of an unknown one for the list).
     #[arg(long)]
     pub methods: String,
+    /// Methods whose run files another program writes, comma-separated names of their own (e.g.
+    /// botorch,pycma,optuna, written by `python3 benches/peers/experiment.py DIR`): recorded in
+    /// experiment.json and not run; once their files exist they are aggregated, paired and plotted
+    /// with the others. Until then the command exits with code 3 naming the missing runs.
+    #[arg(long)]
+    pub external: Option<String>,
     /// Independent runs per domain and method [default: 30, with --quick 3].
     #[arg(long)]
     pub runs: Option<usize>,

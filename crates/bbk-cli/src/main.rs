@@ -41,8 +41,15 @@ fn main() -> ExitCode {
     }
 }
 
-/// 2 for input the user got wrong, 1 for failures.
+/// 2 for input the user got wrong, 3 for an experiment waiting for the runs of its external methods,
+/// 1 for failures.
 fn exit_code(error: &anyhow::Error) -> u8 {
+    if error
+        .chain()
+        .any(|e| e.is::<commands::experiment::ExternalRunsMissing>())
+    {
+        return commands::experiment::EXIT_EXTERNAL_MISSING;
+    }
     // A numerical failure (a covariance that cannot be factorised) is not the user's mistake.
     let usage = error.chain().any(|e| {
         e.is::<UsageError>()

@@ -349,6 +349,102 @@ fn a_rerun_computes_only_the_missing_runs_and_aggregates_the_files() {
     );
 }
 
+/// A run file of `episodes` episodes with the given returns, as another program would write it.
+fn external_run(returns: &[f64]) -> String {
+    let mut text = String::from("episode,return,length,terminated,best_return,theta_0\n");
+    let mut best = f64::NEG_INFINITY;
+    for (i, r) in returns.iter().enumerate() {
+        best = best.max(*r);
+        text.push_str(&format!("{},{r},9,false,{best},0.5\n", i + 1));
+    }
+    text
+}
+
+#[test]
+fn external_methods_are_waited_for_then_aggregated_paired_and_plotted() {
+    let dir = fresh_dir("external");
+    let args = [
+        "--env",
+        "arm",
+        "--methods",
+        "random",
+        "--external",
+        "peer",
+        "--runs",
+        "2",
+        "--episodes",
+        "3",
+    ];
+    let waiting = |expected_runs: &str| {
+        let output = experiment_unchecked(&dir, &args);
+        let message = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(3), "{message}");
+        assert!(
+            message.contains(&format!("peer on arm (runs {expected_runs})"))
+                && message.contains("python3 benches/peers/experiment.py"),
+            "{message}"
+        );
+        // Nothing half-done: no aggregate before every run exists.
+        for name in ["summary.csv", "paired.csv", "arm.svg"] {
+            assert!(!dir.join(name).exists(), "{name} written early");
+        }
+        output
+    };
+    waiting("0-1");
+    let config: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("experiment.json")).expect("experiment.json"),
+    )
+    .expect("json");
+    assert_eq!(config["methods"], serde_json::json!(["random"]));
+    assert_eq!(config["external"], serde_json::json!(["peer"]));
+    let own = tree(&dir);
+    assert!(own.contains_key(Path::new("runs/arm/random/1.csv")));
+
+    let peer = |r: usize| dir.join(format!("runs/arm/peer/{r}.csv"));
+    std::fs::write(peer(0), external_run(&[1.0, 5.0, 2.0])).expect("write run 0");
+    // A damaged file is set aside and counted as missing.
+    std::fs::write(peer(1), "episode,return\n1,2\n").expect("write run 1");
+    let output = waiting("1");
+    assert!(String::from_utf8_lossy(&output.stderr).contains("damaged"));
+    assert!(peer(1).with_extension("csv.damaged").exists());
+
+    std::fs::write(peer(1), external_run(&[3.0, 4.0, 8.0])).expect("write run 1");
+    let output = experiment(&dir, &args);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("0 computed, 2 already done"), "{stdout}");
+    assert!(stdout.contains("2 method(s)"), "{stdout}");
+    // bbk's own runs were not touched by the waits.
+    for (path, bytes) in &own {
+        if path.starts_with("runs") {
+            assert_eq!(&tree(&dir)[path], bytes, "{path:?}");
+        }
+    }
+    let (_, rows) = csv(&dir.join("summary.csv"));
+    let peer_rows: Vec<&Vec<String>> = rows.iter().filter(|r| r[1] == "peer").collect();
+    assert_eq!(peer_rows.len(), 3);
+    // Episode 1: returns 1 and 3; episode 2 best so far: 5 and 4.
+    assert!(close(number(&peer_rows[0][4]), 2.0), "{:?}", peer_rows[0]);
+    assert!(close(number(&peer_rows[1][8]), 4.5), "{:?}", peer_rows[1]);
+    assert_eq!(rows.iter().filter(|r| r[1] == "random").count(), 3);
+    let (_, paired) = csv(&dir.join("paired.csv"));
+    assert_eq!(paired.len(), 2, "{paired:?}");
+    assert!(
+        paired
+            .iter()
+            .all(|r| (r[2].as_str(), r[3].as_str()) == ("random", "peer"))
+    );
+    let final_best = paired
+        .iter()
+        .find(|r| r[1] == "final_best_return")
+        .expect("final best row");
+    assert!(close(number(&final_best[6]), 6.5), "{final_best:?}");
+    let svg = std::fs::read_to_string(dir.join("arm.svg")).expect("figure");
+    let legend = |name: &str| {
+        svg.contains(&format!(">{name}</text>")) || svg.contains(&format!(">\n{name}\n</text>"))
+    };
+    assert!(legend("peer") && legend("random"), "the legend names both");
+}
+
 #[test]
 fn the_job_count_changes_no_byte() {
     let args = |jobs: &'static str, seed: &'static str| {
@@ -426,6 +522,18 @@ fn bad_input_exits_with_code_2_writes_nothing_and_says_why_in_one_line() {
         (with(&[("--runs", "0")]), &unused, "--runs"),
         (with(&[("--episodes", "0")]), &unused, "--episodes"),
         (with(&[("--jobs", "0")]), &unused, "--jobs"),
+        (
+            with(&[("--external", "random")]),
+            &unused,
+            "one of bbk's methods",
+        ),
+        (with(&[("--external", "peer,peer")]), &unused, "twice"),
+        (
+            with(&[("--external", "Peer/x")]),
+            &unused,
+            "not a method name",
+        ),
+        (with(&[("--external", "")]), &unused, "not a method name"),
         (with(&[]), &blocker, "not a directory"),
         (with(&[]), &under_file, "cannot create"),
     ];

@@ -40,6 +40,7 @@ pub mod classic;
 pub mod domains;
 pub mod env;
 pub mod error;
+pub mod experiment;
 pub mod observation_policy;
 pub mod registry;
 pub mod rollout;

@@ -19,7 +19,6 @@ use bbk_core::limits;
 use bbk_core::session::EpisodeRecord;
 use bbk_envs::baselines::{EpisodeMethod, method, method_names};
 use bbk_envs::registry;
-use bbk_envs::seeding::SeedSequence;
 use rayon::prelude::*;
 use serde_json::{Value, json};
 
@@ -40,13 +39,9 @@ pub const QUICK_RUNS: usize = 3;
 /// `--quick`'s episodes per run.
 pub const QUICK_EPISODES: usize = 10;
 
-/// The entropy word that keeps the experiment's run seeds apart from every other stream derived from
-/// the same user seed (all the tags live in `bbk_core::random::streams`).
-pub const RUN_STREAM_TAG: u32 = bbk_core::random::streams::RUN;
-
 /// The header of every run file, followed by `theta_0,…,theta_{d−1}` for a method that executes one
 /// parameter vector θ per episode (the BO methods, random search, CMA-ES; not Q-learning or LSPI).
-pub const RUN_HEADER: &str = "episode,return,length,terminated,best_return";
+pub const RUN_HEADER: &str = bbk_envs::experiment::RUN_HEADER;
 
 /// The header of `paired.csv`.
 pub const PAIRED_HEADER: &str = "env,metric,method_a,method_b,runs,mean_a,mean_b,mean_difference,ci_low,ci_high,p,p_holm,solved_a,solved_b,distinct_a,distinct_b";
@@ -54,19 +49,79 @@ pub const PAIRED_HEADER: &str = "env,metric,method_a,method_b,runs,mean_a,mean_b
 /// The header of `summary.csv`.
 pub const SUMMARY_HEADER: &str = "env,method,episode,runs,return_mean,return_se,return_ci_low,return_ci_high,best_mean,best_se,best_ci_low,best_ci_high";
 
+/// The exit code of an experiment whose own runs are done but some runs of its external methods
+/// (`--external`) are not written yet: nothing is aggregated until they are (docs/experiments.md).
+pub const EXIT_EXTERNAL_MISSING: u8 = 3;
+
+/// The command of `benches/peers/`, which writes the runs of the external methods it knows.
+pub const PEERS_COMMAND: &str = "python3 benches/peers/experiment.py";
+
+/// Runs of external methods that are not written yet, in the plan's order: (env, method, runs).
+#[derive(Debug)]
+pub struct ExternalRunsMissing {
+    out: PathBuf,
+    missing: Vec<(String, String, Vec<usize>)>,
+}
+
+impl std::fmt::Display for ExternalRunsMissing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let count: usize = self.missing.iter().map(|(_, _, runs)| runs.len()).sum();
+        let each: Vec<String> = self
+            .missing
+            .iter()
+            .map(|(env, method, runs)| format!("{method} on {env} (runs {})", ranges(runs)))
+            .collect();
+        let out = self.out.display();
+        write!(
+            f,
+            "--out {out}: bbk's own runs are done; {count} run(s) of external methods are not written              yet: {}. Write them (`{PEERS_COMMAND} {out}` writes botorch, pycma and optuna), then run              this command again to aggregate them with the others",
+            each.join(", ")
+        )
+    }
+}
+
+impl std::error::Error for ExternalRunsMissing {}
+
+/// Sorted run numbers as ranges: `0-2, 5`.
+fn ranges(runs: &[usize]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < runs.len() {
+        let mut j = i;
+        while j + 1 < runs.len() && runs[j + 1] == runs[j] + 1 {
+            j += 1;
+        }
+        parts.push(if j == i {
+            runs[i].to_string()
+        } else {
+            format!("{}-{}", runs[i], runs[j])
+        });
+        i = j + 1;
+    }
+    parts.join(", ")
+}
+
 /// The resolved configuration: what `experiment.json` holds.
 #[derive(Debug, Clone)]
 struct Plan {
     envs: Vec<String>,
+    /// bbk's methods, which this command runs.
     methods: Vec<String>,
+    /// Methods whose run files another program writes (`--external`): aggregated, not run.
+    external: Vec<String>,
     runs: usize,
     episodes: usize,
     seed: u64,
 }
 
 impl Plan {
+    /// bbk's methods, then the external ones: the order of the summary, the pairs and the figures.
+    fn all_methods(&self) -> impl Iterator<Item = &String> {
+        self.methods.iter().chain(&self.external)
+    }
+
     fn to_json(&self) -> Value {
-        json!({
+        let mut config = json!({
             "bbk_version": env!("CARGO_PKG_VERSION"),
             "envs": self.envs,
             "methods": self.methods,
@@ -77,37 +132,22 @@ impl Plan {
             "episode_seeds": "bbk_envs::baselines::reset_seed(run seed, episode index from 0)",
             "interval": "mean ± t_{0.975, n−1} · s/√n over the runs",
             "paired": "per env and pair of methods (a listed before b), over run r of each: b − a in episodes to solve (the first episode whose return reaches the env's solved threshold; episodes + 1 if none) and in the final best return; mean, 95 % bootstrap percentile interval (10 000 resamples), two-sided sign-flip p (exact up to 16 runs, else 20 000 random patterns), Holm-adjusted over every row; draws from Pcg64(seed)",
-        })
+        });
+        // Only when there are any, so that the experiments made before `--external` still resume.
+        if !self.external.is_empty() {
+            config["external"] = json!(self.external);
+            config["external_runs"] = json!(
+                "written by another program (benches/peers/experiment.py for botorch, pycma, optuna) in the run files' format, with run r's seed and episode seeds; aggregated, paired and plotted after the methods, in this order"
+            );
+        }
+        config
     }
 }
 
-/// The seed of run `run` (zero-based) on `env` in an experiment seeded with `seed`, for every method:
-/// the first 64-bit word of numpy's `SeedSequence(entropy).generate_state(1, np.uint64)` for the
-/// entropy words `[seed lo, seed hi, run lo, run hi, RUN_STREAM_TAG, len(env), env…]`, where the name
-/// is its UTF-8 bytes packed four to a little-endian word (the last zero-padded) and preceded by its
-/// byte count. Fixed-width numbers and the counted name make distinct (seed, run, env) give distinct
-/// entropy; the seed depends on nothing else (not the method, not the job count, not the order runs
-/// finish in).
-///
-/// The method is left out on purpose: run r of every method resets its episodes with the same seeds,
-/// so the methods face the same start states and can be compared run by run (common random numbers,
-/// the paired comparisons of docs/experiments.md). Until 2026-12-22 the method's name was part of the
-/// entropy, and the runs of docs/results.md were made that way.
-pub fn run_seed(seed: u64, env: &str, run: u64) -> u64 {
-    let halves = |x: u64| [(x & 0xFFFF_FFFF) as u32, (x >> 32) as u32];
-    let mut words = Vec::with_capacity(16);
-    words.extend(halves(seed));
-    words.extend(halves(run));
-    words.push(RUN_STREAM_TAG);
-    let bytes = env.as_bytes();
-    words.push(bytes.len() as u32);
-    words.extend(bytes.chunks(4).map(|chunk| {
-        let mut word = [0_u8; 4];
-        word[..chunk.len()].copy_from_slice(chunk);
-        u32::from_le_bytes(word)
-    }));
-    SeedSequence::from_entropy_words(&words).generate_state_u64(1)[0]
-}
+/// The seed of run `run` (zero-based) on `env` in an experiment seeded with `seed`, the same for every
+/// method: [`bbk_envs::experiment::run_seed`], shared with the wheel so that the peers written from
+/// outside (`--external`) face the start states bbk's methods face.
+pub use bbk_envs::experiment::run_seed;
 
 /// Runs `bbk-cli experiment`.
 pub fn run_experiment(args: &ExperimentArgs) -> anyhow::Result<ExitCode> {
@@ -122,8 +162,9 @@ pub fn run_experiment(args: &ExperimentArgs) -> anyhow::Result<ExitCode> {
     let _lock = prepare_out(&args.out, &plan, args.force)?;
 
     let mut pending = Vec::new();
+    let mut external_missing = Vec::new();
     for env in &plan.envs {
-        for (m, name) in plan.methods.iter().enumerate() {
+        for (m, name) in plan.all_methods().enumerate() {
             let dir = run_dir(&args.out, env, name);
             fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
             for run in 0..plan.runs {
@@ -146,6 +187,15 @@ pub fn run_experiment(args: &ExperimentArgs) -> anyhow::Result<ExitCode> {
             }
         }
     }
+    // External methods come after bbk's: their missing runs are another program's to write. While
+    // this process holds the lock nobody writes them, so the list stays true until it returns.
+    pending.retain(|&(env, m, run)| {
+        let external = m >= plan.methods.len();
+        if external {
+            external_missing.push((env, m, run));
+        }
+        !external
+    });
     let total = plan.envs.len() * plan.methods.len() * plan.runs;
     let resumed = total - pending.len();
     // No more threads than runs to do: a thread per job costs its start-up whatever the work.
@@ -177,6 +227,20 @@ pub fn run_experiment(args: &ExperimentArgs) -> anyhow::Result<ExitCode> {
     for result in results {
         result?;
     }
+    if !external_missing.is_empty() {
+        let mut missing: Vec<(String, String, Vec<usize>)> = Vec::new();
+        for (env, m, run) in external_missing {
+            let method = &plan.external[m - plan.methods.len()];
+            match missing.last_mut() {
+                Some((e, n, runs)) if e == env && n == method => runs.push(run),
+                _ => missing.push((env.to_string(), method.clone(), vec![run])),
+            }
+        }
+        bail!(ExternalRunsMissing {
+            out: args.out.clone(),
+            missing,
+        });
+    }
 
     let summary = aggregate(&args.out, &plan)?;
     write_atomically(&args.out, "summary.csv", summary.csv.as_bytes())
@@ -185,8 +249,7 @@ pub fn run_experiment(args: &ExperimentArgs) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("writing {}", args.out.join("paired.csv").display()))?;
     for env in &plan.envs {
         let curves: Vec<Curve<'_>> = plan
-            .methods
-            .iter()
+            .all_methods()
             .map(|name| {
                 let rows = &summary.returns[&(env.clone(), name.clone())];
                 Curve {
@@ -217,6 +280,10 @@ fn resolve(args: &ExperimentArgs) -> anyhow::Result<Plan> {
         list("--env", &args.env, &registry::domain_names(), "all, ")?
     };
     let methods = list("--methods", &args.methods, method_names(), "")?;
+    let external = match &args.external {
+        Some(value) => external_names(value)?,
+        None => Vec::new(),
+    };
     let count = |flag: &str, value: Option<usize>, default: usize, max: usize| {
         let value = value.unwrap_or(default);
         match value {
@@ -247,6 +314,7 @@ fn resolve(args: &ExperimentArgs) -> anyhow::Result<Plan> {
     Ok(Plan {
         envs,
         methods,
+        external,
         runs,
         episodes,
         seed: args.seed,
@@ -265,6 +333,41 @@ fn list(flag: &str, value: &str, known: &[&str], also: &str) -> anyhow::Result<V
         }
         if names.iter().any(|n| n == name) {
             bail!(UsageError(format!("{flag}: `{name}` is listed twice")));
+        }
+        names.push(name.to_string());
+    }
+    Ok(names)
+}
+
+/// The names of `--external`: each a name of its own (lowercase ASCII letters, digits, `-`, `_`, `.`,
+/// starting with a letter or digit, at most 64 bytes: it becomes a directory name), none of bbk's
+/// methods and none twice.
+fn external_names(value: &str) -> anyhow::Result<Vec<String>> {
+    let mut names: Vec<String> = Vec::new();
+    for name in value.split(',').map(str::trim) {
+        let well_formed = name.len() <= 64
+            && name
+                .bytes()
+                .next()
+                .is_some_and(|b| b.is_ascii_lowercase() || b.is_ascii_digit())
+            && name
+                .bytes()
+                .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b"-_.".contains(&b));
+        if !well_formed {
+            bail!(UsageError(format!(
+                "--external: `{name}` is not a method name (lowercase letters, digits, -, _ and ., \
+                 starting with a letter or digit, at most 64 characters)"
+            )));
+        }
+        if method_names().contains(&name) {
+            bail!(UsageError(format!(
+                "--external: `{name}` is one of bbk's methods ({}); an external method needs a name \
+                 of its own",
+                method_names().join(", ")
+            )));
+        }
+        if names.iter().any(|n| n == name) {
+            bail!(UsageError(format!("--external: `{name}` is listed twice")));
         }
         names.push(name.to_string());
     }
@@ -395,23 +498,7 @@ fn execute(
     if episodes.iter().any(|e| e.theta.len() != dim) {
         bail!("{}: the method reported θ of different lengths", failed());
     }
-    let mut csv = String::from(RUN_HEADER);
-    for d in 0..dim {
-        csv.push_str(&format!(",theta_{d}"));
-    }
-    csv.push('\n');
-    let mut best = f64::NEG_INFINITY;
-    for e in &episodes {
-        best = best.max(e.episode_return);
-        csv.push_str(&format!(
-            "{},{},{},{},{}",
-            e.episode, e.episode_return, e.length, e.terminated, best
-        ));
-        for v in &e.theta {
-            csv.push_str(&format!(",{v}"));
-        }
-        csv.push('\n');
-    }
+    let csv = bbk_envs::experiment::run_csv(&episodes);
     // The wall time goes to a tree of its own, before the run file that marks the run done: it is the
     // one output that differs between identical experiments.
     let timing_dir = out.join(TIMINGS).join(env).join(name);
@@ -452,7 +539,7 @@ fn aggregate(out: &Path, plan: &Plan) -> anyhow::Result<Summary> {
         let threshold = registry::spec(env)
             .with_context(|| format!("the solved threshold of {env}"))?
             .solved_threshold;
-        for name in &plan.methods {
+        for name in plan.all_methods() {
             // returns[episode][run], best[episode][run].
             let mut returns = vec![Vec::with_capacity(plan.runs); plan.episodes];
             let mut best = vec![Vec::with_capacity(plan.runs); plan.episodes];
@@ -679,7 +766,7 @@ fn print_report(
     println!(
         "experiment   {out}: {} env(s) × {} method(s) × {} runs of {} episodes, seed {}",
         plan.envs.len(),
-        plan.methods.len(),
+        plan.methods.len() + plan.external.len(),
         plan.runs,
         plan.episodes,
         plan.seed
@@ -697,7 +784,7 @@ fn print_report(
         plan.episodes
     );
     for env in &plan.envs {
-        for name in &plan.methods {
+        for name in plan.all_methods() {
             let key = (env.clone(), name.clone());
             let (r, b) = match (summary.returns[&key].last(), summary.best[&key].last()) {
                 (Some(r), Some(b)) => (r, b),
