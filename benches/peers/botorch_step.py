@@ -9,7 +9,8 @@ The problem: d = 5, θ in the unit cube, n points drawn uniformly (numpy seed 0)
 then ask for the next one.
 
 - BoTorch 0.18.1, as its tutorials write the loop: a fresh `SingleTaskGP` on the n points (its default
-  Matérn 5/2 ARD kernel, `Standardize` outcome transform), `fit_gpytorch_mll`, `LogExpectedImprovement`,
+  kernel, which in 0.18.1 is an RBF ARD kernel with dimension-scaled log-normal length-scale priors, not
+  Matérn 5/2; `Standardize` outcome transform), `fit_gpytorch_mll`, `LogExpectedImprovement`,
   `optimize_acqf(q=1, num_restarts=10, raw_samples=512)`.
 - bbk: `bbk.BayesOpt(kernel="se", rho="fit")` (SE-ARD) and `kernel="matern", length_scale="fit"`
   (Matérn 5/2 ARD), every hyper-parameter fitted by ML-II, log-EI maximised by DIRECT-L with 2000

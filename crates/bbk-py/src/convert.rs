@@ -303,6 +303,9 @@ count_arguments! {
 
 seed_arguments! {
     seed_argument => "seed";
+    run_seed_argument => "run_seed";
+    run_argument => "run";
+    episode_argument => "episode";
 }
 
 /// The optional `seed` argument: `None`, or see [`seed`].

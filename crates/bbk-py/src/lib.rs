@@ -13,7 +13,9 @@
 //!   (`Python::detach`);
 //! * `bbk.BayesOpt` and `bbk.policy_search` are the session of `bbk_core::session` (`bo.rs`,
 //!   `spec.rs`, `search.rs`): the same specification, ask/tell pairing, episode loop and checkpoint
-//!   format as `bbk-cli run`.
+//!   format as `bbk-cli run`;
+//! * `bbk.experiment` (`experiment.rs`) runs θ's chosen in Python as `bbk-cli experiment`'s θ-methods
+//!   run theirs and prints their run files, for the peers that `--external` aggregates.
 //!
 //! The type stubs (`python/bbk/_bbk.pyi`) are checked against this module by `mypy.stubtest` in CI.
 
@@ -22,6 +24,7 @@ mod convert;
 mod direct;
 mod envs;
 mod errors;
+mod experiment;
 mod gp;
 mod interrupt;
 mod policy;
@@ -41,5 +44,6 @@ fn _bbk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     direct::register(m)?;
     bo::register(m)?;
     search::register(m)?;
+    experiment::register(m)?;
     Ok(())
 }

@@ -74,7 +74,9 @@ impl std::fmt::Display for ExternalRunsMissing {
         let out = self.out.display();
         write!(
             f,
-            "--out {out}: bbk's own runs are done; {count} run(s) of external methods are not written              yet: {}. Write them (`{PEERS_COMMAND} {out}` writes botorch, pycma and optuna), then run              this command again to aggregate them with the others",
+            "--out {out}: bbk's own runs are done; {count} run(s) of external methods are not \
+             written yet: {}. Write them (`{PEERS_COMMAND} {out}` writes botorch, pycma and \
+             optuna), then run this command again to aggregate them with the others",
             each.join(", ")
         )
     }

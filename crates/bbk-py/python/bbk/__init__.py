@@ -10,7 +10,9 @@ The engine is Rust (the ``bbk`` workspace); this package is its Python face:
   of Wilson, Fern & Tadepalli (2011) or a squared-exponential / Matern kernel: the search session of
   ``bbk-cli run``, whose checkpoint can be saved and loaded;
 * ``bbk.policy_search`` -- the session's episode loop over any Gymnasium-style environment, returning a
-  plain-data ``SearchResult`` that can ``act`` and ``evaluate``.
+  plain-data ``SearchResult`` that can ``act`` and ``evaluate``;
+* ``bbk.experiment`` -- run seeds, θ-runs and run files exactly as ``bbk-cli experiment`` makes them,
+  for methods run outside bbk (``--external``, ``benches/peers/``).
 
 Arrays go in and come out as numpy ``float64`` arrays. Bad input raises ``ValueError`` or
 ``TypeError`` naming the argument; a numerical failure with valid input raises
@@ -21,6 +23,9 @@ from ._bbk import NumericalError, Policy, __version__
 
 # Environments:
 from . import envs
+
+# Run files of the methods `bbk-cli experiment --external` aggregates:
+from . import experiment
 
 # The Gaussian process and DIRECT:
 from ._bbk import DirectResult, GaussianProcess, direct_minimize
@@ -34,6 +39,7 @@ __all__ = [
     "NumericalError",
     "Policy",
     "envs",
+    "experiment",
     "DirectResult",
     "GaussianProcess",
     "direct_minimize",

@@ -18,11 +18,16 @@ __all__ = [
     "NativeEnv",
     "NumericalError",
     "Policy",
+    "RUN_HEADER",
+    "ThetaRun",
     "__version__",
     "_policy_search",
     "_run_episodes",
     "direct_minimize",
     "episode_seed",
+    "experiment_reset_seed",
+    "experiment_run_seed",
+    "format_float",
     "names",
     "rollout",
 ]
@@ -269,3 +274,26 @@ def _run_episodes(
     max_episode_steps: int,
     action_start: int = 0,
 ) -> list[tuple[float, int, bool, bool]]: ...
+
+# ---- run files of external experiment methods (bbk.experiment) ------------------------------------
+
+RUN_HEADER: str
+
+def experiment_run_seed(seed: int, env: str, run: int) -> int: ...
+def experiment_reset_seed(run_seed: int, episode: int) -> int: ...
+def format_float(x: float) -> str: ...
+@final
+class ThetaRun:
+    def __new__(cls, env: str, run_seed: int) -> ThetaRun: ...
+    @property
+    def env(self) -> str: ...
+    @property
+    def run_seed(self) -> int: ...
+    @property
+    def parameter_box(self) -> _FloatArray: ...
+    @property
+    def episodes(self) -> int: ...
+    @property
+    def next_reset_seed(self) -> int: ...
+    def episode(self, theta: _ArrayLike) -> tuple[float, int, bool, bool]: ...
+    def csv(self) -> str: ...
