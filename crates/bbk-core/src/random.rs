@@ -508,6 +508,9 @@ pub mod streams {
     pub const EXPLORATION: u32 = 0x000C_1EA7;
     /// Action draws of stochastic rollouts.
     pub const ACTION: u32 = 0x00AC_7105;
+    /// The peer libraries' own randomness in `benches/peers/experiment.py` (`peer_seed`, from the run
+    /// seed; Python computes it with numpy, this entry only keeps the tag taken).
+    pub const PEERS: u32 = 0x0009_EE25;
 }
 
 /// The reset seed of episode `index` (zero-based, counted over the whole search) of a search seeded
