@@ -356,8 +356,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
     if not directory.is_dir():
         raise UsageError(f"{directory}: not a directory")
+    read_plan(directory)  # before the lock, so that a directory that is no experiment gets no lock file
     lock = acquire_lock(directory)  # noqa: F841 (held until the process exits)
-    plan = read_plan(directory)
+    plan = read_plan(directory)  # again under the lock: bbk-cli --force may have replaced it meanwhile
     external = plan["external"]
     if args.methods is None:
         methods = [m for m in external if m in KNOWN]

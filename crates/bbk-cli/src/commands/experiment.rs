@@ -978,6 +978,26 @@ mod tests {
     }
 
     #[test]
+    fn missing_runs_are_named_as_ranges() {
+        assert_eq!(ranges(&[0, 2, 3, 4, 7, 9, 10]), "0, 2-4, 7, 9-10");
+        assert_eq!(ranges(&[5]), "5");
+        let missing = ExternalRunsMissing {
+            out: PathBuf::from("results"),
+            missing: vec![
+                ("arm".into(), "botorch".into(), vec![0, 1]),
+                ("cartpole".into(), "optuna".into(), vec![2]),
+            ],
+        };
+        let text = missing.to_string();
+        assert!(
+            text.contains("3 run(s)")
+                && text.contains("botorch on arm (runs 0-1), optuna on cartpole (runs 2)")
+                && text.contains("`python3 benches/peers/experiment.py results`"),
+            "{text}"
+        );
+    }
+
+    #[test]
     fn run_seeds_differ_in_every_argument() {
         let base = run_seed(1, "arm", 0);
         for other in [
