@@ -437,7 +437,7 @@ mod tests {
         assert_eq!(records.len(), 16);
         assert!(summary.best_return.is_finite());
         // The summary says so: this search clips negative divergences and repairs the Gram (measured:
-        // 8 of 120 pairs clipped, one factorisation jittered).
+        // 21 of 120 pairs clipped, one factorisation jittered).
         check_reports(&search, &summary);
         assert!(
             summary.gram_repairs.repaired() > 0,

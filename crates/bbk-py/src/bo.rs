@@ -180,7 +180,7 @@ impl PyBayesOpt {
         rho = None,
         length_scale = None,
         seed = Some(0),
-        initial_points = 4,
+        initial_points = 3,
         initial_design = "latin-hypercube",
         direct = "direct-l",
         // Literals, so that the text signature (and the stubs checked against it) show them; the
@@ -191,7 +191,7 @@ impl PyBayesOpt {
     ))]
     // Written out because pyo3 renders the default `Some(0)` as `...`.
     #[pyo3(
-        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=4, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001, refit=None)"
+        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001, refit=None)"
     )]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -456,6 +456,6 @@ impl PyBayesOpt {
 const _: () = assert!(bbk_core::session::DEFAULT_DIRECT_BUDGET == 2000);
 const _: () = assert!(matches!(
     bbk_core::session::DEFAULT_INITIAL_DESIGN,
-    bbk_core::session::InitialDesign::LatinHypercube { points: 4 }
+    bbk_core::session::InitialDesign::LatinHypercube { points: 3 }
 ));
 const _: () = assert!(bbk_core::session::DEFAULT_MAX_JITTER.to_bits() == 1e-4f64.to_bits());

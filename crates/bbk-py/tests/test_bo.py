@@ -43,10 +43,10 @@ def test_python_loop_over_gymnasium_cartpole_is_the_rust_search(tmp_path: Path, 
 
 def test_short_gymnasium_cartpole_example_reaches_500() -> None:
     # The short version of examples/gymnasium_cartpole.py: seed 0 reaches the maximum return at
-    # episode 6 (docs/python.md); 10 episodes leave room.
-    result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=10, seed=0)
+    # episode 17 (docs/python.md); 20 episodes leave room.
+    result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=20, seed=0)
     assert result.best_return == 500.0
-    assert result.best_episode <= 10
+    assert result.best_episode <= 20
 
 
 def test_se_kernel_finds_the_maximum_of_a_quadratic() -> None:

@@ -110,14 +110,16 @@ fn check_benchmark<K: Kernel<Data = Points, Query = Points>>(
     }
 }
 
-// Measured relative errors after 30 evaluations, seeds 1..=6 (random search over 30 points: 9.07 14.3
-// 0.486 0.659 19.7 1.52 on Branin, 0.336 0.276 0.122 0.137 0.330 0.194 on Hartman3):
-//   SE,     Branin:   0.00044 0.00013 0.00000 0.00319 0.00021 0.00033
-//   SE,     Hartman3: 0.00215 0.00085 0.00341 0.00226 0.00026 0.00287
-//   Matérn, Hartman3: 0.00085 0.00044 0.00361 0.00324 0.00708 0.00216
-// (Matérn on Branin reaches 0.0101 on seed 2, so it is not asserted at 1 %.) Before asks avoided
-// evaluated points, SE re-asked an evaluated point once on Branin seeds 3 and 4, and Hartman3 seeds 3 and
-// 6 reached 0.00161 and 0.00188: DIRECT's path changes once it sees duplicates as infeasible.
+// Measured relative errors after 30 evaluations, seeds 1..=6, with the session's default initial design
+// (a 3-point Latin hypercube) and random tie-breaking at the acquisition's maximum (random search over 30
+// points: 9.07 14.3 0.486 0.659 19.7 1.52 on Branin, 0.336 0.276 0.122 0.137 0.330 0.194 on Hartman3):
+//   SE,     Branin:   0.00337 0.00073 0.00001 0.00008 0.00033 0.00017
+//   SE,     Hartman3: 0.00497 0.00208 0.00971 0.00329 0.00960 0.00673
+//   Matérn, Hartman3: 0.00241 0.00004 0.00222 0.00081 0.00181 0.00274
+// (`cargo test -p bbk-core --lib bo_solves -- --nocapture` prints them.) With one uniform initial point
+// and DIRECT's first tied lattice point the errors were 0.00044 0.00013 0.00000 0.00319 0.00021 0.00033,
+// 0.00215 0.00085 0.00341 0.00226 0.00026 0.00287 and 0.00085 0.00044 0.00361 0.00324 0.00708 0.00216;
+// Matérn on Branin reaches 0.0101 on seed 2 there, so it is not asserted at 1 %.
 
 #[test]
 fn squared_exponential_bo_solves_branin_within_one_percent_in_30_evaluations() {

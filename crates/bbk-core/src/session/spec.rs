@@ -35,7 +35,7 @@ pub const DEFAULT_MAX_JITTER: f64 = 1e-4;
 /// The initial design of every search unless set: a Latin hypercube drawn from the search's seed, so
 /// that runs of different seeds start from different, space-filling designs. Its size was chosen by the
 /// paired study of docs/method.md ("The initial design").
-pub const DEFAULT_INITIAL_DESIGN: InitialDesign = InitialDesign::LatinHypercube { points: 4 };
+pub const DEFAULT_INITIAL_DESIGN: InitialDesign = InitialDesign::LatinHypercube { points: 3 };
 
 /// A positive scalar hyper-parameter, fixed or fitted by maximum marginal likelihood.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -13,6 +13,7 @@ _ArrayLike: TypeAlias = npt.ArrayLike
 
 __all__ = [
     "BayesOpt",
+    "DEFAULT_INITIAL_POINTS",
     "DirectResult",
     "GaussianProcess",
     "NativeEnv",
@@ -203,7 +204,7 @@ class BayesOpt:
         rho: _ArrayLike | float | str | None = None,
         length_scale: _ArrayLike | float | str | None = None,
         seed: int | None = 0,
-        initial_points: int = 4,
+        initial_points: int = 3,
         initial_design: str = "latin-hypercube",
         direct: str = "direct-l",
         direct_budget: int = 2000,
@@ -279,6 +280,7 @@ def _run_episodes(
 # ---- run files of external experiment methods (bbk.experiment) ------------------------------------
 
 RUN_HEADER: str
+DEFAULT_INITIAL_POINTS: int
 
 def experiment_run_seed(seed: int, env: str, run: int) -> int: ...
 def experiment_reset_seed(run_seed: int, episode: int) -> int: ...
