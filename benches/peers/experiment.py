@@ -22,7 +22,8 @@ experiment gives the same bytes (the `.seconds` files apart), at any `--jobs`.
 
 The methods (docs/experiments.md, "External methods", says more):
 
-- `botorch` -- BoTorch's standard loop: a scrambled Sobol design of INITIAL_POINTS θ's, then per
+- `botorch` -- BoTorch's standard loop: a scrambled Sobol design of as many θ's as bbk's default
+  initial design (`bbk.experiment.DEFAULT_INITIAL_POINTS`), then per
   episode a fresh `SingleTaskGP` with its defaults (BoTorch 0.18.1: an RBF ARD kernel with the
   dimension-scaled LogNormal(√2 + ½ ln d, √3) length-scale prior, no outputscale, a LogNormal(−4, 1)
   noise prior) on inputs normalised to the unit cube (`Normalize`) and standardised outcomes
@@ -55,9 +56,14 @@ from typing import Any
 
 import numpy as np
 
-#: BoTorch's initial design: scrambled Sobol points before the first GP. It must equal the size of
-#: bbk's own initial design (bbk_core::session::SearchSpec's default) for the comparison to be fair.
-INITIAL_POINTS = 10
+#: BoTorch's initial design: scrambled Sobol points before the first GP, as many as bbk's own default
+#: initial design has (bbk_core::session::DEFAULT_INITIAL_DESIGN, read from the wheel), so that the
+#: comparison is fair.
+def initial_points() -> int:
+    import bbk.experiment
+
+    return int(bbk.experiment.DEFAULT_INITIAL_POINTS)
+
 #: `optimize_acqf`'s multi-start settings, as BoTorch's tutorials use them.
 NUM_RESTARTS = 10
 RAW_SAMPLES = 512
@@ -113,7 +119,7 @@ def run_botorch(run: Any, episodes: int) -> None:
     bounds = torch.stack([lo, hi])
     d = box.shape[0]
     sobol = SobolEngine(d, scramble=True, seed=peer_seed(run.run_seed, 64))
-    design = lo + sobol.draw(min(INITIAL_POINTS, episodes), dtype=torch.float64) * (hi - lo)
+    design = lo + sobol.draw(min(initial_points(), episodes), dtype=torch.float64) * (hi - lo)
     xs: list[torch.Tensor] = []
     ys: list[float] = []
 

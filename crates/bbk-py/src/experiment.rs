@@ -24,6 +24,10 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(experiment_reset_seed, m)?)?;
     m.add_function(wrap_pyfunction!(format_float, m)?)?;
     m.add("RUN_HEADER", RUN_HEADER)?;
+    m.add(
+        "DEFAULT_INITIAL_POINTS",
+        bbk_core::session::DEFAULT_INITIAL_DESIGN.points(),
+    )?;
     Ok(())
 }
 

@@ -12,7 +12,9 @@ Rust code ``bbk-cli`` itself uses (``bbk_envs::experiment``):
   deterministically (the most probable action in every state) from the start state of the next
   episode, within the domain's time limit, as ``random`` and ``cma-es`` run theirs; ``csv()`` is the
   run file, byte for byte as ``bbk-cli experiment`` writes one;
-* :func:`format_float` -- a number as bbk's files print it (for the ``.seconds`` files).
+* :func:`format_float` -- a number as bbk's files print it (for the ``.seconds`` files);
+* ``DEFAULT_INITIAL_POINTS`` -- the size of bbk's default initial design, which a peer's own initial
+  design should match.
 
 >>> import bbk.experiment as ex
 >>> run = ex.ThetaRun("mountain-car", ex.run_seed(0, "mountain-car", 0))
@@ -23,8 +25,8 @@ True
 
 from __future__ import annotations
 
-from ._bbk import RUN_HEADER, ThetaRun, format_float
+from ._bbk import DEFAULT_INITIAL_POINTS, RUN_HEADER, ThetaRun, format_float
 from ._bbk import experiment_reset_seed as reset_seed
 from ._bbk import experiment_run_seed as run_seed
 
-__all__ = ["RUN_HEADER", "ThetaRun", "format_float", "reset_seed", "run_seed"]
+__all__ = ["DEFAULT_INITIAL_POINTS", "RUN_HEADER", "ThetaRun", "format_float", "reset_seed", "run_seed"]
