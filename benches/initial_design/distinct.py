@@ -30,7 +30,11 @@ def summarise(directory):
     for env in config["envs"]:
         threshold = THRESHOLDS.get(env)
         for method in config["methods"]:
-            runs = [read_run(directory / "runs" / env / method / f"{r}.csv") for r in range(config["runs"])]
+            paths = [directory / "runs" / env / method / f"{r}.csv" for r in range(config["runs"])]
+            # An experiment still running: count the runs written so far.
+            runs = [read_run(p) for p in paths if p.exists()]
+            if not runs:
+                continue
             episodes = config["episodes"]
             has_theta = all(t and t[0] for t, _, _ in runs)
             fewest, clashes = None, []

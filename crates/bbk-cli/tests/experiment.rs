@@ -500,6 +500,40 @@ fn external_methods_are_waited_for_then_aggregated_paired_and_plotted() {
 }
 
 #[test]
+fn ten_behaviour_runs_on_mountain_car_ask_ten_different_thetas_at_every_episode() {
+    // Mountain car starts on a plateau (every early policy scores −500, so the acquisition is tied far
+    // from the data). With the paper's single uniform initial point the runs then asked DIRECT's same
+    // lattice points: from episode 2 on, 2 to 9 distinct θ's among 10 runs. With a Latin hypercube but
+    // DIRECT's first tied candidate, 5 of 10 runs asked θ = 0 at episode 5 (docs/method.md §4a).
+    let out = fresh_dir("distinct-thetas");
+    experiment(
+        &out,
+        &[
+            "--env",
+            "mountain-car",
+            "--methods",
+            "behavior",
+            "--runs",
+            "10",
+            "--episodes",
+            "12",
+        ],
+    );
+    let runs: Vec<Vec<Vec<String>>> = (0..10)
+        .map(|r| {
+            let (header, rows) = csv(&out.join(format!("runs/mountain-car/behavior/{r}.csv")));
+            assert!(header.ends_with(",theta_0,theta_1,theta_2"), "{header}");
+            rows
+        })
+        .collect();
+    for episode in 0..12 {
+        let thetas: std::collections::BTreeSet<&[String]> =
+            runs.iter().map(|rows| &rows[episode][5..]).collect();
+        assert_eq!(thetas.len(), 10, "episode {}", episode + 1);
+    }
+}
+
+#[test]
 fn the_job_count_changes_no_byte() {
     let args = |jobs: &'static str, seed: &'static str| {
         [

@@ -333,20 +333,26 @@ fn draw_panel(
                 (f64::from(px), f64::from(py))
             })
             .collect();
-        for piece in style::dash_polyline(&points, style.dash, s.0) {
-            root.draw(&PathElement::new(
-                piece
-                    .iter()
-                    .map(|&(px, py)| (px.round() as i32, py.round() as i32))
-                    .collect::<Vec<_>>(),
-                style.colour.stroke_width(s.width(2.0)),
-            ))?;
-        }
+        draw_line(root, &points, style, s)?;
         for (e, &m) in curve.mean.iter().enumerate() {
             if e % every == i % every && m.is_finite() {
                 draw_marker(root, chart.backend_coord(&(x(e), m)), style, s)?;
             }
         }
+    }
+    Ok(())
+}
+
+/// The polyline through `points` (pixels) in a method's colour and dash pattern.
+fn draw_line(root: &Area<'_>, points: &[(f64, f64)], style: &MethodStyle, s: Scale) -> Result<()> {
+    for piece in style::dash_polyline(points, style.dash, s.0) {
+        root.draw(&PathElement::new(
+            piece
+                .iter()
+                .map(|&(px, py)| (px.round() as i32, py.round() as i32))
+                .collect::<Vec<_>>(),
+            style.colour.stroke_width(s.width(2.0)),
+        ))?;
     }
     Ok(())
 }
@@ -409,15 +415,7 @@ fn draw_legend(
     for (curve, style) in figure.curves.iter().zip(styles) {
         y += row;
         let sample = vec![(f64::from(x0), f64::from(y)), (f64::from(x1), f64::from(y))];
-        for piece in style::dash_polyline(&sample, style.dash, s.0) {
-            area.draw(&PathElement::new(
-                piece
-                    .iter()
-                    .map(|&(px, py)| (px.round() as i32, py.round() as i32))
-                    .collect::<Vec<_>>(),
-                style.colour.stroke_width(s.width(2.0)),
-            ))?;
-        }
+        draw_line(area, &sample, style, s)?;
         draw_marker(area, ((x0 + x1) / 2, y), style, s)?;
         area.draw(&Text::new(
             curve.method.to_string(),
