@@ -608,10 +608,33 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             return Ok(None);
         }
         let start = Instant::now();
+        // While every observed value is the same (the −500 plateau at the start of mountain car and
+        // acrobot) the likelihood cannot identify the kernel's scales: it is flat in them or best at a
+        // bound, and a fit there sends every run's length-scales to the same bound, whose acquisition
+        // peaks at the box corners, so runs with different data ask the same corner points. Until the
+        // values differ only the variances are fitted; the scales stay where they are.
+        let plateau = self
+            .values
+            .iter()
+            .all(|v| v.to_bits() == self.values[0].to_bits());
+        let mut from = gp.config().clone();
+        // The free scales are those of the configuration the optimiser was built with.
+        let flags: Vec<bool> = self
+            .gp_config
+            .kernel()
+            .hyperparameters()
+            .iter()
+            .map(|h| h.fixed)
+            .collect();
+        for (index, &fixed) in flags.iter().enumerate() {
+            from.kernel_mut().set_fixed(index, fixed || plateau)?;
+        }
+        let froze = plateau && flags.iter().any(|fixed| !fixed);
         let full = self.refitted_at.is_none() || self.warm_refits + 1 >= *fresh_starts_every;
-        let curvature = self.curvature.as_ref();
+        // The curvature of a fit over other free hyper-parameters does not apply.
+        let curvature = if froze { None } else { self.curvature.as_ref() };
         let (fit, evaluations, starts, ran_full) = if full || options.starts() == 1 {
-            let fit = gp.config().fit_hyperparameters_warm(
+            let fit = from.fit_hyperparameters_warm(
                 gp.data().clone(),
                 gp.targets(),
                 options,
@@ -622,14 +645,14 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             (fit, evaluations, starts, true)
         } else {
             let warm_options = options.clone().with_starts(1)?;
-            let warm = gp.config().fit_hyperparameters_warm(
+            let warm = from.fit_hyperparameters_warm(
                 gp.data().clone(),
                 gp.targets(),
                 &warm_options,
                 curvature,
                 rng,
             )?;
-            if moved(gp.config(), warm.gp.config(), *restart_factor) {
+            if moved(&from, warm.gp.config(), *restart_factor) {
                 let fit = warm.gp.config().fit_hyperparameters_warm(
                     gp.data().clone(),
                     gp.targets(),
@@ -660,7 +683,8 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             previous_gp: None,
         };
         self.retired_repairs = self.retired_repairs.combined(&gp.repair_stats());
-        self.curvature = fit.curvature;
+        // A fit with frozen scales has a curvature over the variances alone; the next may free them.
+        self.curvature = if froze { None } else { fit.curvature };
         let previous_gp = self.gp.replace(fit.gp);
         self.refitted_at = Some(n);
         self.warm_refits = if ran_full { 0 } else { self.warm_refits + 1 };

@@ -1515,3 +1515,60 @@ fn tied_maxima_are_broken_at_random_not_at_directs_first_lattice_point() {
         bits(&thetas[0])
     );
 }
+
+#[test]
+fn on_a_plateau_refits_keep_the_kernel_scales_and_free_them_once_the_values_differ() {
+    let bounds = vec![(-5.0, 5.0); 3];
+    let config = BayesOptConfig::new(bounds)
+        .and_then(|c| c.with_inner_budget(300))
+        .and_then(|c| {
+            c.with_hyperparameters(HyperPolicy::refit_every(
+                1,
+                FitOptions::default().with_starts(2)?,
+            )?)
+        })
+        .expect("valid")
+        .with_foreign_points(true);
+    let mut kernel = SquaredExponential::new(&[1.0; 3]).expect("valid");
+    for i in 0..3 {
+        kernel.set_fixed(i, false).expect("valid");
+    }
+    let initial: Vec<u64> = kernel
+        .hyperparameters()
+        .iter()
+        .map(|h| h.log_value.to_bits())
+        .collect();
+    let scales = |bo: &BayesOpt<SquaredExponential>| -> Vec<u64> {
+        bo.gp()
+            .expect("fitted")
+            .config()
+            .kernel()
+            .hyperparameters()
+            .iter()
+            .map(|h| h.log_value.to_bits())
+            .collect()
+    };
+    let mut bo = BayesOpt::for_points(config, GpConfig::new(kernel)).expect("valid");
+    // Mountain car's start: every policy scores −500.
+    for theta in [[-4.0, 1.0, 2.5], [3.0, -2.0, 0.5], [0.5, 4.0, -3.5]] {
+        bo.tell_point(&theta, -500.0).expect("inside");
+    }
+    let mut rng = Pcg64::seed_from_u64(2);
+    let theta = bo.ask(&mut rng).expect("ask");
+    assert_eq!(bo.model_state().refitted_at, Some(3), "a refit ran");
+    assert_eq!(scales(&bo), initial, "the scales stay on the plateau");
+    // Not a corner of the box, where a fit of the scales to constant values sends every run.
+    assert!(theta.iter().any(|x| x.abs() < 4.5), "{theta:?}");
+    bo.tell_point(&theta, -500.0).expect("tell");
+    let theta = bo.ask(&mut rng).expect("ask");
+    assert_eq!(scales(&bo), initial, "still a plateau");
+    // A value off the plateau: the next refit fits the scales again.
+    bo.tell_point(&theta, -120.0).expect("tell");
+    bo.ask(&mut rng).expect("ask");
+    assert_eq!(bo.model_state().refitted_at, Some(5));
+    assert_ne!(
+        scales(&bo),
+        initial,
+        "the scales are fitted once the values differ"
+    );
+}
