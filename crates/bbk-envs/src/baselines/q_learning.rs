@@ -34,6 +34,15 @@ use crate::search::SearchError;
 use crate::seeding::{Pcg64, SeedSequence, seed_to_u32_words};
 use bbk_core::session::{Episode, EpisodeRecord};
 
+/// ε on the paper's `mountain-car` and `acrobot`, whose start state is fixed and whose rewards make
+/// zero weights optimistic. With ε = 0 there a run's only random draws are its first few actions, the
+/// ties among untried actions (the tiles generalise the first updates, so every later greedy choice is
+/// strict): of 30 runs, 2 were distinct on acrobot (2 actions) and 7 on mountain car (3 actions). 0.01 is the smallest ε of {0.01, 0.02, 0.05}
+/// with which 30 runs of 100 episodes are 30 distinct runs on both; solves and median episodes stay
+/// within the noise of ε = 0 (docs/baselines.md, `cargo run --release -p bbk-envs --example
+/// q_learning_epsilon`).
+pub const FIXED_START_EPSILON: f64 = 0.01;
+
 /// The extra entropy word that separates Q-learning's exploration stream from other streams.
 pub const EXPLORATION_STREAM_TAG: u32 = bbk_core::random::streams::EXPLORATION;
 
@@ -154,13 +163,16 @@ impl QLearningSettings {
     /// The defaults for `name`, a paper domain or a Gymnasium environment ([`registry::names`]);
     /// `docs/baselines.md` gives the reasons.
     ///
-    /// * `mountain-car`, `MountainCar-v0`: [`QLearningSettings::sutton_barto_mountain_car`].
+    /// * `MountainCar-v0`: [`QLearningSettings::sutton_barto_mountain_car`].
+    /// * `mountain-car`: the same with ε = [`FIXED_START_EPSILON`], because its start state is fixed
+    ///   (see that constant).
     /// * `cartpole`, `CartPole-v1`: 16 tilings over the four state variables, 6 tiles each over
     ///   x ∈ [−2.4, 2.4], θ ∈ [−12°, 12°] (the failure bounds) and ẋ, θ̇ ∈ [−2, 2] (the policy's
     ///   feature scales; the box is unbounded there); α = 0.5/16, ε = 0.05, γ = 0.99, IHT 2¹⁶.
     /// * `acrobot`, `Acrobot-v1`: 16 tilings over θ1 (wrapping) and θ2, recovered from their cosines
     ///   and sines, 6 tiles each over [−π, π], and θ̇1 ∈ [−4π, 4π], θ̇2 ∈ [−9π, 9π] (the observation
-    ///   box), 7 tiles each; α = 0.5/16, ε = 0, γ = 1, IHT 2¹⁶.
+    ///   box), 7 tiles each; α = 0.5/16, γ = 1, IHT 2¹⁶; ε = 0 on `Acrobot-v1` (random start states)
+    ///   and [`FIXED_START_EPSILON`] on `acrobot` (a fixed one).
     /// * `arm`: 16 tilings over the three joint angles, 8 tiles each over [−π/2, π/2] (the joint
     ///   limits); α = 0.5/16, ε = 0, γ = 0.95, IHT 2¹⁴.
     ///
@@ -169,7 +181,11 @@ impl QLearningSettings {
     pub fn for_domain(name: &str) -> Result<Self, SearchError> {
         let half_pi = JOINT_LIMIT;
         Ok(match name {
-            "mountain-car" | "MountainCar-v0" => Self::sutton_barto_mountain_car(),
+            "MountainCar-v0" => Self::sutton_barto_mountain_car(),
+            "mountain-car" => Self {
+                epsilon: FIXED_START_EPSILON,
+                ..Self::sutton_barto_mountain_car()
+            },
             "cartpole" | "CartPole-v1" => Self {
                 tilings: 16,
                 inputs: vec![
@@ -192,7 +208,11 @@ impl QLearningSettings {
                     TiledInput::observation(5, -MAX_VEL_2, MAX_VEL_2, 7),
                 ],
                 alpha: 0.5,
-                epsilon: 0.0,
+                epsilon: if name == "acrobot" {
+                    FIXED_START_EPSILON
+                } else {
+                    0.0
+                },
                 gamma: 1.0,
                 iht_size: 1 << 16,
             },
@@ -674,6 +694,27 @@ mod tests {
             method.run("nowhere", 3, 0, &mut |_| {}),
             Err(SearchError::UnknownDomain { .. })
         ));
+    }
+
+    #[test]
+    fn runs_of_different_seeds_differ_on_the_fixed_start_domains() {
+        // With ε = 0, acrobot's runs were one of two (only their first action was a tie) and mountain
+        // car's one of few; ε-greedy exploration drawn from the run's seed makes them independent.
+        for domain in ["acrobot", "mountain-car"] {
+            let method = QLearning::default();
+            let runs: std::collections::BTreeSet<Vec<(u64, usize)>> = (0..10)
+                .map(|seed| {
+                    let mut seen = Vec::new();
+                    method
+                        .run(domain, 20, seed, &mut |e| {
+                            seen.push((e.episode_return.to_bits(), e.length))
+                        })
+                        .expect("runs");
+                    seen
+                })
+                .collect();
+            assert_eq!(runs.len(), 10, "{domain}");
+        }
     }
 
     #[test]
