@@ -3,15 +3,18 @@
 //! [`BayesOpt`] holds the observations and the Gaussian process; the caller runs the expensive
 //! evaluations (episodes) between [`BayesOpt::ask`] and [`BayesOpt::tell`]:
 //!
-//! 1. while fewer than [`BayesOptConfig::with_initial_points`] observations are held, `ask` returns a point
-//!    drawn uniformly in the parameter box;
+//! 1. while fewer than [`BayesOptConfig::with_initial_points`] observations are held, `ask` returns the
+//!    next point of the initial design ([`InitialDesign`]: uniform draws, or a Latin hypercube drawn
+//!    whole at the first ask);
 //! 2. afterwards it refits the hyper-parameters if the [`HyperPolicy`] says so, and returns the maximiser
 //!    over the box of the acquisition function (log-EI by default), found by DIRECT with its batch
 //!    interface: one GP prediction per DIRECT iteration, into buffers that live as long as the optimiser.
 //!    A candidate within [`BayesOptConfig::with_duplicate_tolerance`] of an evaluated point is infeasible for
 //!    DIRECT, so `ask` never returns an evaluated point; if DIRECT finds nothing else, or nothing to
 //!    prefer (a flat acquisition), the point is a uniform draw ([`AskSource::AllDuplicates`],
-//!    [`AskSource::FlatAcquisition`]);
+//!    [`AskSource::FlatAcquisition`]); if several candidates tie at the maximum, a draw that reaches it
+//!    ([`AskSource::TiedAcquisition`]); while every observed value is the same, refits keep the kernel's
+//!    scales and fit the variances only;
 //! 3. `tell` adds the evaluated point to the GP (a full fit the first time, an O(n²)
 //!    [`Gp::append`] afterwards).
 //!
@@ -22,7 +25,8 @@
 //! [`BayesOpt::tell_point`] passes θ as both.
 //!
 //! **Randomness.** Only [`BayesOpt::ask`] consumes randomness, from the generator passed to it: the
-//! initial uniform points, the random starts of the marginal-likelihood search and the uniform fallback. A refit that becomes
+//! initial design, the random starts of the marginal-likelihood search, the tie-breaking draws and the
+//! uniform fallback. A refit that becomes
 //! due on a `tell` is therefore done lazily at the start of the next model-based `ask`. The same
 //! generator state and the same sequence of tells give the same points, bit for bit.
 //!
@@ -357,7 +361,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         &self.gp_config
     }
 
-    /// The next point to evaluate: uniform in the box while fewer than
+    /// The next point to evaluate: the next point of the initial design while fewer than
     /// [`BayesOptConfig::with_initial_points`] observations are held, afterwards the maximiser of the
     /// acquisition function found by DIRECT (after a refit of the hyper-parameters when one is due).
     /// The point joins the pending set that [`BayesOpt::tell`] accepts (in any order); asking again adds
@@ -370,8 +374,11 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// infeasible (`+∞`) and returns the best other candidate. If it evaluated no other candidate (a
     /// budget or iteration limit that stops it after the box centre), or at least two others that all
     /// had the same acquisition value (the behaviour kernel far from all data), the point is drawn
-    /// uniformly from `rng` instead, again until it is not a duplicate. The [`Event::Asked`] event says
-    /// which happened ([`AskSource`]).
+    /// uniformly from `rng` instead, again until it is not a duplicate. When several of DIRECT's
+    /// candidates share the best value (a plateau where every evaluated policy scored the same), the
+    /// point is a uniform draw that reaches that value, or one of the tied candidates picked from `rng`
+    /// ([`AskSource::TiedAcquisition`]): DIRECT's own pick would be the same lattice point in every run.
+    /// The [`Event::Asked`] event says which happened ([`AskSource`]).
     ///
     /// ```
     /// # use bbk_core::bo::{BayesOpt, BayesOptConfig};

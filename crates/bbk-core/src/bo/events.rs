@@ -9,8 +9,9 @@ use crate::kernel::ClippedEstimates;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum AskSource {
-    /// A point of the initial design ([`BayesOptConfig::with_initial_design`]), while fewer than
-    /// [`BayesOptConfig::with_initial_points`] observations are held.
+    /// A point of the initial design
+    /// ([`BayesOptConfig::with_initial_design`](crate::bo::BayesOptConfig::with_initial_design)),
+    /// while fewer than its points are held as observations.
     Initial,
     /// The best acquisition value DIRECT found among the candidates that are not duplicates of an
     /// evaluated point (DIRECT sees duplicates as infeasible).
