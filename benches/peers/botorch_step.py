@@ -17,6 +17,12 @@ then ask for the next one.
   evaluations, under each refit policy given by --refit (the default's text first). The n points are
   told as unasked evaluations, then one step is taken untimed (the first refit of a search runs every
   start whatever the policy), then --steps steps are timed.
+- bbk's behaviour kernel (`bbk.BayesOpt(Policy.logistic(5), [(-2, 2)] * 5)`, its defaults: the paper's
+  estimator, α = 1, the variances refitted before every ask), with `--behavior-steps` T (default 500,
+  the time limit of mountain car and acrobot) stored steps per evaluated θ, the problem of
+  `benches/bo_iteration.rs`: features a bias and four uniform in [−1, 1], actions drawn from π_θ, the
+  value the sum of sines at (θ + 2) / 4. The kernel's cost grows with n·T stored steps, which BoTorch's
+  does not have; its step is timed as the others.
 
 Prints one table row per n and method: the median seconds per step and BoTorch's median divided by it
 (the speed-up). A ratio is measured in one run on one machine; run nothing else meanwhile.
@@ -83,6 +89,36 @@ def bbk_steps(x: np.ndarray, y: np.ndarray, steps: int, kernel: str, refit: str 
     return times
 
 
+def behavior_episode(theta: np.ndarray, steps: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One synthetic episode of the logistic policy θ: features (steps × D) and actions drawn from π_θ."""
+    features = np.hstack([np.ones((steps, 1)), rng.uniform(-1.0, 1.0, size=(steps, D - 1))])
+    probability = 1.0 / (1.0 + np.exp(-features @ theta))
+    actions = (rng.uniform(size=steps) < probability).astype(np.int64)
+    return features, actions
+
+
+def behavior_steps(n: int, steps: int, episode_steps: int) -> list[float]:
+    import bbk
+
+    rng = np.random.default_rng(1)
+    bo = bbk.BayesOpt(bbk.Policy.logistic(D), [(-2.0, 2.0)] * D, seed=0)
+
+    def tell(theta: np.ndarray) -> None:
+        features, actions = behavior_episode(theta, episode_steps, rng)
+        bo.tell(theta, float(objective((theta + 2.0) / 4.0)[0]), features=features, actions=actions)
+
+    for theta in rng.uniform(-2.0, 2.0, size=(n, D)):
+        tell(theta)
+    theta = bo.ask()  # untimed, as for the other kernels
+    times = []
+    for _ in range(steps):
+        start = time.perf_counter()
+        tell(theta)
+        theta = bo.ask()
+        times.append(time.perf_counter() - start)
+    return times
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", default="50,200,500")
@@ -95,6 +131,12 @@ def main() -> None:
         "'fresh-every=10,method=gradient'",
     )
     parser.add_argument("--skip-botorch", action="store_true")
+    parser.add_argument(
+        "--behavior-steps",
+        type=int,
+        default=500,
+        help="stored steps per θ for the behaviour kernel's step (0: skip it)",
+    )
     args = parser.parse_args()
     refits = args.refit or [None, "fresh-every=10,method=gradient"]
     warnings.filterwarnings("ignore")
@@ -111,13 +153,18 @@ def main() -> None:
         reference = None
         if not args.skip_botorch:
             reference = statistics.median(botorch_steps(x, y, args.steps))
-            print(f"| {n} | BoTorch (SingleTaskGP, Matérn ARD) | {reference:.3f} | 1 |", flush=True)
+            print(f"| {n} | BoTorch (SingleTaskGP, RBF ARD, its default) | {reference:.3f} | 1 |", flush=True)
         for kernel in ("se", "matern"):
             for refit in refits:
                 seconds = statistics.median(bbk_steps(x, y, args.steps, kernel, refit))
                 ratio = f"{reference / seconds:.1f}" if reference else "–"
                 label = f"bbk {kernel}-ARD fitted, refit {refit or 'default'}"
                 print(f"| {n} | {label} | {seconds:.3f} | {ratio} |", flush=True)
+        if args.behavior_steps > 0:
+            seconds = statistics.median(behavior_steps(n, args.steps, args.behavior_steps))
+            ratio = f"{reference / seconds:.1f}" if reference else "–"
+            label = f"bbk behaviour kernel (α = 1, T = {args.behavior_steps}), default refit"
+            print(f"| {n} | {label} | {seconds:.3f} | {ratio} |", flush=True)
 
 
 if __name__ == "__main__":

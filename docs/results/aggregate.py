@@ -1,8 +1,16 @@
 #!/usr/bin/env python3
 """Tables of docs/results.md from the experiment parts that docs/results/run.sh wrote (stdlib only).
 
-Reads docs/results/data/<part>/{experiment.json, runs/<env>/<method>/<run>.csv, timings/...}; a part
-whose runs are not all done is reported with the runs that are.
+Reads docs/results/data/<part>/{experiment.json, runs/<env>/<method>/<run>.csv, timings/...,
+paired.csv} (or $BBK_RESULTS_DATA/<part>/...); a part whose runs are not all done is reported with the
+runs that are.
+
+Two kinds of table:
+- "Paired comparisons": the comparisons the page's claims rest on (COMPARISONS), each read from the
+  `paired.csv` of the domain's <env>-paired part (every method's 30 runs, paired run by run: the same
+  run seeds, so the same start states and episode seeds), with Holm's correction recomputed over the
+  page's comparisons (the `p_holm` of one paired.csv corrects over that file's rows only);
+- one table per part: means over runs with the exact t-interval, runs solved, distinct runs, wall time.
 
 Usage: python3 docs/results/aggregate.py            # the tables on stdout
        python3 docs/results/aggregate.py --into docs/results.md
@@ -18,10 +26,10 @@ import math
 import statistics
 from pathlib import Path
 
-DATA = Path(__file__).resolve().parent / "data"
+DATA = Path(os.environ.get("BBK_RESULTS_DATA", Path(__file__).resolve().parent / "data"))
 # The domains' solved thresholds (docs/domains.md): a return at or above it solves the task.
 SOLVED = {"cartpole": 1000.0, "mountain-car": -100.0, "acrobot": -100.0, "arm": -10.0}
-CHECKPOINTS = [10, 25, 50, 100, 200]
+CHECKPOINTS = [10, 25, 50, 100]
 # Mountain car's episode limit (docs/domains.md).
 HORIZON = 500
 
@@ -89,6 +97,16 @@ def interval(values):
     return f"{m:.1f} ± {half:.1f}"
 
 
+def distinct_runs(rows_of_runs, threshold):
+    """The distinct sequences of (return, length, terminated) up to and including the first episode
+    that reaches `threshold` (all episodes of a run that never does): bbk-cli's `distinct_a` count."""
+    sequences = set()
+    for rows in rows_of_runs:
+        end = next((i + 1 for i, e in enumerate(rows) if e["return"] >= threshold), len(rows))
+        sequences.add(tuple((e["return"], e["length"], e["terminated"]) for e in rows[:end]))
+    return len(sequences)
+
+
 def table(part, env, methods, note=""):
     """One row per method; a method given as (part, method) is read from that other part."""
     threshold = SOLVED[env]
@@ -108,10 +126,11 @@ def table(part, env, methods, note=""):
             firsts.append(first if first is not None else math.inf)
         median = statistics.median(firsts)
         solved = sum(f != math.inf for f in firsts)
+        distinct = distinct_runs([r for r, _ in rs], threshold)
         median = "never" if median == math.inf else f"{median:g}"
         final = interval([r[-1]["best_return"] for r, _ in rs])
         times = [s for _, s in rs if s is not None]
-        wall = f"{statistics.median(times):.1f}" if times else "n/a"
+        wall = f"{statistics.median(times):.3g}" if times else "n/a"
         extra = ""
         if env == "mountain-car":
             # return = 100 − steps for an episode that reaches the goal (docs/domains.md); a run whose
@@ -121,33 +140,103 @@ def table(part, env, methods, note=""):
             extra = f" | {statistics.median(steps):g} ({min(steps):g}–{max(steps):g})"
         label = method if source == part else f"{method} (from `{source}`)"
         rows_out.append(f"| {label} | {len(rs)} | " + " | ".join(cells) +
-                        f" | {median} ({solved}/{len(rs)}) | {final} | {wall}{extra} |")
+                        f" | {median} ({solved}/{len(rs)}) | {distinct} | {final} | {wall}{extra} |")
     if not rows_out:
         return
     print(f"### {env}{note}\n")
     steps_head = (" best policy's steps, median (range; 500: never at the goal) |"
                   if env == "mountain-car" else "")
     print("| method | runs | " + " | ".join(f"return at {c}" for c in CHECKPOINTS) +
-          " | median episodes to solved (runs solved) | final best return | median s / run |" + steps_head)
-    print("| --- | --: | " + " | ".join("--:" for _ in CHECKPOINTS) + " | --: | --: | --: |" +
+          " | median episodes to solved (runs solved) | distinct runs | final best return | median s / run |" +
+          steps_head)
+    print("| --- | --: | " + " | ".join("--:" for _ in CHECKPOINTS) + " | --: | --: | --: | --: |" +
           (" --: |" if steps_head else ""))
     print("\n".join(rows_out))
     print()
 
 
 def parts():
-    """Every part with a configuration, but the <env>-all figures (their runs are the -bo and -rl parts')."""
+    """Every part with a configuration, but the combined <env>-all and <env>-paired parts (their runs
+    are the other parts')."""
     if not DATA.is_dir():
         return []
     return sorted(p.name for p in DATA.iterdir()
-                  if (p / "experiment.json").exists() and not p.name.endswith("-all"))
+                  if (p / "experiment.json").exists() and not p.name.endswith(("-all", "-paired")))
+
+
+ENVS = ["cartpole", "mountain-car", "acrobot", "arm"]
+#: What the behaviour kernel (the paper's estimator, α = 1: `behavior`) is compared with on every domain.
+AGAINST_BEHAVIOR = ["se", "se-ard", "q-learning", "lspi", "random", "cma-es", "botorch", "pycma", "optuna",
+                    "behavior-per-step", "behavior-exact-kl", "behavior-fit-alpha"]
+ALPHAS = {"cartpole": ["behavior-alpha-0.1", "behavior-alpha-3", "behavior-alpha-10"],
+          "mountain-car": ["behavior-alpha-0.1", "behavior-alpha-10"]}
+METRICS = ["episodes_to_solve", "final_best_return"]
+
+
+def comparisons():
+    """The page's comparisons, fixed before the runs were aggregated: (env, method a, method b), each on
+    both metrics. `behavior` against every other method and α, and our SE-ARD against BoTorch."""
+    out = []
+    for env in ENVS:
+        for b in AGAINST_BEHAVIOR + ALPHAS.get(env, []):
+            out.append((env, "behavior", b))
+        out.append((env, "se-ard", "botorch"))
+    return [(env, metric, a, b) for env, a, b in out for metric in METRICS]
+
+
+def holm(ps):
+    """Holm's step-down adjustment of the p-values `ps`, in their order."""
+    order = sorted(range(len(ps)), key=lambda i: ps[i])
+    adjusted, running = [0.0] * len(ps), 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (len(ps) - rank) * ps[i]))
+        adjusted[i] = running
+    return adjusted
+
+
+def paired_rows():
+    """The rows of the <env>-paired parts' paired.csv, keyed by (env, metric, method a, method b)."""
+    rows = {}
+    for env in ENVS:
+        path = DATA / f"{env}-paired" / "paired.csv"
+        if path.exists():
+            with open(path, newline="") as f:
+                for r in csv.DictReader(f):
+                    rows[(r["env"], r["metric"], r["method_a"], r["method_b"])] = r
+    return rows
+
+
+def paired_report():
+    rows = paired_rows()
+    wanted = comparisons()
+    found = [(key, rows[key]) for key in wanted if key in rows]
+    if not found:
+        return
+    adjusted = holm([float(r["p"]) for _, r in found])
+    print("## Paired comparisons\n")
+    print(f"{len(found)} comparisons of {len(wanted)} (every one the page makes), each over the 30 paired "
+          "runs of the domain's `-paired` part: b − a run by run, its mean and 95 % bootstrap interval, the "
+          "sign-flip p and Holm's p over these comparisons. Episodes to solve count an unsolved run as "
+          "episodes + 1 (lower is better); final best return is the run's best executed return (higher "
+          "is better).\n")
+    print("| domain | metric | a | b | mean a | mean b | b − a [95 % CI] | p | Holm p | solved a, b | "
+          "distinct a, b |")
+    print("| --- | --- | --- | --- | --: | --: | --: | --: | --: | --: | --: |")
+    for ((env, metric, a, b), r), p_holm in zip(found, adjusted):
+        name = "episodes to solve" if metric == "episodes_to_solve" else "final best return"
+        print(f"| {env} | {name} | {a} | {b} | {float(r['mean_a']):.1f} | {float(r['mean_b']):.1f} | "
+              f"{float(r['mean_difference']):+.1f} [{float(r['ci_low']):+.1f}, {float(r['ci_high']):+.1f}] | "
+              f"{float(r['p']):.4f} | {p_holm:.4f} | {r['solved_a']}, {r['solved_b']} | "
+              f"{r['distinct_a']}, {r['distinct_b']} |")
+    print()
 
 
 def report():
+    paired_report()
     for part in parts():
         config = json.loads((DATA / part / "experiment.json").read_text())
         for env in config["envs"]:
-            methods = list(config["methods"])
+            methods = list(config["methods"]) + list(config.get("external", []))
             # The α and estimator parts compare against the α = 1 runs of the -bo part (same seeds).
             if part.endswith(("-alpha", "-estimators")) and "behavior" not in methods:
                 if runs(f"{env}-bo", env, "behavior"):

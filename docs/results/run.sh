@@ -1,19 +1,30 @@
 #!/usr/bin/env bash
 # The paper-scale experiments of docs/results.md, in parts: each part is one `bbk-cli experiment` into
-# docs/results/data/<part>/, resumable (rerun this script and finished runs are skipped), so the
-# experiment can be spread over several sittings. Parts run cheapest first.
+# $DATA/<part>/ (default docs/results/data), resumable (rerun this script and finished runs are
+# skipped), so the experiment can be spread over several sittings.
 #
-# A run depends only on (seed, method, env, run index, episodes), so the α = 1 `behavior` runs of the
-# -bo parts serve the α and estimator comparisons too (docs/results/aggregate.py reads them from there);
-# only cartpole-alpha repeats them, to have all four α in one figure.
+# Protocol (issue 14): run r of every method on a domain has the same run seed (common random numbers),
+# so the runs of different parts pair up, and the <env>-paired parts hold every method's 30 runs for
+# the paired statistics of the page (docs/results/aggregate.py). A BO run starts from the default
+# 3-point Latin hypercube (docs/method.md §4a).
+#
+# The -bo parts include the peers (BoTorch, pycma, Optuna: benches/peers/, run through the wheel):
+#   pip install -r benches/peers/requirements.txt ./crates/bbk-py
+# `bbk-cli experiment` runs bbk's methods and exits 3, the peers script writes the external runs, and the
+# same command again aggregates.
 #
 # Usage: docs/results/run.sh [PART...]   (default: every part, in the order below)
-#   JOBS=2 (default) runs in parallel.
+#   JOBS=2 (default) runs in parallel; DATA=DIR writes elsewhere; FORCE=1 starts every named part over
+#   (`--force`: a part made under another protocol or version is otherwise refused or, when its
+#   configuration is the same, resumed).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build --release -p bbk-cli
 jobs=${JOBS:-2}
-data=docs/results/data
+data=${DATA:-docs/results/data}
+force=()
+[ "${FORCE:-0}" = 1 ] && force=(--force)
+python=${PYTHON:-python3}
 
 # Episodes per domain: enough for BO to converge on each (docs/example_runs.md) and for the curves of
 # the paper's figures.
@@ -24,11 +35,12 @@ episodes() {
   esac
 }
 
+PEERS=botorch,pycma,optuna
 # part → "env methods runs"
 spec() {
   case "$1" in
     cartpole-bo|arm-bo|acrobot-bo|mountain-car-bo)
-      echo "${1%-bo} behavior,se,random,cma-es 30" ;;
+      echo "${1%-bo} behavior,se,se-ard,random,cma-es 30" ;;
     cartpole-rl|arm-rl|acrobot-rl|mountain-car-rl)
       echo "${1%-rl} q-learning,lspi 300" ;;
     cartpole-alpha)
@@ -42,21 +54,49 @@ spec() {
 }
 
 parts=("$@")
-[ ${#parts[@]} -eq 0 ] && parts=(cartpole-bo cartpole-alpha arm-bo acrobot-bo mountain-car-bo
-  mountain-car-alpha cartpole-rl arm-rl acrobot-rl mountain-car-rl cartpole-all arm-all acrobot-all
-  mountain-car-all cartpole-estimators arm-estimators acrobot-estimators mountain-car-estimators)
+[ ${#parts[@]} -eq 0 ] && parts=(
+  cartpole-bo mountain-car-bo acrobot-bo arm-bo
+  cartpole-rl mountain-car-rl acrobot-rl arm-rl
+  cartpole-alpha mountain-car-alpha
+  cartpole-estimators mountain-car-estimators acrobot-estimators arm-estimators
+  cartpole-all mountain-car-all acrobot-all arm-all
+  cartpole-paired mountain-car-paired acrobot-paired arm-paired)
 
-# <env>-all: the paper-style figure of a domain with all six methods, 30 runs each. A run depends only
-# on (seed, method, env, run index, episodes), so its files are those of the -bo part and the first 30 of
-# the -rl part: write its experiment.json (the first invocation is stopped at once), copy the runs in,
-# and let a resume aggregate and plot them.
+# The part that runs a method on a domain (its runs are copied from there into the combined parts).
+home() {
+  local env=$1 method=$2
+  case $method in
+    q-learning|lspi) echo "$env-rl" ;;
+    behavior-per-step|behavior-exact-kl|behavior-fit-alpha) echo "$env-estimators" ;;
+    behavior-alpha-*) echo "$env-alpha" ;;
+    *) echo "$env-bo" ;;
+  esac
+}
+
+# Combined parts, made of the runs of the others (a run depends only on the seed, the domain, the run
+# index, the method and the episodes, so its file is the same in every part that has it):
+#   <env>-all     the paper-style figure: the paper's four methods, our SE-ARD, BoTorch and pycma;
+#   <env>-paired  every method of every part, for paired.csv (its figure is not shown).
+# The first invocation only writes experiment.json (it is stopped at once); the runs are copied in and
+# a second one aggregates and plots them.
 combine() {
-  local env=$1 out=$data/$1-all all=behavior,se,q-learning,lspi,random,cma-es
-  local args=(--env "$env" --methods "$all" --runs 30 --episodes "$(episodes "$env")" --seed 0 --jobs 1
-    --out "$out" --quiet)
+  local env=${1%-*} kind=${1##*-} out=$data/$1 methods external
+  case $kind in
+    all) methods=behavior,se,se-ard,q-learning,lspi external=botorch,pycma ;;
+    paired)
+      methods=behavior,se,se-ard,random,cma-es,q-learning,lspi,behavior-per-step,behavior-exact-kl,behavior-fit-alpha
+      case $env in
+        cartpole) methods+=,behavior-alpha-0.1,behavior-alpha-3,behavior-alpha-10 ;;
+        mountain-car) methods+=,behavior-alpha-0.1,behavior-alpha-10 ;;
+      esac
+      external=$PEERS ;;
+  esac
+  local args=(--env "$env" --methods "$methods" --external "$external" --runs 30
+    --episodes "$(episodes "$env")" --seed 0 --jobs 1 --out "$out" --quiet)
+  [ ${#force[@]} -eq 0 ] || rm -rf "$out"
   [ -f "$out/experiment.json" ] || timeout 2 ./target/release/bbk-cli experiment "${args[@]}" >/dev/null 2>&1 || true
-  for method in behavior se random cma-es q-learning lspi; do
-    case $method in q-learning|lspi) from=$data/$env-rl ;; *) from=$data/$env-bo ;; esac
+  for method in ${methods//,/ } ${external//,/ }; do
+    local from=$data/$(home "$env" "$method")
     mkdir -p "$out/runs/$env/$method" "$out/timings/$env/$method"
     for run in $(seq 0 29); do
       cp "$from/runs/$env/$method/$run.csv" "$out/runs/$env/$method/"
@@ -67,13 +107,22 @@ combine() {
 }
 
 for part in "${parts[@]}"; do
-  if [[ $part == *-all ]]; then
-    combine "${part%-all}"
-    continue
-  fi
+  case $part in
+    *-all|*-paired) combine "$part"; continue ;;
+  esac
   read -r env methods runs <<<"$(spec "$part")"
   out=$data/$part
   echo "== $part: $env, $methods, $runs runs × $(episodes "$env") episodes"
-  ./target/release/bbk-cli experiment --env "$env" --methods "$methods" --runs "$runs" \
-    --episodes "$(episodes "$env")" --seed 0 --jobs "$jobs" --out "$out" --quiet
+  args=(--env "$env" --methods "$methods" --runs "$runs" --episodes "$(episodes "$env")" --seed 0
+    --jobs "$jobs" --out "$out" --quiet)
+  if [[ $part == *-bo ]]; then
+    args+=(--external "$PEERS")
+    status=0
+    ./target/release/bbk-cli experiment "${args[@]}" "${force[@]}" || status=$?
+    [ "$status" -eq 3 ] || [ "$status" -eq 0 ] || exit "$status"
+    "$python" benches/peers/experiment.py "$out" --jobs "$jobs"
+    ./target/release/bbk-cli experiment "${args[@]}"
+  else
+    ./target/release/bbk-cli experiment "${args[@]}" "${force[@]}"
+  fi
 done
