@@ -226,7 +226,7 @@ def paired_report():
         name = "episodes to solve" if metric == "episodes_to_solve" else "final best return"
         print(f"| {env} | {name} | {a} | {b} | {float(r['mean_a']):.1f} | {float(r['mean_b']):.1f} | "
               f"{float(r['mean_difference']):+.1f} [{float(r['ci_low']):+.1f}, {float(r['ci_high']):+.1f}] | "
-              f"{float(r['p']):.4f} | {p_holm:.4f} | {r['solved_a']}, {r['solved_b']} | "
+              f"{float(r['p']):.2g} | {p_holm:.2g} | {r['solved_a']}, {r['solved_b']} | "
               f"{r['distinct_a']}, {r['distinct_b']} |")
     print()
 

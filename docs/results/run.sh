@@ -103,6 +103,7 @@ combine() {
       cp "$from/timings/$env/$method/$run.seconds" "$out/timings/$env/$method/" 2>/dev/null || true
     done
   done
+  [ "$kind" = all ] && args+=(--figure-format svg,png)
   ./target/release/bbk-cli experiment "${args[@]}"
 }
 

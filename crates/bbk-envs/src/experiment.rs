@@ -42,7 +42,7 @@ pub const RUN_HEADER: &str = "episode,return,length,terminated,best_return";
 /// The method is left out on purpose: run r of every method resets its episodes with the same seeds,
 /// so the methods face the same start states and can be compared run by run (common random numbers,
 /// the paired comparisons of docs/experiments.md). Until 2026-12-22 the method's name was part of the
-/// entropy, and the runs of docs/results.md were made that way.
+/// entropy; the first runs of docs/results.md were made that way (they were replaced on that day).
 pub fn run_seed(seed: u64, env: &str, run: u64) -> u64 {
     let halves = |x: u64| [(x & 0xFFFF_FFFF) as u32, (x >> 32) as u32];
     let mut words = Vec::with_capacity(16);
