@@ -6,7 +6,7 @@ paired.csv} (or $BBK_RESULTS_DATA/<part>/...); a part whose runs are not all don
 runs that are.
 
 Two kinds of table:
-- "Paired comparisons": the comparisons the page's claims rest on (COMPARISONS), each read from the
+- "Paired comparisons": the comparisons the page's claims rest on (`comparisons()`), each read from the
   `paired.csv` of the domain's <env>-paired part (every method's 30 runs, paired run by run: the same
   run seeds, so the same start states and episode seeds), with Holm's correction recomputed over the
   page's comparisons (the `p_holm` of one paired.csv corrects over that file's rows only);
