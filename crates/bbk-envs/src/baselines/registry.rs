@@ -6,7 +6,9 @@
 //! per-domain defaults. The behaviour kernel's variants that the paper's sensitivity study and the
 //! estimator comparison need have names of their own: `behavior-alpha-0.1`, `-alpha-3`, `-alpha-10`
 //! (α fixed at that value; `behavior` is α = 1), `behavior-fit-alpha` (α fitted by marginal likelihood
-//! from 1), `behavior-per-step` and `behavior-exact-kl` (those estimators with α = 1). `se-ard` is the
+//! from 1), `behavior-per-step` and `behavior-exact-kl` (those estimators with α = 1), and
+//! `behavior-exact-kl-fit-alpha` (the exact-KL estimator with α fitted from 1, a candidate of the
+//! default's selection, docs/method_selection.md). `se-ard` is the
 //! squared exponential at its strongest, as a user would run it: one precision per dimension, all of them
 //! and both variances fitted by marginal likelihood before every ask (`bbk-cli run --kernel se
 //! --fit-rho`), where `se` keeps the paper's fixed ρ = 1. A new method is one arm of [`method`] and one
@@ -44,6 +46,9 @@ pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
         }
         "behavior-per-step" => behavior_variant(name, Scale::Fixed(1.0), Estimator::PerStep),
         "behavior-exact-kl" => behavior_variant(name, Scale::Fixed(1.0), Estimator::ExactKl),
+        "behavior-exact-kl-fit-alpha" => {
+            behavior_variant(name, Scale::Fitted { initial: 1.0 }, Estimator::ExactKl)
+        }
         "se-ard" => variant(
             name,
             KernelSpec::Se {
@@ -72,6 +77,7 @@ pub fn method_names() -> &'static [&'static str] {
         "behavior-fit-alpha",
         "behavior-per-step",
         "behavior-exact-kl",
+        "behavior-exact-kl-fit-alpha",
         "se-ard",
     ]
 }
@@ -154,6 +160,11 @@ mod tests {
                 Estimator::Paper,
             ),
             ("behavior-per-step", Scale::Fixed(1.0), Estimator::PerStep),
+            (
+                "behavior-exact-kl-fit-alpha",
+                Scale::Fitted { initial: 1.0 },
+                Estimator::ExactKl,
+            ),
         ] {
             let expected =
                 search_returns("cartpole", KernelSpec::Behavior { alpha, estimator }, 4, 2);
