@@ -8,7 +8,9 @@
 //! (α fixed at that value; `behavior` is α = 1), `behavior-fit-alpha` (α fitted by marginal likelihood
 //! from 1), `behavior-per-step` and `behavior-exact-kl` (those estimators with α = 1), and
 //! `behavior-exact-kl-fit-alpha` (the exact-KL estimator with α fitted from 1, a candidate of the
-//! default's selection, docs/method_selection.md). `se-ard` is the
+//! default's selection, docs/method_selection.md), and the composite candidates `behavior-plus-se-ard`
+//! and `behavior-times-se-ard` (the behaviour kernel plus, or times, an SE on θ, with α and every
+//! precision fitted from 1). `se-ard` is the
 //! squared exponential at its strongest, as a user would run it: one precision per dimension, all of them
 //! and both variances fitted by marginal likelihood before every ask (`bbk-cli run --kernel se
 //! --fit-rho`), where `se` keeps the paper's fixed ρ = 1. A new method is one arm of [`method`] and one
@@ -49,6 +51,26 @@ pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
         "behavior-exact-kl-fit-alpha" => {
             behavior_variant(name, Scale::Fitted { initial: 1.0 }, Estimator::ExactKl)
         }
+        "behavior-plus-se-ard" => variant(
+            name,
+            KernelSpec::BehaviorPlusSe {
+                alpha: Scale::Fitted { initial: 1.0 },
+                estimator: Estimator::Paper,
+                rho: Scales::Fitted {
+                    initial: DEFAULT_SCALE,
+                },
+            },
+        ),
+        "behavior-times-se-ard" => variant(
+            name,
+            KernelSpec::BehaviorTimesSe {
+                alpha: Scale::Fitted { initial: 1.0 },
+                estimator: Estimator::Paper,
+                rho: Scales::Fitted {
+                    initial: DEFAULT_SCALE,
+                },
+            },
+        ),
         "se-ard" => variant(
             name,
             KernelSpec::Se {
@@ -78,6 +100,8 @@ pub fn method_names() -> &'static [&'static str] {
         "behavior-per-step",
         "behavior-exact-kl",
         "behavior-exact-kl-fit-alpha",
+        "behavior-plus-se-ard",
+        "behavior-times-se-ard",
         "se-ard",
     ]
 }
@@ -203,5 +227,49 @@ mod tests {
                 .run("nowhere", 2, 0, &mut |_| {}),
             Err(SearchError::UnknownDomain { .. })
         ));
+    }
+
+    #[test]
+    fn composite_candidates_run_the_composite_search_with_alpha_and_rho_fitted() {
+        // Cart-pole, 6 episodes (3 past the initial design), seed 1: each name runs its composite
+        // kernel's search episode for episode, and the sum and the product are different searches.
+        let fitted = Scale::Fitted { initial: 1.0 };
+        let rho = Scales::Fitted {
+            initial: DEFAULT_SCALE,
+        };
+        let mut runs = Vec::new();
+        for (name, kernel) in [
+            (
+                "behavior-plus-se-ard",
+                KernelSpec::BehaviorPlusSe {
+                    alpha: fitted,
+                    estimator: Estimator::Paper,
+                    rho: rho.clone(),
+                },
+            ),
+            (
+                "behavior-times-se-ard",
+                KernelSpec::BehaviorTimesSe {
+                    alpha: fitted,
+                    estimator: Estimator::Paper,
+                    rho: rho.clone(),
+                },
+            ),
+        ] {
+            let expected = search_returns("cartpole", kernel, 6, 1);
+            let mut seen = Vec::new();
+            method(name)
+                .expect("listed")
+                .run("cartpole", 6, 1, &mut |e| {
+                    seen.push(e.episode_return.to_bits())
+                })
+                .expect("runs");
+            assert_eq!(seen, expected, "{name}");
+            runs.push(seen);
+        }
+        assert_ne!(
+            runs[0], runs[1],
+            "the sum and the product search differently"
+        );
     }
 }
