@@ -18,21 +18,6 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import targets as t  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def rival_targets():
-    """The smallest rival median per domain, from the paired runs of docs/results.md."""
-    out = {}
-    for env, threshold in t.SOLVED.items():
-        medians = []
-        for method in t.RIVALS:
-            runs = sorted((ROOT / "docs/results/data" / f"{env}-paired/runs" / env / method).glob("*.csv"))
-            medians.append(statistics.median(t.episodes_to_solve(p, threshold)[0] for p in runs))
-        out[env] = min(medians)
-    return out
-
-
 def candidate(pattern, method):
     """Per domain: (runs solved, median episodes to solve, median wall seconds)."""
     rows = {}
@@ -60,7 +45,7 @@ def main(argv):
             candidates.append((method_label(arg), candidate(pattern, arg)))
     if not candidates:
         sys.exit(__doc__)
-    target = rival_targets()
+    target = {env: median for env, (median, _) in t.targets().items()}
     scored = []
     for name, rows in candidates:
         meets = sum(rows[e][0] >= 29 and rows[e][1] <= target[e] for e in t.SOLVED)

@@ -17,6 +17,7 @@ from pathlib import Path
 SOLVED = {"cartpole": 1000.0, "mountain-car": -100.0, "acrobot": -100.0, "arm": -10.0}
 RIVALS = ["botorch", "pycma", "optuna", "se-ard", "random", "q-learning", "lspi"]
 REFERENCE = ["behavior"]
+DATA = Path(__file__).resolve().parents[2] / "docs/results/data"
 
 
 def episodes_to_solve(path, threshold):
@@ -26,28 +27,32 @@ def episodes_to_solve(path, threshold):
     return (first if first is not None else len(rows) + 1), first is not None
 
 
+def outcomes(data, env, method):
+    """(runs solved, median episodes to solve) of `method`'s 30 paired runs on `env`."""
+    runs = sorted((data / f"{env}-paired" / "runs" / env / method).glob("*.csv"), key=lambda p: int(p.stem))
+    if len(runs) != 30:
+        sys.exit(f"{env}/{method}: {len(runs)} runs, expected 30")
+    results = [episodes_to_solve(p, SOLVED[env]) for p in runs]
+    return sum(s for _, s in results), statistics.median(e for e, _ in results)
+
+
+def targets(data=DATA):
+    """Per domain: (the smallest rival median, that rival)."""
+    return {env: min((outcomes(data, env, m)[1], m) for m in RIVALS) for env in SOLVED}
+
+
 def main():
-    data = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).resolve().parents[2] / "docs/results/data"
+    data = Path(sys.argv[1]) if len(sys.argv) > 1 else DATA
     print("| domain | method | runs solved | median episodes to solve (unsolved = budget + 1) |")
     print("| --- | --- | --: | --: |")
-    targets = {}
-    for env, threshold in SOLVED.items():
-        best = None
+    for env in SOLVED:
         for method in REFERENCE + RIVALS:
-            runs = sorted((data / f"{env}-paired" / "runs" / env / method).glob("*.csv"), key=lambda p: int(p.stem))
-            if len(runs) != 30:
-                sys.exit(f"{env}/{method}: {len(runs)} runs, expected 30")
-            outcomes = [episodes_to_solve(p, threshold) for p in runs]
-            median = statistics.median(e for e, _ in outcomes)
-            solved = sum(s for _, s in outcomes)
+            solved, median = outcomes(data, env, method)
             print(f"| {env} | {method} | {solved}/30 | {median:g} |")
-            if method in RIVALS and (best is None or median < best[0]):
-                best = (median, method)
-        targets[env] = best
     print()
     print("| domain | target: the best rival's median | rival |")
     print("| --- | --: | --- |")
-    for env, (median, method) in targets.items():
+    for env, (median, method) in targets(data).items():
         print(f"| {env} | {median:g} | {method} |")
 
 
