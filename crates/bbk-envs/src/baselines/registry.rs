@@ -164,6 +164,18 @@ mod tests {
         returns
     }
 
+    /// The returns, as bits, of the registry's method `name` run on `domain`.
+    fn method_returns(name: &str, domain: &str, episodes: usize, seed: u64) -> Vec<u64> {
+        let mut returns = Vec::new();
+        method(name)
+            .expect("listed")
+            .run(domain, episodes, seed, &mut |e| {
+                returns.push(e.episode_return.to_bits())
+            })
+            .expect("runs");
+        returns
+    }
+
     #[test]
     fn every_listed_name_builds_the_method_of_that_name() {
         for &name in method_names() {
@@ -192,14 +204,7 @@ mod tests {
         ] {
             let expected =
                 search_returns("cartpole", KernelSpec::Behavior { alpha, estimator }, 4, 2);
-            let mut seen = Vec::new();
-            method(name)
-                .expect("listed")
-                .run("cartpole", 4, 2, &mut |e| {
-                    seen.push(e.episode_return.to_bits())
-                })
-                .expect("runs");
-            assert_eq!(seen, expected, "{name}");
+            assert_eq!(method_returns(name, "cartpole", 4, 2), expected, "{name}");
         }
     }
 
@@ -210,12 +215,7 @@ mod tests {
         // `--fit-rho` (every precision fitted from 1).
         let same_search = |name: &str, rho: Scales| {
             let expected = search_returns("arm", KernelSpec::Se { rho }, 8, 5);
-            let mut seen = Vec::new();
-            method(name)
-                .expect("listed")
-                .run("arm", 8, 5, &mut |e| seen.push(e.episode_return.to_bits()))
-                .expect("runs");
-            assert_eq!(seen, expected, "{name}");
+            assert_eq!(method_returns(name, "arm", 8, 5), expected, "{name}");
             expected
         };
         let expected = same_search("se", Scales::Fixed(1.0));
@@ -257,13 +257,7 @@ mod tests {
             ),
         ] {
             let expected = search_returns("cartpole", kernel, 6, 1);
-            let mut seen = Vec::new();
-            method(name)
-                .expect("listed")
-                .run("cartpole", 6, 1, &mut |e| {
-                    seen.push(e.episode_return.to_bits())
-                })
-                .expect("runs");
+            let seen = method_returns(name, "cartpole", 6, 1);
             assert_eq!(seen, expected, "{name}");
             runs.push(seen);
         }
