@@ -52,6 +52,10 @@ pub struct RunArgs {
     /// Behaviour kernel: fit α by marginal likelihood (starting from --alpha, default 1).
     #[arg(long)]
     pub fit_alpha: bool,
+    /// Behaviour kernels: take α from the data at every refit, 1 / the median divergence between the
+    /// evaluated policies (instead of --alpha or --fit-alpha; needs refits).
+    #[arg(long, conflicts_with_all = ["alpha", "fit_alpha"])]
+    pub median_alpha: bool,
     /// Behaviour kernel: divergence estimator: paper (Monte Carlo / importance sampling over
     /// trajectories), per-step (each trajectory's log ratio divided by its length) or exact-kl (exact
     /// symmetric KL of the action distributions along the trajectories).
@@ -80,6 +84,14 @@ pub struct RunArgs {
     /// for never), `method=nelder-mead|gradient`; unnamed settings keep their defaults.
     #[arg(long, value_parser = parse_refit, default_value_t = bbk_core::session::RefitPolicy::default())]
     pub refit: bbk_core::session::RefitPolicy,
+    /// The acquisition function maximised by DIRECT: log-ei, ei or pi (each with an optional margin,
+    /// e.g. log-ei=0.01) or ucb=BETA (the bound μ + √β·σ).
+    #[arg(long, value_parser = parse_acquisition, default_value = "log-ei")]
+    pub acquisition: bbk_core::acquisition::Acquisition,
+    /// Maximise the acquisition in a trust region around the best θ, in the manner of TuRBO (its side
+    /// doubles after 3 improvements and halves after max(4, d) evaluations without; docs/method.md).
+    #[arg(long)]
+    pub trust_region: bool,
     /// Seed of all randomness (optimiser and episode start states).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -211,6 +223,11 @@ fn parse_kernel(name: &str) -> Result<KernelKind, String> {
 }
 
 /// `--refit`: the session's syntax ([`bbk_core::session::RefitPolicy`]'s `FromStr`).
+/// `--acquisition`: the core's text form ([`bbk_core::acquisition::Acquisition`]'s `FromStr`).
+fn parse_acquisition(text: &str) -> Result<bbk_core::acquisition::Acquisition, String> {
+    text.parse().map_err(|e: bbk_core::Error| e.to_string())
+}
+
 fn parse_refit(text: &str) -> Result<bbk_core::session::RefitPolicy, String> {
     text.parse().map_err(|e: bbk_core::Error| e.to_string())
 }

@@ -346,6 +346,12 @@ fn bad_input_exits_with_code_2_and_writes_nothing() {
         vec!["--env", "acrobot", "--refit", "every=0"],
         vec!["--env", "acrobot", "--refit", "sometimes"],
         vec!["--env", "acrobot", "--refit", "restart-factor=0.5"],
+        vec!["--env", "acrobot", "--kernel", "se", "--median-alpha"],
+        vec!["--env", "acrobot", "--median-alpha", "--alpha", "2"],
+        vec!["--env", "acrobot", "--median-alpha", "--refit", "never"],
+        vec!["--env", "acrobot", "--acquisition", "ucb"],
+        vec!["--env", "acrobot", "--acquisition", "ucb=-1"],
+        vec!["--env", "acrobot", "--acquisition", "thompson"],
         vec![
             "--env", "acrobot", "--kernel", "behavior", "--alpha", "-0.5",
         ],
@@ -608,4 +614,57 @@ fn the_combined_kernels_run_and_name_their_fitted_halves() {
         message.contains("se, behavior-times-se, behavior-plus-se"),
         "{message}"
     );
+}
+
+#[test]
+fn the_acquisition_trust_region_and_median_alpha_flags_reach_the_spec() {
+    let run = |extra: &[&str], tag: &str| {
+        let dir = fresh_dir(tag);
+        let mut args = vec![
+            "run",
+            "--env",
+            "arm",
+            "--estimator",
+            "per-step",
+            "--episodes",
+            "7",
+            "--direct-budget",
+            "300",
+            "--quiet",
+            "--out",
+        ];
+        let out = dir.to_str().expect("utf-8").to_string();
+        args.push(&out);
+        args.extend_from_slice(extra);
+        let output = bbk(&args);
+        assert!(
+            output.status.success(),
+            "{tag}: {}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        let config = read_json(&dir.join("config.json"));
+        let episodes = std::fs::read_to_string(dir.join("episodes.csv")).expect("episodes.csv");
+        (config, episodes)
+    };
+    let (plain, plain_episodes) = run(&[], "flags-plain");
+    assert!(plain["spec"].get("trust-region").is_none());
+    assert_eq!(plain["spec"]["kernel"]["alpha"]["fixed"], 1.0);
+    let (changed, changed_episodes) = run(
+        &["--acquisition", "ucb=4", "--trust-region", "--median-alpha"],
+        "flags-changed",
+    );
+    assert_eq!(
+        changed["spec"]["acquisition"]["UpperConfidenceBound"]["beta"], 4.0,
+        "{}",
+        changed["spec"]
+    );
+    assert_eq!(changed["spec"]["trust-region"]["initial-side"], 0.8);
+    assert_eq!(
+        changed["spec"]["kernel"]["alpha"],
+        "inverse-median-divergence"
+    );
+    // The design (3 points) is the same; the model-based episodes differ.
+    let first = |csv: &str| csv.lines().take(4).collect::<Vec<_>>().join("\n");
+    assert_eq!(first(&plain_episodes), first(&changed_episodes));
+    assert_ne!(plain_episodes, changed_episodes);
 }

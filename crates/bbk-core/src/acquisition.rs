@@ -418,6 +418,74 @@ impl Acquisition {
     }
 }
 
+/// The names [`Acquisition`]'s text form accepts.
+const ACQUISITION_NAMES: &str = "log-ei[=XI], ei[=XI], pi[=XI], ucb=BETA";
+
+impl std::str::FromStr for Acquisition {
+    type Err = Error;
+
+    /// Parses `log-ei`, `ei` or `pi`, each with an optional margin (`log-ei=0.01`), or `ucb=BETA`; the
+    /// form `bbk-cli run --acquisition` and the wheel's `acquisition=` take.
+    ///
+    /// ```
+    /// use bbk_core::acquisition::Acquisition;
+    /// assert_eq!("ucb=4".parse(), Ok(Acquisition::UpperConfidenceBound { beta: 4.0 }));
+    /// assert_eq!("log-ei".parse(), Ok(Acquisition::LogExpectedImprovement { xi: 0.0 }));
+    /// assert!("ucb".parse::<Acquisition>().is_err());
+    /// assert!("ei=-1".parse::<Acquisition>().is_err());
+    /// let text = Acquisition::ProbabilityOfImprovement { xi: 0.5 }.to_string();
+    /// assert_eq!(text.parse(), Ok(Acquisition::ProbabilityOfImprovement { xi: 0.5 }));
+    /// ```
+    ///
+    /// # Errors
+    /// [`Error::UnknownName`] for an unknown name or a value that is not a number,
+    /// [`Error::InvalidParameter`] for a negative or non-finite one.
+    fn from_str(text: &str) -> Result<Self> {
+        let text = text.trim();
+        let unknown = || Error::UnknownName {
+            what: "acquisition",
+            name: text.to_string(),
+            known: ACQUISITION_NAMES.to_string(),
+        };
+        let (name, value) = match text.split_once('=') {
+            Some((name, value)) => (
+                name.trim(),
+                Some(value.trim().parse::<f64>().map_err(|_| unknown())?),
+            ),
+            None => (text, None),
+        };
+        let margin = value.unwrap_or(0.0);
+        let acquisition = match name.to_ascii_lowercase().as_str() {
+            "log-ei" | "logei" => Self::LogExpectedImprovement { xi: margin },
+            "ei" => Self::ExpectedImprovement { xi: margin },
+            "pi" => Self::ProbabilityOfImprovement { xi: margin },
+            "ucb" => Self::UpperConfidenceBound {
+                beta: value.ok_or_else(unknown)?,
+            },
+            _ => return Err(unknown()),
+        };
+        acquisition.validate()?;
+        Ok(acquisition)
+    }
+}
+
+impl std::fmt::Display for Acquisition {
+    /// The text [`Acquisition::from_str`](std::str::FromStr) reads back.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (name, value) = match *self {
+            Self::LogExpectedImprovement { xi } => ("log-ei", xi),
+            Self::ExpectedImprovement { xi } => ("ei", xi),
+            Self::ProbabilityOfImprovement { xi } => ("pi", xi),
+            Self::UpperConfidenceBound { beta } => return write!(f, "ucb={beta}"),
+        };
+        if value == 0.0 {
+            f.write_str(name)
+        } else {
+            write!(f, "{name}={value}")
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

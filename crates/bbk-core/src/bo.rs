@@ -70,6 +70,7 @@ use crate::kernel::{ClippedEstimates, Dataset, Kernel, Points};
 mod config;
 mod design;
 mod events;
+mod trust_region;
 
 pub use config::{
     BayesOptConfig, DEFAULT_DUPLICATE_TOLERANCE, DEFAULT_RESTART_FACTOR, HyperPolicy,
@@ -77,6 +78,7 @@ pub use config::{
 };
 pub use design::{InitialDesign, latin_hypercube};
 pub use events::{AskSource, Event, Observer};
+pub use trust_region::TrustRegion;
 
 /// Uniform draws tried before an ask gives up finding a point that is not a duplicate.
 const MAX_UNIFORM_DRAWS: usize = 64;
@@ -533,10 +535,9 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// A uniform draw in the box, drawn again while it duplicates an evaluated point. Without
     /// duplicates this consumes exactly one draw per coordinate, as the initial points always have.
     fn uniform_non_duplicate<R: Rng + ?Sized>(&self, rng: &mut R) -> Result<Vec<f64>> {
+        let region = self.search_box();
         for _ in 0..MAX_UNIFORM_DRAWS {
-            let theta: Vec<f64> = self
-                .config
-                .bounds
+            let theta: Vec<f64> = region
                 .iter()
                 .map(|&(lo, hi)| rng.random_range(lo..hi))
                 .collect();
@@ -636,6 +637,9 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         for (index, &fixed) in flags.iter().enumerate() {
             from.kernel_mut().set_fixed(index, fixed || plateau)?;
         }
+        // Hyper-parameters a rule takes from the data (the behaviour kernel's median α) are set before
+        // the fit, which then refactorises the GP with them.
+        from.kernel_mut().adapt_to_data(gp.data())?;
         let froze = plateau && flags.iter().any(|fixed| !fixed);
         let full = self.refitted_at.is_none() || self.warm_refits + 1 >= *fresh_starts_every;
         // The curvature of a fit over other free hyper-parameters does not apply.
@@ -701,7 +705,27 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         }))
     }
 
-    /// Maximises the acquisition over the box, with duplicates of evaluated points infeasible; returns
+    /// The box the acquisition is maximised over: the trust region around the best θ when one is set
+    /// and the values differ after the initial design, else the whole box.
+    fn search_box(&self) -> Vec<(f64, f64)> {
+        let designed = self.values.len() >= self.config.initial_points();
+        let region = self
+            .config
+            .trust_region
+            .filter(|_| designed)
+            .and_then(|region| {
+                let side = region.side(
+                    &self.values,
+                    self.config.initial_points(),
+                    self.config.dim(),
+                )?;
+                let (center, _) = self.best()?;
+                Some(TrustRegion::region(side, center, &self.config.bounds))
+            });
+        region.unwrap_or_else(|| self.config.bounds.clone())
+    }
+
+    /// Maximises the acquisition over the box (or the trust region), with duplicates of evaluated points infeasible; returns
     /// what DIRECT found and its evaluation count.
     fn maximise_acquisition(&mut self) -> Result<(DirectOutcome, usize)> {
         let Some(gp) = &self.gp else {
@@ -711,6 +735,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         };
         let best = gp.best_target();
         let acquisition = self.config.acquisition;
+        let region = self.search_box();
         let scratch = &mut self.scratch;
         let (config, thetas, failed) = (&self.config, &self.thetas, &self.failed);
         let mut failure = None;
@@ -722,7 +747,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         tied_points.clear();
         let result = direct::minimize(
             &config.inner,
-            &config.bounds,
+            &region,
             |batch: &Batch<'_>, out: &mut [f64]| {
                 if failure.is_none() {
                     match scratch.negated_acquisition(gp, acquisition, best, batch.as_flat(), out) {

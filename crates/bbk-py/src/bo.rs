@@ -139,7 +139,11 @@ fn rows<'py>(
 /// ``ValueError``. The GP's signal and noise variances (and the kernel hyper-parameters given as
 /// ``"fit"``) are refitted by marginal likelihood as ``refit`` says, in the syntax of ``bbk-cli run
 /// --refit``: ``"never"``, or settings such as ``"every=1,fresh-every=5,method=gradient"`` (``None``: the
-/// default, ``refit`` reports it). All
+/// default, ``refit`` reports it). ``alpha="median"`` takes the behaviour kernel's α from the data at every
+/// refit: 1 / the median divergence between the evaluated policies. ``acquisition`` is ``"log-ei"`` (the
+/// default), ``"ei"`` or ``"pi"`` (each with an optional margin, ``"log-ei=0.01"``) or ``"ucb=BETA"``;
+/// ``trust_region=True`` maximises it in a trust region around the best θ, in the manner of TuRBO
+/// (docs/method.md). All
 /// randomness flows from ``seed``; ``seed=None`` draws one (``secrets.randbits(64)``), recorded in
 /// ``seed``.
 #[pyclass(module = "bbk._bbk", name = "BayesOpt")]
@@ -188,10 +192,12 @@ impl PyBayesOpt {
         direct_budget = 2000,
         max_jitter = 1e-4,
         refit = None,
+        acquisition = "log-ei",
+        trust_region = false,
     ))]
     // Written out because pyo3 renders the default `Some(0)` as `...`.
     #[pyo3(
-        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001, refit=None)"
+        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=False)"
     )]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -210,6 +216,8 @@ impl PyBayesOpt {
         #[pyo3(from_py_with = crate::convert::direct_budget)] direct_budget: usize,
         max_jitter: f64,
         refit: Option<&str>,
+        acquisition: &str,
+        trust_region: bool,
     ) -> PyResult<Self> {
         let spec = Arguments {
             policy: policy.map(|p| p.inner),
@@ -226,6 +234,8 @@ impl PyBayesOpt {
             direct_budget,
             max_jitter,
             refit,
+            acquisition,
+            trust_region,
         }
         .spec(py)?;
         Ok(Self {

@@ -242,6 +242,9 @@ fn differences(a: &SearchSpec, b: &SearchSpec) -> Vec<&'static str> {
     if a.acquisition != b.acquisition {
         out.push("acquisition");
     }
+    if a.trust_region != b.trust_region {
+        out.push("trust_region");
+    }
     if a.inner != b.inner {
         out.push("direct or direct_budget");
     }

@@ -35,6 +35,8 @@ pub(crate) struct Arguments<'a, 'py> {
     pub(crate) direct_budget: usize,
     pub(crate) max_jitter: f64,
     pub(crate) refit: Option<&'a str>,
+    pub(crate) acquisition: &'a str,
+    pub(crate) trust_region: bool,
 }
 
 /// A seed from the operating system's entropy (Python's `secrets.randbits(64)`), for `seed=None`.
@@ -137,6 +139,13 @@ impl Arguments<'_, '_> {
                 .parse()
                 .map_err(|e: bbk_core::Error| PyValueError::new_err(format!("refit: {e}")))?;
         }
+        spec.acquisition = self
+            .acquisition
+            .parse()
+            .map_err(|e: bbk_core::Error| PyValueError::new_err(format!("acquisition: {e}")))?;
+        spec.trust_region = self
+            .trust_region
+            .then(bbk_core::session::TrustRegion::default);
         spec.validate().map_err(errors::core)?;
         Ok(spec)
     }
@@ -187,12 +196,17 @@ fn is_fit(value: &Bound<'_, PyAny>, name: &str) -> PyResult<bool> {
     }
 }
 
-/// α: a number > 0 (kept fixed), `"fit"` (fitted by ML-II from the paper's 1) or `None` (the paper's
-/// 1, fixed).
+/// α: a number > 0 (kept fixed), `"fit"` (fitted by ML-II from the paper's 1), `"median"` (1 / the
+/// median divergence, at every refit) or `None` (the paper's 1, fixed).
 fn scalar_scale(value: Option<&Bound<'_, PyAny>>) -> PyResult<Scale> {
     let Some(value) = value else {
         return Ok(Scale::Fixed(DEFAULT_ALPHA));
     };
+    if let Ok(text) = value.extract::<String>()
+        && text == "median"
+    {
+        return Ok(Scale::InverseMedianDivergence);
+    }
     if is_fit(value, "alpha")? {
         return Ok(Scale::Fitted {
             initial: DEFAULT_ALPHA,
@@ -200,7 +214,7 @@ fn scalar_scale(value: Option<&Bound<'_, PyAny>>) -> PyResult<Scale> {
     }
     let alpha: f64 = value
         .extract()
-        .map_err(|_| PyTypeError::new_err("alpha must be a number > 0 or \"fit\""))?;
+        .map_err(|_| PyTypeError::new_err("alpha must be a number > 0, \"fit\" or \"median\""))?;
     positive("alpha", alpha)?;
     Ok(Scale::Fixed(alpha))
 }

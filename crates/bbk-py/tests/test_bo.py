@@ -41,6 +41,21 @@ def test_python_loop_over_gymnasium_cartpole_is_the_rust_search(tmp_path: Path, 
     assert np.array_equal(np.stack([r.theta for r in result.records]), thetas)
 
 
+def test_acquisition_trust_region_and_median_alpha_are_the_clis(tmp_path: Path) -> None:
+    # The same three settings through bbk-cli's flags and through policy_search's options on
+    # Gymnasium's CartPole-v1 give the same search, episode for episode; without them it differs.
+    out = tmp_path / "cli"
+    done = run_cli("run", "--env", "CartPole-v1", "--episodes", "8", "--seed", "2", "--out", str(out),
+                   "--acquisition", "ucb=4", "--trust-region", "--median-alpha", "--estimator", "per-step")
+    assert done.returncode == 0, done.stderr
+    returns = [float(r["return"]) for r in csv.DictReader(open(out / "episodes.csv"))]
+    options = dict(acquisition="ucb=4", trust_region=True, alpha="median", estimator="per-step")
+    result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=8, seed=2, **options)
+    assert list(result.returns) == returns
+    plain = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=8, seed=2, estimator="per-step")
+    assert [r.theta.tolist() for r in plain.records][3:] != [r.theta.tolist() for r in result.records][3:]
+
+
 def test_short_gymnasium_cartpole_example_reaches_500() -> None:
     # The short version of examples/gymnasium_cartpole.py: seed 0 reaches the maximum return at
     # episode 17 (docs/python.md); 20 episodes leave room.
@@ -301,6 +316,11 @@ GOOD_A = np.array([0, 1, 1])
         (dict(refit="sometimes"), ValueError, "refit"),
         (dict(refit="every=0"), ValueError, "refit"),
         (dict(refit="method=newton"), ValueError, "refit"),
+        (dict(acquisition="ucb"), ValueError, "acquisition"),
+        (dict(acquisition="thompson"), ValueError, "acquisition"),
+        (dict(acquisition="ucb=-1"), ValueError, "beta"),
+        (dict(alpha="median", refit="never"), ValueError, "alpha"),
+        (dict(kernel="se", alpha="median"), ValueError, "alpha"),
     ],
 )
 def test_bad_settings_raise(kwargs: dict, error: type, message: str) -> None:

@@ -6,6 +6,7 @@ use anyhow::{Context, bail};
 use bbk_core::gp::RepairStats;
 use bbk_core::session::{
     EpisodeRecord, Flow, KernelKind, KernelSettings, RunError, RunSummary, Scale, Scales, Session,
+    TrustRegion,
 };
 use bbk_envs::search::{DomainSearch, SearchError};
 use serde_json::{Value, json};
@@ -135,7 +136,7 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
         let takers: Vec<&str> = KernelKind::ALL
             .iter()
             .filter(|k| match flags {
-                "--alpha and --fit-alpha" => k.uses().0,
+                "--alpha, --fit-alpha and --median-alpha" => k.uses().0,
                 "--rho and --fit-rho" => k.uses().1,
                 _ => k.uses().2,
             })
@@ -146,8 +147,8 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
             takers.join(", ")
         ))
     };
-    if !alpha && (args.alpha.is_some() || args.fit_alpha) {
-        bail!(refuse("--alpha and --fit-alpha"));
+    if !alpha && (args.alpha.is_some() || args.fit_alpha || args.median_alpha) {
+        bail!(refuse("--alpha, --fit-alpha and --median-alpha"));
     }
     if !rho && (args.rho.is_some() || args.fit_rho) {
         bail!(refuse("--rho and --fit-rho"));
@@ -165,7 +166,9 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
     };
     let start = args.alpha.unwrap_or(bbk_core::session::DEFAULT_ALPHA);
     let kernel = kind.spec(&KernelSettings {
-        alpha: if args.fit_alpha {
+        alpha: if args.median_alpha {
+            Scale::InverseMedianDivergence
+        } else if args.fit_alpha {
             Scale::Fitted { initial: start }
         } else {
             Scale::Fixed(start)
@@ -179,6 +182,8 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
     search.budget.episodes_per_theta = args.episodes_per_theta;
     search.spec.seed = args.seed;
     search.spec.refit = args.refit;
+    search.spec.acquisition = args.acquisition;
+    search.spec.trust_region = args.trust_region.then(TrustRegion::default);
     search.spec.initial_design = args.initial_design.with_points(args.initial_points);
     search.spec.inner.variant = args.direct_variant.to_core();
     search.spec.inner.budget = args.direct_budget;

@@ -7,7 +7,7 @@ use crate::direct::{DirectOptions, DirectVariant};
 use crate::error::{Error, Result};
 use crate::gp::FitOptions;
 
-use super::InitialDesign;
+use super::{InitialDesign, TrustRegion};
 
 /// Default [`BayesOptConfig::with_duplicate_tolerance`]: a candidate within this distance of an evaluated
 /// point, per coordinate and relative to the width of the box (the ∞-norm in the unit cube), counts as
@@ -191,6 +191,7 @@ pub struct BayesOptConfig {
     pub(super) hyper: HyperPolicy,
     pub(super) allow_foreign_points: bool,
     pub(super) duplicate_tolerance: f64,
+    pub(super) trust_region: Option<TrustRegion>,
 }
 
 impl BayesOptConfig {
@@ -233,6 +234,7 @@ impl BayesOptConfig {
             hyper: HyperPolicy::default(),
             allow_foreign_points: false,
             duplicate_tolerance: DEFAULT_DUPLICATE_TOLERANCE,
+            trust_region: None,
         })
     }
 
@@ -405,6 +407,33 @@ impl BayesOptConfig {
         }
         self.duplicate_tolerance = tolerance;
         Ok(self)
+    }
+
+    /// Maximise the acquisition inside a trust region around the best θ ([`TrustRegion`]; default
+    /// `None`, the whole box).
+    ///
+    /// ```
+    /// # use bbk_core::bo::{BayesOptConfig, TrustRegion};
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
+    /// let bad = TrustRegion { successes: 0, ..TrustRegion::default() };
+    /// assert!(config.clone().with_trust_region(Some(bad)).is_err());
+    /// let config = config.with_trust_region(Some(TrustRegion::default())).unwrap();
+    /// assert_eq!(config.trust_region(), Some(TrustRegion::default()));
+    /// ```
+    ///
+    /// # Errors
+    /// [`TrustRegion::validate`]'s.
+    pub fn with_trust_region(mut self, region: Option<TrustRegion>) -> Result<Self> {
+        if let Some(region) = &region {
+            region.validate()?;
+        }
+        self.trust_region = region;
+        Ok(self)
+    }
+
+    /// The trust region, if any.
+    pub fn trust_region(&self) -> Option<TrustRegion> {
+        self.trust_region
     }
 
     /// The parameter box.

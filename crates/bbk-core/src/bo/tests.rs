@@ -5,6 +5,7 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64;
 
 use super::*;
+use crate::bo::TrustRegion;
 use crate::direct::DirectVariant;
 use crate::direct::test_functions::{self, TestFunction};
 use crate::gp::FitOptions;
@@ -1571,4 +1572,116 @@ fn on_a_plateau_refits_keep_the_kernel_scales_and_free_them_once_the_values_diff
         initial,
         "the scales are fitted once the values differ"
     );
+}
+
+#[test]
+fn the_trust_region_confines_the_ask_to_a_box_around_the_best_point() {
+    // UCB with β = 100 is nearly the posterior standard deviation, largest far from the data, all of
+    // which lie near the origin of [0, 10]²: without a region the ask goes far from them. The design is
+    // the first 3 tells; the 4th, 5th and 6th fail to improve on the best at (2, 2), and in 2
+    // dimensions 4 failures halve the side, so after 3 the side is still 0.8: every ask lies within
+    // 0.4 · 10 of (2, 2).
+    let bounds = vec![(0.0, 10.0), (0.0, 10.0)];
+    let tells = [
+        ([2.0, 2.0], 1.0),
+        ([0.5, 0.5], 0.0),
+        ([1.0, 3.5], 0.2),
+        ([3.0, 0.5], 0.1),
+        ([0.2, 2.0], 0.3),
+        ([2.5, 3.0], 0.9),
+    ];
+    let wide_ucb = Acquisition::UpperConfidenceBound { beta: 100.0 };
+    // Length-scales of 3: the standard deviation grows steadily with the distance from the data.
+    let gp = || GpConfig::new(Matern52::new(&[3.0, 3.0]).expect("valid"));
+    let asked = |region: Option<TrustRegion>| {
+        let config = fixed_config(bounds.clone(), 400)
+            .with_initial_points(3)
+            .and_then(|c| c.with_acquisition(wide_ucb))
+            .and_then(|c| c.with_trust_region(region))
+            .expect("valid");
+        let mut bo = BayesOpt::for_points(config, gp()).expect("valid");
+        for (theta, value) in tells {
+            bo.tell_point(&theta, value).expect("inside");
+        }
+        bo.ask(&mut Pcg64::seed_from_u64(3)).expect("ask")
+    };
+    let inside = asked(Some(TrustRegion::default()));
+    for (x, centre) in inside.iter().zip([2.0, 2.0]) {
+        assert!((x - centre).abs() <= 4.0 + 1e-12, "{inside:?}");
+    }
+    let free = asked(None);
+    assert!(
+        free.iter().any(|x| (x - 2.0).abs() > 4.0),
+        "without a region the ask leaves the box around (2, 2): {free:?}"
+    );
+    // Four failures halve the side to 0.4: within 0.2 · 10 of the best.
+    let config = fixed_config(bounds.clone(), 400)
+        .with_initial_points(3)
+        .and_then(|c| c.with_acquisition(wide_ucb))
+        .and_then(|c| c.with_trust_region(Some(TrustRegion::default())))
+        .expect("valid");
+    let mut bo = BayesOpt::for_points(config, gp()).expect("valid");
+    for (theta, value) in tells.into_iter().chain([([4.0, 1.0], 0.5)]) {
+        bo.tell_point(&theta, value).expect("inside");
+    }
+    let halved = bo.ask(&mut Pcg64::seed_from_u64(3)).expect("ask");
+    for x in &halved {
+        assert!((x - 2.0).abs() <= 2.0 + 1e-12, "{halved:?}");
+    }
+}
+
+#[test]
+fn every_refit_takes_the_median_alpha_from_the_data() {
+    use crate::kernel::{BehaviorData, BehaviorKernel, Estimator, EvaluatedPolicy};
+    use crate::policy::Policy;
+
+    let policy = Policy::logistic(1).expect("valid");
+    let kernel = BehaviorKernel::new(1.0, Estimator::ExactKl)
+        .expect("valid")
+        .with_median_alpha();
+    let config = BayesOptConfig::new(vec![(-4.0, 4.0)])
+        .and_then(|c| c.with_inner_budget(50))
+        .and_then(|c| c.with_hyperparameters(HyperPolicy::refit_every(1, FitOptions::default())?))
+        .expect("valid")
+        .with_foreign_points(true);
+    let mut bo = BayesOpt::new(
+        config,
+        GpConfig::new(kernel),
+        BehaviorData::new(policy, Estimator::ExactKl),
+    )
+    .expect("valid");
+    let (features, actions) = alternating(40);
+    for (theta, value) in [(0.0, 1.0), (1.0, 0.5), (-2.5, 0.0)] {
+        let item = EvaluatedPolicy {
+            theta: &[theta],
+            features: &features,
+            actions: &actions,
+            lengths: &[40],
+        };
+        bo.tell(&[theta], item, value).expect("inside");
+    }
+    let alpha = |bo: &BayesOpt<BehaviorKernel>| bo.gp().expect("fitted").config().kernel().alpha();
+    assert_eq!(
+        alpha(&bo).to_bits(),
+        1.0_f64.to_bits(),
+        "not before a refit"
+    );
+    bo.ask(&mut Pcg64::seed_from_u64(0)).expect("ask");
+    // The median of the three pair divergences, computed here from the data's own pairs.
+    let data = bo.gp().expect("fitted").data();
+    let mut pairs = [
+        data.divergence(1, 0),
+        data.divergence(2, 0),
+        data.divergence(2, 1),
+    ];
+    pairs.sort_by(f64::total_cmp);
+    assert!(pairs[0] < pairs[1] && pairs[1] < pairs[2] && pairs[1] > 0.0);
+    // α is held in log space: one rounding of exp(ln α).
+    let expected = 1.0 / pairs[1];
+    assert!(
+        (alpha(&bo) - expected).abs() <= 4.0 * f64::EPSILON * expected,
+        "{}",
+        alpha(&bo)
+    );
+    assert!(bo.gp().expect("fitted").config().kernel().hyperparameters()[0].fixed);
 }

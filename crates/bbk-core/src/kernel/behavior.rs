@@ -164,6 +164,7 @@ pub struct EvaluatedPolicy<'a, A = usize> {
 pub struct BehaviorKernel<P: TrajectoryPolicy = Policy> {
     alpha: HyperParameter,
     estimator: Estimator,
+    median_alpha: bool,
     family: std::marker::PhantomData<fn() -> P>,
 }
 
@@ -172,6 +173,7 @@ impl<P: TrajectoryPolicy> Clone for BehaviorKernel<P> {
         Self {
             alpha: self.alpha.clone(),
             estimator: self.estimator,
+            median_alpha: self.median_alpha,
             family: std::marker::PhantomData,
         }
     }
@@ -201,8 +203,34 @@ impl<P: TrajectoryPolicy> BehaviorKernel<P> {
         Ok(Self {
             alpha: HyperParameter::new("alpha", alpha, lo.min(alpha), hi.max(alpha)),
             estimator,
+            median_alpha: false,
             family: std::marker::PhantomData,
         })
+    }
+
+    /// α taken from the data instead of fixed or fitted: before every refit
+    /// ([`Kernel::adapt_to_data`]) it becomes 1 / the median divergence between the evaluated policies
+    /// ([`BehaviorData::median_divergence`]), so that the kernel at the median pair is e⁻¹ whatever the
+    /// divergences' scale (a sum over 1000 steps or over 50). α is marked fixed: the likelihood does
+    /// not fit it. While the median is not a finite positive number (fewer than two policies, every
+    /// pair at 0 or +∞) α keeps its value.
+    ///
+    /// ```
+    /// use bbk_core::kernel::{BehaviorKernel, Estimator, Kernel};
+    /// let kernel = BehaviorKernel::new(1.0, Estimator::ExactKl).unwrap().with_median_alpha();
+    /// assert!(kernel.median_alpha());
+    /// assert!(kernel.hyperparameters()[0].fixed);
+    /// ```
+    #[must_use]
+    pub fn with_median_alpha(mut self) -> Self {
+        self.median_alpha = true;
+        self.alpha.fixed = true;
+        self
+    }
+
+    /// True when α is taken from the median divergence ([`BehaviorKernel::with_median_alpha`]).
+    pub fn median_alpha(&self) -> bool {
+        self.median_alpha
     }
 
     /// The scale α.
@@ -510,7 +538,26 @@ impl<P: TrajectoryPolicy> Kernel for BehaviorKernel<P> {
 
     fn set_fixed(&mut self, index: usize, fixed: bool) -> Result<()> {
         ensure_len("hyper-parameter index (must be 0)", 0, index)?;
-        self.alpha.fixed = fixed;
+        // α from the data is never fitted.
+        self.alpha.fixed = fixed || self.median_alpha;
+        Ok(())
+    }
+
+    fn adapt_to_data(&mut self, data: &BehaviorData<P>) -> Result<()> {
+        self.check_data(data)?;
+        if !self.median_alpha {
+            return Ok(());
+        }
+        let Some(median) = data.median_divergence() else {
+            return Ok(());
+        };
+        let alpha = 1.0 / median;
+        if median.is_finite() && median > 0.0 && alpha.is_finite() {
+            let (lo, hi) = DEFAULT_ALPHA_BOUNDS;
+            let fixed = self.alpha.fixed;
+            self.alpha = HyperParameter::new("alpha", alpha, lo.min(alpha), hi.max(alpha));
+            self.alpha.fixed = fixed;
+        }
         Ok(())
     }
 

@@ -157,6 +157,9 @@ impl<K: Kernel> Kernel for Scaled<K> {
     fn label(&self) -> &'static str {
         self.inner.label()
     }
+    fn adapt_to_data(&mut self, data: &Self::Data) -> Result<()> {
+        self.inner.adapt_to_data(data)
+    }
     /// `∂(v·k)/∂log v = v·k`; the inner kernel's derivatives are scaled by `v`.
     fn gram_gradient_contractions(
         &self,
@@ -336,6 +339,10 @@ macro_rules! binary_kernel {
             }
             fn label(&self) -> &'static str {
                 $label
+            }
+            fn adapt_to_data(&mut self, data: &Self::Data) -> Result<()> {
+                self.left.adapt_to_data(data)?;
+                self.right.adapt_to_data(data)
             }
             fn gram_gradient_contractions(
                 &self,

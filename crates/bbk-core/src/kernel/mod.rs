@@ -229,6 +229,18 @@ pub trait Kernel: Clone + Send + Sync + std::fmt::Debug {
     /// Sets the log-space search bounds of hyper-parameter `index`.
     fn set_log_bounds(&mut self, index: usize, lower: f64, upper: f64) -> Result<()>;
 
+    /// Sets the hyper-parameters that a rule takes from the training data rather than from the
+    /// likelihood: the behaviour kernel's α = 1 / (median divergence between evaluated policies) when
+    /// built [`with_median_alpha`](BehaviorKernel::with_median_alpha). [`BayesOpt`](crate::bo::BayesOpt)
+    /// calls it before every refit, so that the GP is refactorised with the new value. The default has
+    /// no such rule and changes nothing; wrappers and combinations pass it to their parts.
+    ///
+    /// Errors: the kernel's own, for data it cannot use.
+    fn adapt_to_data(&mut self, data: &Self::Data) -> Result<()> {
+        let _ = data;
+        Ok(())
+    }
+
     /// The kind of kernel in one word without dots (`behavior`, `se`, `matern`, `sum`, `product`): the
     /// prefix [`Sum`] and [`Product`] give this kernel's hyper-parameter names (see the
     /// [module documentation](self#hyper-parameter-names)). Wrappers that add no kind of their own ([`Scaled`],

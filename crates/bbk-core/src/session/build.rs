@@ -32,11 +32,12 @@ impl SearchSpec {
             .with_inner_variant(self.inner.variant)
             .with_inner_budget(self.inner.budget)?
             .with_hyperparameters(self.hyper_policy()?)?
+            .with_trust_region(self.trust_region)?
             .with_foreign_points(true);
         let jitter = JitterLadder::new(1e-12, 10.0, self.max_jitter)?;
         match &self.kernel {
             KernelSpec::Behavior { alpha, estimator } => {
-                let mut kernel = BehaviorKernel::new(alpha.initial(), *estimator)?;
+                let mut kernel = behavior_kernel(*alpha, *estimator)?;
                 fix_all(&mut kernel, !alpha.is_fitted())?;
                 // `validate` checked that the behaviour kernel has a policy.
                 let policy = self
@@ -102,7 +103,7 @@ impl SearchSpec {
         K: Kernel<Data = BehaviorData, Query = Points> + 'static,
     {
         let mut kernel = combine(
-            BehaviorKernel::new(alpha.initial(), estimator)?,
+            behavior_kernel(alpha, estimator)?,
             SquaredExponential::new(&rho.values(self.dim())?)?,
         );
         for h in kernel.hyperparameters() {
@@ -146,6 +147,16 @@ impl SearchSpec {
             ),
         }
     }
+}
+
+/// The behaviour kernel with α as `alpha` says: fixed, the start of a fit, or from the data.
+fn behavior_kernel(alpha: Scale, estimator: Estimator) -> Result<BehaviorKernel> {
+    let kernel = BehaviorKernel::new(alpha.initial(), estimator)?;
+    Ok(if alpha.is_median() {
+        kernel.with_median_alpha()
+    } else {
+        kernel
+    })
 }
 
 fn fix_all<K: Kernel>(kernel: &mut K, fixed: bool) -> Result<()> {

@@ -69,7 +69,8 @@ pub use optimizer::{
 pub use spec::{
     DEFAULT_ALPHA, DEFAULT_DIRECT_BUDGET, DEFAULT_INITIAL_DESIGN, DEFAULT_MAX_JITTER,
     DEFAULT_SCALE, InitialDesign, InnerOptimizer, KernelKind, KernelSettings, KernelSpec,
-    PolicySpec, RefitPolicy, Scale, Scales, SearchSpec, estimator_from_name, estimator_name,
+    PolicySpec, RefitPolicy, Scale, Scales, SearchSpec, TrustRegion, estimator_from_name,
+    estimator_name,
 };
 
 use crate::error::{Error, Result};

@@ -10,7 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::acquisition::Acquisition;
-pub use crate::bo::InitialDesign;
+pub use crate::bo::{InitialDesign, TrustRegion};
 use crate::direct::DirectVariant;
 use crate::error::{Error, Result};
 use crate::gp::FitMethod;
@@ -48,14 +48,25 @@ pub enum Scale {
         /// The start of the fit.
         initial: f64,
     },
+    /// The behaviour kernel's α taken from the data at every refit: 1 / the median divergence between
+    /// the evaluated policies ([`BehaviorKernel::with_median_alpha`](crate::kernel::BehaviorKernel::with_median_alpha));
+    /// [`DEFAULT_ALPHA`] until there are two policies. Needs refits ([`RefitPolicy::Every`]).
+    InverseMedianDivergence,
 }
 
 impl Scale {
-    /// The value the kernel is built with (the fixed value, or the start of the fit).
+    /// The value the kernel is built with (the fixed value, the start of the fit, or
+    /// [`DEFAULT_ALPHA`] for [`Scale::InverseMedianDivergence`]).
     pub fn initial(self) -> f64 {
         match self {
             Self::Fixed(v) | Self::Fitted { initial: v } => v,
+            Self::InverseMedianDivergence => DEFAULT_ALPHA,
         }
+    }
+
+    /// True when the value is taken from the median divergence.
+    pub fn is_median(self) -> bool {
+        matches!(self, Self::InverseMedianDivergence)
     }
 
     /// True when the value is fitted.
@@ -344,6 +355,7 @@ fn scale_text(scale: Scale) -> String {
     match scale {
         Scale::Fixed(v) => format!("= {v} fixed"),
         Scale::Fitted { initial } => format!("fitted from {initial}"),
+        Scale::InverseMedianDivergence => "= 1 / median divergence".to_owned(),
     }
 }
 
@@ -774,6 +786,10 @@ pub struct SearchSpec {
     pub initial_design: InitialDesign,
     /// When hyper-parameters are refitted.
     pub refit: RefitPolicy,
+    /// Maximise the acquisition inside a trust region around the best θ (TuRBO's rule,
+    /// [`TrustRegion`]); `None` (the default) for the whole box.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trust_region: Option<TrustRegion>,
     /// Largest relative diagonal jitter the GP may add (≥ 1e-12; default [`DEFAULT_MAX_JITTER`]).
     pub max_jitter: f64,
     /// The seed all of the optimiser's randomness flows from.
@@ -793,6 +809,7 @@ impl SearchSpec {
             inner: InnerOptimizer::default(),
             initial_design: DEFAULT_INITIAL_DESIGN,
             refit: RefitPolicy::default(),
+            trust_region: None,
             max_jitter: DEFAULT_MAX_JITTER,
             seed: 0,
         }
@@ -825,6 +842,13 @@ impl SearchSpec {
             | KernelSpec::BehaviorTimesSe { alpha, .. }
             | KernelSpec::BehaviorPlusSe { alpha, .. } => {
                 alpha.validate("alpha")?;
+                if alpha.is_median() && self.refit == RefitPolicy::Never {
+                    return Err(Error::InvalidParameter {
+                        name: "alpha",
+                        value: f64::NAN,
+                        reason: "α = 1 / median divergence is taken at every refit; it needs refits (refit is never)",
+                    });
+                }
                 if let KernelSpec::BehaviorTimesSe { rho, .. }
                 | KernelSpec::BehaviorPlusSe { rho, .. } = &self.kernel
                 {
@@ -874,6 +898,9 @@ impl SearchSpec {
             });
         }
         self.refit.validate()?;
+        if let Some(region) = &self.trust_region {
+            region.validate()?;
+        }
         Ok(())
     }
 }

@@ -143,6 +143,19 @@ fn a_resumed_run_is_the_uninterrupted_run_bit_for_bit() {
             1,
         ),
         (
+            // α from the data at every refit and a trust region: both are recomputed from the
+            // observations, so a restored search needs nothing more in its checkpoint.
+            {
+                let mut s = combined(KernelSpec::Behavior {
+                    alpha: Scale::InverseMedianDivergence,
+                    estimator: Estimator::ExactKl,
+                });
+                s.trust_region = Some(TrustRegion::default());
+                s
+            },
+            1,
+        ),
+        (
             // Warm refits between full ones: the count since the last full set is state to restore.
             {
                 let mut s = combined(KernelSpec::Behavior {
@@ -463,6 +476,52 @@ fn the_spec_round_trips_and_names_its_choices() {
         wrong_box.build(),
         Err(Error::DimensionMismatch { .. })
     ));
+}
+
+#[test]
+fn the_trust_region_and_the_median_alpha_are_spec_settings_with_named_errors() {
+    // A spec written before trust regions existed has none; one with a region round-trips.
+    let mut json = serde_json::to_value(behavior_spec(0)).expect("json");
+    assert!(
+        json.get("trust-region").is_none(),
+        "absent unless set: {json}"
+    );
+    json.as_object_mut().expect("object").remove("trust-region");
+    let old: SearchSpec = serde_json::from_value(json).expect("parses");
+    assert_eq!(old.trust_region, None);
+    let mut spec = behavior_spec(0);
+    spec.trust_region = Some(TrustRegion::default());
+    spec.kernel = KernelSpec::Behavior {
+        alpha: Scale::InverseMedianDivergence,
+        estimator: Estimator::PerStep,
+    };
+    let text = serde_json::to_string(&spec).expect("json");
+    assert!(
+        text.contains(r#""alpha":"inverse-median-divergence""#),
+        "{text}"
+    );
+    assert!(
+        text.contains(r#""trust-region":{"initial-side":0.8"#),
+        "{text}"
+    );
+    assert_eq!(
+        serde_json::from_str::<SearchSpec>(&text).expect("parses"),
+        spec
+    );
+    assert!(spec.build().is_ok());
+    let named = |spec: &SearchSpec| match spec.build() {
+        Err(Error::InvalidParameter { name, .. }) => name,
+        other => panic!("{:?}", other.map(|_| ())),
+    };
+    let mut never = spec.clone();
+    never.refit = RefitPolicy::Never;
+    assert_eq!(named(&never), "alpha");
+    let mut bad_region = spec;
+    bad_region.trust_region = Some(TrustRegion {
+        min_side: 0.0,
+        ..TrustRegion::default()
+    });
+    assert_eq!(named(&bad_region), "trust_region.min_side");
 }
 
 #[test]

@@ -25,7 +25,8 @@ pub mod tiles;
 
 pub use registry::{method, method_names};
 
-use bbk_core::session::{Episode, EpisodeRecord, Flow, KernelSpec};
+use bbk_core::acquisition::Acquisition;
+use bbk_core::session::{Episode, EpisodeRecord, Flow, KernelSpec, SearchSpec, TrustRegion};
 
 use crate::search::{DomainSearch, SearchError, episode_seed};
 
@@ -85,12 +86,59 @@ pub trait EpisodeMethod: Send + Sync {
 }
 
 /// Bayesian optimisation as an [`EpisodeMethod`]: a [`DomainSearch`] with the given kernel and
-/// otherwise the session's defaults (one episode per θ), through the one search session. Named after
-/// its kernel (`behavior`, `se`, `matern`).
+/// otherwise the session's defaults (one episode per θ), except where `changes` says, through the one
+/// search session. Named after its kernel (`behavior`, `se`, `matern`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct BayesianOptimisation {
     /// The GP's kernel.
     pub kernel: KernelSpec,
+    /// Settings besides the kernel that differ from the session's defaults.
+    pub changes: SearchChanges,
+}
+
+impl BayesianOptimisation {
+    /// BO with `kernel` and every other setting at the session's default.
+    pub fn with_kernel(kernel: KernelSpec) -> Self {
+        Self {
+            kernel,
+            changes: SearchChanges::default(),
+        }
+    }
+
+    fn search(&self, domain: &str, episodes: usize) -> Result<DomainSearch, SearchError> {
+        let mut search = DomainSearch::new(domain, self.kernel.clone())?;
+        search.budget.episodes = episodes;
+        self.changes.apply(&mut search.spec);
+        Ok(search)
+    }
+}
+
+/// The settings of a BO method that differ from the session's defaults (`None`: the default), as the
+/// candidates of docs/method_selection.md need them; each is a [`SearchSpec`] field that `bbk-cli run`
+/// and the wheel set too.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SearchChanges {
+    /// [`SearchSpec::initial_design`]'s number of points (the design's kind is kept).
+    pub initial_points: Option<usize>,
+    /// [`SearchSpec::acquisition`].
+    pub acquisition: Option<Acquisition>,
+    /// [`SearchSpec::trust_region`].
+    pub trust_region: Option<TrustRegion>,
+}
+
+impl SearchChanges {
+    /// Writes the changes into `spec`.
+    pub fn apply(&self, spec: &mut SearchSpec) {
+        if let Some(points) = self.initial_points {
+            spec.initial_design = spec.initial_design.with_points(points);
+        }
+        if let Some(acquisition) = self.acquisition {
+            spec.acquisition = acquisition;
+        }
+        if self.trust_region.is_some() {
+            spec.trust_region = self.trust_region;
+        }
+    }
 }
 
 impl EpisodeMethod for BayesianOptimisation {
@@ -99,8 +147,7 @@ impl EpisodeMethod for BayesianOptimisation {
     }
 
     fn run(&self, domain: &str, episodes: usize, seed: u64, sink: Sink<'_>) -> MethodResult {
-        let mut search = DomainSearch::new(domain, self.kernel.clone())?;
-        search.budget.episodes = episodes;
+        let mut search = self.search(domain, episodes)?;
         search.spec.seed = seed;
         search.run(&mut |record: &EpisodeRecord| {
             sink(record);
@@ -112,9 +159,7 @@ impl EpisodeMethod for BayesianOptimisation {
     /// The search's own validation: also at most
     /// [`MAX_EVALUATIONS`](bbk_core::limits::MAX_EVALUATIONS) evaluated θ's.
     fn validate(&self, domain: &str, episodes: usize) -> MethodResult {
-        let mut search = DomainSearch::new(domain, self.kernel.clone())?;
-        search.budget.episodes = episodes;
-        search.validate()
+        self.search(domain, episodes)?.validate()
     }
 }
 
@@ -190,9 +235,9 @@ mod tests {
 
     #[test]
     fn bayesian_optimisation_reports_every_episode_in_order() {
-        let method = BayesianOptimisation {
-            kernel: bbk_core::session::KernelKind::Behavior.default_spec(),
-        };
+        let method = BayesianOptimisation::with_kernel(
+            bbk_core::session::KernelKind::Behavior.default_spec(),
+        );
         assert_eq!(method.name(), "behavior");
         let mut seen = Vec::new();
         method

@@ -10,27 +10,34 @@
 //! `behavior-exact-kl-fit-alpha` (the exact-KL estimator with α fitted from 1, a candidate of the
 //! default's selection, docs/method_selection.md), and the composite candidates `behavior-plus-se-ard`
 //! and `behavior-times-se-ard` (the behaviour kernel plus, or times, an SE on θ, with α and every
-//! precision fitted from 1). `se-ard` is the
+//! precision fitted from 1). The stage-B candidates change one setting of `behavior-per-step` (stage A's
+//! winner): `behavior-per-step-design-6` (a 6-point design), `-ucb` (UCB with β =
+//! [`CANDIDATE_UCB_BETA`]), `-trust-region` (TuRBO's trust region, [`TrustRegion::default`]) and
+//! `-median-alpha` (α = 1 / median divergence, [`Scale::InverseMedianDivergence`]), and
+//! `behavior-exact-kl-median-alpha` is the exact-KL estimator with that α. `se-ard` is the
 //! squared exponential at its strongest, as a user would run it: one precision per dimension, all of them
 //! and both variances fitted by marginal likelihood before every ask (`bbk-cli run --kernel se
 //! --fit-rho`), where `se` keeps the paper's fixed ρ = 1. A new method is one arm of [`method`] and one
 //! entry of [`method_names`].
 
+use bbk_core::acquisition::Acquisition;
 use bbk_core::kernel::Estimator;
-use bbk_core::session::{DEFAULT_SCALE, KernelKind, KernelSpec, Scale, Scales};
+use bbk_core::session::{DEFAULT_SCALE, KernelKind, KernelSpec, Scale, Scales, TrustRegion};
 
 use crate::baselines::cma_es::CmaEsMethod;
 use crate::baselines::lspi::Lspi;
 use crate::baselines::q_learning::QLearning;
 use crate::baselines::random_search::RandomSearch;
-use crate::baselines::{BayesianOptimisation, EpisodeMethod, MethodResult, Sink};
+use crate::baselines::{BayesianOptimisation, EpisodeMethod, MethodResult, SearchChanges, Sink};
 
 /// The method called `name` (one of [`method_names`]), or `None`.
 pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
     let bo = |kind: KernelKind| -> Box<dyn EpisodeMethod> {
-        Box::new(BayesianOptimisation {
-            kernel: kind.default_spec(),
-        })
+        Box::new(BayesianOptimisation::with_kernel(kind.default_spec()))
+    };
+    let per_step = KernelSpec::Behavior {
+        alpha: Scale::Fixed(1.0),
+        estimator: Estimator::PerStep,
     };
     Some(match name {
         "behavior" => bo(KernelKind::Behavior),
@@ -71,6 +78,38 @@ pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
                 },
             },
         ),
+        "behavior-per-step-design-6" => changed(
+            name,
+            per_step,
+            SearchChanges {
+                initial_points: Some(6),
+                ..SearchChanges::default()
+            },
+        ),
+        "behavior-per-step-ucb" => changed(
+            name,
+            per_step,
+            SearchChanges {
+                acquisition: Some(Acquisition::UpperConfidenceBound {
+                    beta: CANDIDATE_UCB_BETA,
+                }),
+                ..SearchChanges::default()
+            },
+        ),
+        "behavior-per-step-trust-region" => changed(
+            name,
+            per_step,
+            SearchChanges {
+                trust_region: Some(TrustRegion::default()),
+                ..SearchChanges::default()
+            },
+        ),
+        "behavior-per-step-median-alpha" => {
+            behavior_variant(name, Scale::InverseMedianDivergence, Estimator::PerStep)
+        }
+        "behavior-exact-kl-median-alpha" => {
+            behavior_variant(name, Scale::InverseMedianDivergence, Estimator::ExactKl)
+        }
         "se-ard" => variant(
             name,
             KernelSpec::Se {
@@ -102,6 +141,11 @@ pub fn method_names() -> &'static [&'static str] {
         "behavior-exact-kl-fit-alpha",
         "behavior-plus-se-ard",
         "behavior-times-se-ard",
+        "behavior-per-step-design-6",
+        "behavior-per-step-ucb",
+        "behavior-per-step-trust-region",
+        "behavior-per-step-median-alpha",
+        "behavior-exact-kl-median-alpha",
         "se-ard",
     ]
 }
@@ -111,9 +155,19 @@ fn behavior_variant(name: &str, alpha: Scale, estimator: Estimator) -> Box<dyn E
     variant(name, KernelSpec::Behavior { alpha, estimator })
 }
 
+/// UCB's exploration weight β of the candidate `behavior-per-step-ucb`: the bound μ + 2σ. GP-UCB's
+/// schedule (Srinivas et al. 2010) gives √β ≈ 4–5 at these dimensions and budgets, which its authors
+/// themselves scale down by 5 in their experiments; a fixed β is what BoTorch's UCB takes.
+pub const CANDIDATE_UCB_BETA: f64 = 4.0;
+
 /// BO with `kernel` under its own name `name` (one of [`method_names`]): the runner derives run seeds
 /// and file names from it.
 fn variant(name: &str, kernel: KernelSpec) -> Box<dyn EpisodeMethod> {
+    changed(name, kernel, SearchChanges::default())
+}
+
+/// BO with `kernel` and `changes` to the other defaults, under its own name `name`.
+fn changed(name: &str, kernel: KernelSpec, changes: SearchChanges) -> Box<dyn EpisodeMethod> {
     let name = method_names()
         .iter()
         .find(|&&n| n == name)
@@ -121,7 +175,7 @@ fn variant(name: &str, kernel: KernelSpec) -> Box<dyn EpisodeMethod> {
         .unwrap_or_else(|| kernel.kind().name());
     Box::new(Named {
         name,
-        inner: BayesianOptimisation { kernel },
+        inner: BayesianOptimisation { kernel, changes },
     })
 }
 
@@ -151,7 +205,19 @@ mod tests {
     use crate::search::DomainSearch;
 
     fn search_returns(domain: &str, kernel: KernelSpec, episodes: usize, seed: u64) -> Vec<u64> {
+        changed_search_returns(domain, kernel, |_| {}, episodes, seed)
+    }
+
+    /// As [`search_returns`], with `change` applied to the search's specification.
+    fn changed_search_returns(
+        domain: &str,
+        kernel: KernelSpec,
+        change: impl Fn(&mut bbk_core::session::SearchSpec),
+        episodes: usize,
+        seed: u64,
+    ) -> Vec<u64> {
         let mut search = DomainSearch::new(domain, kernel).expect("known");
+        change(&mut search.spec);
         search.budget.episodes = episodes;
         search.spec.seed = seed;
         let mut returns = Vec::new();
@@ -205,6 +271,51 @@ mod tests {
             let expected =
                 search_returns("cartpole", KernelSpec::Behavior { alpha, estimator }, 4, 2);
             assert_eq!(method_returns(name, "cartpole", 4, 2), expected, "{name}");
+        }
+    }
+
+    #[test]
+    fn stage_b_candidates_run_the_per_step_search_with_their_one_change() {
+        // Arm, 8 episodes (5 past the 3-point design), seed 4: each name is bbk-cli run's per-step
+        // search with one setting changed, episode for episode, and each change changes the search.
+        let per_step = KernelSpec::Behavior {
+            alpha: Scale::Fixed(1.0),
+            estimator: Estimator::PerStep,
+        };
+        let base = search_returns("arm", per_step.clone(), 8, 4);
+        assert_eq!(method_returns("behavior-per-step", "arm", 8, 4), base);
+        type Change = fn(&mut bbk_core::session::SearchSpec);
+        let cases: [(&str, KernelSpec, Change); 5] = [
+            ("behavior-per-step-design-6", per_step.clone(), |s| {
+                s.initial_design = s.initial_design.with_points(6);
+            }),
+            ("behavior-per-step-ucb", per_step.clone(), |s| {
+                s.acquisition = Acquisition::UpperConfidenceBound { beta: 4.0 };
+            }),
+            ("behavior-per-step-trust-region", per_step.clone(), |s| {
+                s.trust_region = Some(TrustRegion::default());
+            }),
+            (
+                "behavior-per-step-median-alpha",
+                KernelSpec::Behavior {
+                    alpha: Scale::InverseMedianDivergence,
+                    estimator: Estimator::PerStep,
+                },
+                |_| {},
+            ),
+            (
+                "behavior-exact-kl-median-alpha",
+                KernelSpec::Behavior {
+                    alpha: Scale::InverseMedianDivergence,
+                    estimator: Estimator::ExactKl,
+                },
+                |_| {},
+            ),
+        ];
+        for (name, kernel, change) in cases {
+            let expected = changed_search_returns("arm", kernel, change, 8, 4);
+            assert_eq!(method_returns(name, "arm", 8, 4), expected, "{name}");
+            assert_ne!(expected, base, "{name} changes the search");
         }
     }
 

@@ -210,6 +210,8 @@ class BayesOpt:
         direct_budget: int = 2000,
         max_jitter: float = 0.0001,
         refit: str | None = None,
+        acquisition: str = "log-ei",
+        trust_region: bool = False,
     ) -> BayesOpt: ...
     def ask(self) -> _FloatArray: ...
     def tell(

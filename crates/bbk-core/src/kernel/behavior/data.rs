@@ -208,6 +208,27 @@ impl<P: TrajectoryPolicy> BehaviorData<P> {
         }
     }
 
+    /// The median of the divergence estimates between distinct evaluated policies (after clipping;
+    /// +∞ estimates count as the largest), or `None` with fewer than two policies. With an even number
+    /// of pairs it is the mean of the two middle estimates (+∞ if either is).
+    pub fn median_divergence(&self) -> Option<f64> {
+        let n = self.len();
+        if n < 2 {
+            return None;
+        }
+        let mut pairs: Vec<f64> = (1..n)
+            .flat_map(|i| (0..i).map(move |j| (i, j)))
+            .map(|(i, j)| self.divergence[i * (i + 1) / 2 + j])
+            .collect();
+        let (count, middle) = (pairs.len(), pairs.len() / 2);
+        let (below, &mut upper, _) = pairs.select_nth_unstable_by(middle, f64::total_cmp);
+        if count % 2 == 1 {
+            return Some(upper);
+        }
+        let lower = below.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        Some(0.5 * lower + 0.5 * upper)
+    }
+
     /// Number of evaluated-pair estimates that were negative and clipped to zero.
     pub fn clipped_count(&self) -> usize {
         self.clipped.iter().sum()

@@ -1528,3 +1528,66 @@ fn a_family_without_an_exact_divergence_refuses_the_exact_estimator_and_bad_acti
     assert!(matches!(err, Error::NonFinite { .. }), "{err}");
     assert!(data.is_empty());
 }
+
+#[test]
+fn the_median_alpha_is_one_over_the_median_pair_divergence() {
+    // Four policies (the hand-made three and a fourth on the first one's trajectory): 6 pairs, an even
+    // count, so the median is the mean of the 3rd and 4th smallest, recomputed here by sorting.
+    let (policy, mut spec) = hand_made();
+    spec.push((vec![1.0, 1.0, -0.5, 0.0], spec[0].1.clone()));
+    for estimator in ESTIMATORS {
+        let one = build(policy, estimator, &spec[..1]);
+        assert_eq!(one.median_divergence(), None);
+        let data = build(policy, estimator, &spec);
+        let mut pairs: Vec<f64> = (1..4)
+            .flat_map(|i| (0..i).map(move |j| (i, j)))
+            .map(|(i, j)| data.divergence(i, j))
+            .collect();
+        pairs.sort_by(f64::total_cmp);
+        let median = 0.5 * pairs[2] + 0.5 * pairs[3];
+        assert_eq!(
+            data.median_divergence().map(f64::to_bits),
+            Some(median.to_bits())
+        );
+        let three = build(policy, estimator, &spec[..3]);
+        let mut odd = [
+            three.divergence(1, 0),
+            three.divergence(2, 0),
+            three.divergence(2, 1),
+        ];
+        odd.sort_by(f64::total_cmp);
+        assert_eq!(
+            three.median_divergence().map(f64::to_bits),
+            Some(odd[1].to_bits())
+        );
+
+        let mut kernel = BehaviorKernel::new(1.0, estimator).expect("valid");
+        kernel.adapt_to_data(&data).expect("fits");
+        assert_eq!(
+            kernel.alpha().to_bits(),
+            1.0_f64.to_bits(),
+            "only with the rule"
+        );
+        let mut kernel = kernel.with_median_alpha();
+        kernel.adapt_to_data(&one).expect("fits");
+        assert_eq!(
+            kernel.alpha().to_bits(),
+            1.0_f64.to_bits(),
+            "one policy: kept"
+        );
+        kernel.adapt_to_data(&data).expect("fits");
+        assert!(close(kernel.alpha(), 1.0 / median, 1e-15), "{estimator:?}");
+        kernel.set_fixed(0, false).expect("index 0");
+        assert!(
+            kernel.hyperparameters()[0].fixed,
+            "α from the data is never fitted"
+        );
+        let other = build(policy, Estimator::Paper, &spec);
+        if estimator != Estimator::Paper {
+            assert!(
+                kernel.adapt_to_data(&other).is_err(),
+                "data of another estimator"
+            );
+        }
+    }
+}
