@@ -133,11 +133,12 @@ pub struct RunArgs {
 /// Arguments of `bbk-cli experiment`.
 #[derive(Debug, clap::Args)]
 pub struct ExperimentArgs {
-    /// Domains: `all` or a comma-separated list of the paper's domains (listed from the registry).
+    /// Environments: `all` (the paper's domains) or a comma-separated list of registered ids (the
+    /// paper's domains and Gymnasium's environments, listed from the registry).
     #[arg(
         long,
         help = experiment_env_help(),
-        long_help = env_long_help(bbk_envs::registry::paper_domains())
+        long_help = env_long_help(bbk_envs::registry::all())
     )]
     pub env: String,
     /// Methods, comma-separated (see the error message of an unknown one for the list).
@@ -201,8 +202,10 @@ fn run_env_help() -> String {
 
 fn experiment_env_help() -> String {
     format!(
-        "Domains: `all` ({}) or a comma-separated list of them",
-        ids(bbk_envs::registry::paper_domains())
+        "Environments: `all` (the paper's domains: {}) or a comma-separated list of them and of {} \
+         (Gymnasium's)",
+        ids(bbk_envs::registry::paper_domains()),
+        ids(bbk_envs::registry::gymnasium_envs()),
     )
 }
 

@@ -534,6 +534,37 @@ fn ten_behaviour_runs_on_mountain_car_ask_ten_different_thetas_at_every_episode(
 }
 
 #[test]
+fn gymnasium_environments_are_experiment_environments_for_every_method() {
+    // The held-out environments of docs/method_selection.md: every method of bbk runs on them.
+    let out = fresh_dir("gymnasium");
+    let methods = "behavior,se-ard,random,cma-es,q-learning,lspi";
+    experiment(
+        &out,
+        &[
+            "--env",
+            "CartPole-v1",
+            "--methods",
+            methods,
+            "--runs",
+            "2",
+            "--episodes",
+            "4",
+        ],
+    );
+    let (_, rows) = csv(&out.join("summary.csv"));
+    assert_eq!(rows.len(), 6 * 4, "one row per method and episode");
+    for method in methods.split(',') {
+        for run in 0..2 {
+            let (_, episodes) = csv(&out.join(format!("runs/CartPole-v1/{method}/{run}.csv")));
+            assert_eq!(episodes.len(), 4, "{method} run {run}");
+        }
+    }
+    let (_, paired) = csv(&out.join("paired.csv"));
+    assert_eq!(paired.len(), 2 * 15, "two metrics for each of the 15 pairs");
+    assert!(out.join("CartPole-v1.svg").exists());
+}
+
+#[test]
 fn the_job_count_changes_no_byte() {
     let args = |jobs: &'static str, seed: &'static str| {
         [
@@ -598,7 +629,7 @@ fn bad_input_exits_with_code_2_writes_nothing_and_says_why_in_one_line() {
         (
             with(&[("--env", "pendulum")]),
             &unused,
-            "cartpole, mountain-car, acrobot, arm",
+            "cartpole, mountain-car, acrobot, arm, CartPole-v1, MountainCar-v0, Acrobot-v1",
         ),
         (with(&[("--env", "arm,arm")]), &unused, "twice"),
         (

@@ -296,7 +296,10 @@ fn resolve(args: &ExperimentArgs) -> anyhow::Result<Plan> {
             .map(String::from)
             .collect()
     } else {
-        list("--env", &args.env, &registry::domain_names(), "all, ")?
+        // The paper's domains first: `all` is them.
+        let mut known = registry::domain_names();
+        known.extend(registry::gymnasium_names());
+        list("--env", &args.env, &known, "all, ")?
     };
     let methods = list("--methods", &args.methods, method_names(), "")?;
     let external = match &args.external {

@@ -607,9 +607,23 @@ pub struct LspiSettings {
     pub min_epsilon: f64,
 }
 
+/// The environments LSPI has settings for ([`LspiSettings::for_domain`]).
+pub const LSPI_ENVIRONMENTS: [&str; 7] = [
+    "cartpole",
+    "mountain-car",
+    "acrobot",
+    "arm",
+    "CartPole-v1",
+    "MountainCar-v0",
+    "Acrobot-v1",
+];
+
 impl LspiSettings {
-    /// The defaults for one of [`crate::registry::domain_names`]: [`LspiConfig::default`], ε from 0.2 decaying
-    /// by 0.9 per episode to 0.02, and the RBF grids (coordinates of the observation; `n` points):
+    /// The defaults for one of [`LSPI_ENVIRONMENTS`]: [`LspiConfig::default`], ε from 0.2 decaying
+    /// by 0.9 per episode to 0.02, and the RBF grids (coordinates of the observation; `n` points). A
+    /// Gymnasium environment takes the grid of the paper's domain of the same system: their observations
+    /// have the same layout (`CartPole-v1`'s is cart-pole's state, `MountainCar-v0`'s mountain car's,
+    /// `Acrobot-v1`'s the acrobot's cos/sin form):
     ///
     /// | domain | grid | features per action |
     /// | --- | --- | --- |
@@ -623,14 +637,14 @@ impl LspiSettings {
     pub fn for_domain(name: &str) -> Result<Self, SearchError> {
         use std::f64::consts::PI;
         let basis = match name {
-            "cartpole" => (0..4)
+            "cartpole" | "CartPole-v1" => (0..4)
                 .map(|i| RbfInput::new(i, 0.0, CARTPOLE_SCALES[i], 3))
                 .collect(),
-            "mountain-car" => vec![
+            "mountain-car" | "MountainCar-v0" => vec![
                 RbfInput::new(0, -0.3, 0.9, 7),
                 RbfInput::new(1, 0.0, 0.07, 7),
             ],
-            "acrobot" => vec![
+            "acrobot" | "Acrobot-v1" => vec![
                 RbfInput::new(0, 0.0, 1.0, 2),
                 RbfInput::new(1, 0.0, 1.0, 2),
                 RbfInput::new(3, 0.0, 1.0, 2),
@@ -641,7 +655,7 @@ impl LspiSettings {
             _ => {
                 return Err(SearchError::UnknownDomain {
                     name: name.to_string(),
-                    supported: crate::registry::domain_names().join(", "),
+                    supported: LSPI_ENVIRONMENTS.join(", "),
                 });
             }
         };
@@ -1156,6 +1170,32 @@ mod tests {
         eprintln!("LSPI cart-pole episode lengths: {lengths:?}");
         let best_late = lengths[4..].iter().copied().max().unwrap_or(0);
         assert!(best_late > 2 * lengths[0], "{lengths:?}");
+    }
+
+    #[test]
+    fn gymnasium_environments_take_the_grid_of_the_paper_domain_of_the_same_system() {
+        for (domain, gymnasium) in [
+            ("cartpole", "CartPole-v1"),
+            ("mountain-car", "MountainCar-v0"),
+            ("acrobot", "Acrobot-v1"),
+        ] {
+            let ours = LspiSettings::for_domain(domain).expect("known");
+            let theirs = LspiSettings::for_domain(gymnasium).expect("known");
+            assert_eq!(format!("{ours:?}"), format!("{theirs:?}"), "{gymnasium}");
+            // The grid reads coordinates that the environment's observation has.
+            let dim = crate::registry::make(gymnasium)
+                .expect("registered")
+                .observation_space()
+                .low
+                .len();
+            assert!(theirs.validate(dim).is_ok(), "{gymnasium}");
+        }
+        match LspiSettings::for_domain("Pendulum-v1") {
+            Err(SearchError::UnknownDomain { supported, .. }) => {
+                assert!(supported.contains("Acrobot-v1"), "{supported}")
+            }
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]
