@@ -46,7 +46,8 @@ pub struct RunArgs {
     /// Episodes E per evaluated policy (θ is scored by their mean return); must divide N.
     #[arg(long, default_value_t = 1)]
     pub episodes_per_theta: usize,
-    /// Behaviour kernels: the scale α (> 0), fixed unless --fit-alpha [default: 1, the paper's].
+    /// Behaviour kernels: the scale α (> 0), fixed unless --fit-alpha [default: the preset's: 1 / median
+    /// divergence, or 1 with --preset paper].
     #[arg(long, allow_hyphen_values = true)]
     pub alpha: Option<f64>,
     /// Behaviour kernel: fit α by marginal likelihood (starting from --alpha, default 1).
@@ -56,11 +57,17 @@ pub struct RunArgs {
     /// evaluated policies (instead of --alpha or --fit-alpha; needs refits).
     #[arg(long, conflicts_with_all = ["alpha", "fit_alpha"])]
     pub median_alpha: bool,
-    /// Behaviour kernel: divergence estimator: paper (Monte Carlo / importance sampling over
-    /// trajectories), per-step (each trajectory's log ratio divided by its length) or exact-kl (exact
-    /// symmetric KL of the action distributions along the trajectories).
-    #[arg(long, default_value = "paper", value_parser = parse_estimator)]
-    pub estimator: Estimator,
+    /// Behaviour kernel: divergence estimator: exact-kl (exact symmetric KL of the action
+    /// distributions along the trajectories), paper (Monte Carlo / importance sampling over
+    /// trajectories) or per-step (each trajectory's log ratio divided by its length) [default: the
+    /// preset's: exact-kl, or paper with --preset paper].
+    #[arg(long, value_parser = parse_estimator)]
+    pub estimator: Option<Estimator>,
+    /// The configuration the other flags start from: default (bbk's: the exact-KL estimator with
+    /// α = 1 / median divergence, chosen in docs/method_selection.md) or paper (the paper's α = 1 and
+    /// Monte Carlo estimator). Explicit flags override it.
+    #[arg(long, default_value = "default", value_parser = parse_preset)]
+    pub preset: bbk_core::session::Preset,
     /// se and behavior-*-se kernels: the precision ρ (> 0) of every dimension, fixed unless --fit-rho
     /// [default: 1].
     #[arg(long, allow_hyphen_values = true)]
@@ -226,6 +233,11 @@ fn parse_kernel(name: &str) -> Result<KernelKind, String> {
 }
 
 /// `--refit`: the session's syntax ([`bbk_core::session::RefitPolicy`]'s `FromStr`).
+/// `--preset`: the session's names ([`bbk_core::session::Preset::from_name`]).
+fn parse_preset(name: &str) -> Result<bbk_core::session::Preset, String> {
+    bbk_core::session::Preset::from_name(name).map_err(|e| e.to_string())
+}
+
 /// `--acquisition`: the core's text form ([`bbk_core::acquisition::Acquisition`]'s `FromStr`).
 fn parse_acquisition(text: &str) -> Result<bbk_core::acquisition::Acquisition, String> {
     text.parse().map_err(|e: bbk_core::Error| e.to_string())

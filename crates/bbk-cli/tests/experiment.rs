@@ -500,7 +500,7 @@ fn external_methods_are_waited_for_then_aggregated_paired_and_plotted() {
 }
 
 #[test]
-fn ten_behaviour_runs_on_mountain_car_ask_ten_different_thetas_at_every_episode() {
+fn ten_behaviour_runs_on_mountain_car_are_independent_and_share_only_corner_thetas() {
     // Mountain car starts on a plateau (every early policy scores −500, so the acquisition is tied far
     // from the data). With the paper's single uniform initial point the runs then asked DIRECT's same
     // lattice points: from episode 2 on, 2 to 9 distinct θ's among 10 runs. With a Latin hypercube but
@@ -526,10 +526,34 @@ fn ten_behaviour_runs_on_mountain_car_ask_ten_different_thetas_at_every_episode(
             rows
         })
         .collect();
+    // A θ that two runs share at one episode is allowed only at a corner of the box, and rarely: on the
+    // plateau the default's acquisition (log-EI, a function of the posterior σ alone while every return
+    // is −500) is highest at the policy that behaves least like the evaluated ones, a saturated one in a
+    // corner, and DIRECT returns its corner cell's centre (±4.9977 in the ±5 box), the same in every run
+    // whose own model puts the maximum there. That is each run's model choosing it, not a shared random
+    // stream: the runs' designs and data differ (every design θ is distinct, and no two runs are equal).
+    let mut shared = 0;
     for episode in 0..12 {
-        let thetas: std::collections::BTreeSet<&[String]> =
-            runs.iter().map(|rows| &rows[episode][5..]).collect();
-        assert_eq!(thetas.len(), 10, "episode {}", episode + 1);
+        let thetas: Vec<&[String]> = runs.iter().map(|rows| &rows[episode][5..]).collect();
+        let distinct: std::collections::BTreeSet<&[String]> = thetas.iter().copied().collect();
+        if episode < 3 {
+            assert_eq!(distinct.len(), 10, "design episode {}", episode + 1);
+        }
+        for theta in &distinct {
+            if thetas.iter().filter(|t| *t == theta).count() > 1 {
+                shared += 1;
+                let corner = theta
+                    .iter()
+                    .all(|x| (x.parse::<f64>().expect("number").abs() - 5.0).abs() < 0.01);
+                assert!(corner, "episode {}: {theta:?}", episode + 1);
+            }
+        }
+    }
+    assert!(shared <= 2, "{shared} θ's shared between runs");
+    for a in 0..10 {
+        for b in a + 1..10 {
+            assert_ne!(runs[a], runs[b], "runs {a} and {b} are the same run");
+        }
     }
 }
 
@@ -635,9 +659,13 @@ fn bad_input_exits_with_code_2_writes_nothing_and_says_why_in_one_line() {
         (
             with(&[("--methods", "se,rbf")]),
             &unused,
-            "behavior, se, matern",
+            "behavior, behavior-paper, se, matern",
         ),
-        (with(&[("--methods", "")]), &unused, "behavior, se, matern"),
+        (
+            with(&[("--methods", "")]),
+            &unused,
+            "behavior, behavior-paper, se, matern",
+        ),
         (with(&[("--runs", "0")]), &unused, "--runs"),
         (with(&[("--episodes", "0")]), &unused, "--episodes"),
         (with(&[("--jobs", "0")]), &unused, "--jobs"),

@@ -148,8 +148,9 @@ fn check_reports(summary: &Value, kernel: &str, evaluations: u64) {
 
 #[test]
 fn the_text_summary_reports_repairs_and_clips_when_there_are_any() {
-    // Cart-pole, seed 1, 16 episodes: the search clips negative divergence estimates and repairs the
-    // Gram (see `search::tests::an_indefinite_gram_matrix_is_repaired_not_fatal`).
+    // Cart-pole, seed 1, 16 episodes, the paper's estimator (the one whose pair estimates can be
+    // negative): the search clips negative divergence estimates and repairs the Gram (see
+    // `search::tests::an_indefinite_gram_matrix_is_repaired_not_fatal`).
     let run = |json: bool| {
         let mut args = vec![
             "run",
@@ -157,6 +158,8 @@ fn the_text_summary_reports_repairs_and_clips_when_there_are_any() {
             "cartpole",
             "--kernel",
             "behavior",
+            "--preset",
+            "paper",
             "--episodes",
             "16",
             "--seed",
@@ -573,8 +576,8 @@ fn env_help_lists_every_registered_id() {
         assert!(experiment.contains(spec.id), "{}", spec.id);
     }
     for spec in bbk_envs::registry::gymnasium_envs() {
-        // `experiment` runs the paper's domains only, and its help says so.
-        assert!(!experiment.contains(spec.id), "{}", spec.id);
+        // `experiment` runs Gymnasium's environments too (the held-out set), and its help says so.
+        assert!(experiment.contains(spec.id), "{}", spec.id);
     }
 }
 
@@ -601,7 +604,8 @@ fn the_combined_kernels_run_and_name_their_fitted_halves() {
         assert!(output.status.success(), "{kernel}: {output:?}");
         let text = String::from_utf8_lossy(&output.stdout);
         assert!(
-            text.contains("α = 1 fixed") && text.contains("ρ fitted from 1"),
+            text.contains("α = 1 / median divergence, exact-kl estimator")
+                && text.contains("ρ fitted from 1"),
             "{text}"
         );
         let config = read_json(&dir.join("config.json"));
@@ -646,7 +650,7 @@ fn the_acquisition_trust_region_and_median_alpha_flags_reach_the_spec() {
         let episodes = std::fs::read_to_string(dir.join("episodes.csv")).expect("episodes.csv");
         (config, episodes)
     };
-    let (plain, plain_episodes) = run(&[], "flags-plain");
+    let (plain, plain_episodes) = run(&["--alpha", "1"], "flags-plain");
     assert!(plain["spec"].get("trust-region").is_none());
     assert_eq!(plain["spec"]["kernel"]["alpha"]["fixed"], 1.0);
     let (changed, changed_episodes) = run(

@@ -425,11 +425,12 @@ mod tests {
 
     #[test]
     fn an_indefinite_gram_matrix_is_repaired_not_fatal() {
-        // Cart-pole, seed 1, α = 1, jitter up to the signal variance: without the repair a Gram matrix
-        // of this search cannot be factorised and the search aborts with NotPositiveDefinite (which
-        // policies are reached, and so whether this happens, depends on the whole path).
-        let mut search =
-            DomainSearch::new("cartpole", KernelKind::Behavior.default_spec()).expect("known");
+        // Cart-pole, seed 1, the paper's kernel (α = 1, the Monte Carlo estimator, whose pair estimates
+        // can be negative), jitter up to the signal variance: without the repair a Gram matrix of this
+        // search cannot be factorised and the search aborts with NotPositiveDefinite (which policies
+        // are reached, and so whether this happens, depends on the whole path).
+        let paper = KernelKind::Behavior.spec(&bbk_core::session::Preset::Paper.kernel_settings());
+        let mut search = DomainSearch::new("cartpole", paper).expect("known");
         search.budget.episodes = 16;
         search.spec.seed = 1;
         search.spec.max_jitter = 1.0;

@@ -132,10 +132,14 @@ fn rows<'py>(
 /// ``bbk-cli run --kernel``: ``behavior`` (or ``behaviour``), ``se`` (``rbf``, ``squared-exponential``),
 /// ``matern`` (``matern52``, ``matern-5/2``).
 ///
-/// Kernel hyper-parameters (``alpha`` of the behaviour kernel, ``rho`` -- precisions -- of the squared
-/// exponential, ``length_scale`` of the Matern 5/2) are fixed at the given value (a number; for ``rho``
-/// and ``length_scale`` also one per parameter), 1 by default as in the paper and in ``bbk-cli run``;
-/// ``"fit"`` fits them by maximum marginal likelihood from 1. An argument of another kernel is a
+/// ``preset`` is the configuration the other settings start from: ``"default"`` (bbk's: the behaviour
+/// kernel with the exact-KL estimator and ``alpha="median"``, chosen in docs/method_selection.md) or
+/// ``"paper"`` (the paper's ``alpha=1`` and Monte Carlo estimator ``estimator="paper"``); explicit
+/// arguments override it. Kernel hyper-parameters (``alpha`` of the behaviour kernel, ``rho`` --
+/// precisions -- of the squared exponential, ``length_scale`` of the Matern 5/2) are fixed at the given
+/// value (a number; for ``rho`` and ``length_scale`` also one per parameter; ``rho`` and
+/// ``length_scale`` are 1 by default as in the paper and in ``bbk-cli run``); ``"fit"`` fits them by
+/// maximum marginal likelihood from 1. An argument of another kernel is a
 /// ``ValueError``. The GP's signal and noise variances (and the kernel hyper-parameters given as
 /// ``"fit"``) are refitted by marginal likelihood as ``refit`` says, in the syntax of ``bbk-cli run
 /// --refit``: ``"never"``, or settings such as ``"every=1,fresh-every=5,method=gradient"`` (``None``: the
@@ -194,10 +198,11 @@ impl PyBayesOpt {
         refit = None,
         acquisition = "log-ei",
         trust_region = false,
+        preset = "default",
     ))]
     // Written out because pyo3 renders the default `Some(0)` as `...`.
     #[pyo3(
-        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=False)"
+        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=False, preset=\"default\")"
     )]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -218,6 +223,7 @@ impl PyBayesOpt {
         refit: Option<&str>,
         acquisition: &str,
         trust_region: bool,
+        preset: &str,
     ) -> PyResult<Self> {
         let spec = Arguments {
             policy: policy.map(|p| p.inner),
@@ -236,6 +242,7 @@ impl PyBayesOpt {
             refit,
             acquisition,
             trust_region,
+            preset,
         }
         .spec(py)?;
         Ok(Self {

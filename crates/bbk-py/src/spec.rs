@@ -10,8 +10,8 @@
 use bbk_core::direct::DirectVariant;
 use bbk_core::policy::Policy;
 use bbk_core::session::{
-    DEFAULT_ALPHA, DEFAULT_SCALE, KernelKind, KernelSettings, KernelSpec, PolicySpec, Scale,
-    Scales, SearchSpec, estimator_from_name,
+    DEFAULT_ALPHA, DEFAULT_SCALE, KernelKind, KernelSettings, KernelSpec, PolicySpec, Preset,
+    Scale, Scales, SearchSpec, estimator_from_name,
 };
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -37,6 +37,7 @@ pub(crate) struct Arguments<'a, 'py> {
     pub(crate) refit: Option<&'a str>,
     pub(crate) acquisition: &'a str,
     pub(crate) trust_region: bool,
+    pub(crate) preset: &'a str,
 }
 
 /// A seed from the operating system's entropy (Python's `secrets.randbits(64)`), for `seed=None`.
@@ -83,10 +84,13 @@ impl Arguments<'_, '_> {
             )));
         }
         let (_, uses_rho, uses_length_scale) = kind.uses();
+        let preset = Preset::from_name(self.preset)
+            .map_err(|e| PyValueError::new_err(format!("preset: {e}")))?
+            .kernel_settings();
         let settings = KernelSettings {
-            alpha: scalar_scale(self.alpha)?,
+            alpha: scalar_scale(self.alpha)?.unwrap_or(preset.alpha),
             estimator: match self.estimator {
-                None => bbk_core::kernel::Estimator::Paper,
+                None => preset.estimator,
                 Some(name) => estimator_from_name(name)
                     .map_err(|e| PyValueError::new_err(format!("estimator: {e}")))?,
             },
@@ -197,26 +201,26 @@ fn is_fit(value: &Bound<'_, PyAny>, name: &str) -> PyResult<bool> {
 }
 
 /// α: a number > 0 (kept fixed), `"fit"` (fitted by ML-II from the paper's 1), `"median"` (1 / the
-/// median divergence, at every refit) or `None` (the paper's 1, fixed).
-fn scalar_scale(value: Option<&Bound<'_, PyAny>>) -> PyResult<Scale> {
+/// median divergence, at every refit) or `None` (the preset's).
+fn scalar_scale(value: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Scale>> {
     let Some(value) = value else {
-        return Ok(Scale::Fixed(DEFAULT_ALPHA));
+        return Ok(None);
     };
     if let Ok(text) = value.extract::<String>()
         && text == "median"
     {
-        return Ok(Scale::InverseMedianDivergence);
+        return Ok(Some(Scale::InverseMedianDivergence));
     }
     if is_fit(value, "alpha")? {
-        return Ok(Scale::Fitted {
+        return Ok(Some(Scale::Fitted {
             initial: DEFAULT_ALPHA,
-        });
+        }));
     }
     let alpha: f64 = value
         .extract()
         .map_err(|_| PyTypeError::new_err("alpha must be a number > 0, \"fit\" or \"median\""))?;
     positive("alpha", alpha)?;
-    Ok(Scale::Fixed(alpha))
+    Ok(Some(Scale::Fixed(alpha)))
 }
 
 /// ρ or the length-scales: a number > 0 (every dimension), an array of `dim` numbers > 0, `"fit"` (per

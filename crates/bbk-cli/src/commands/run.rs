@@ -136,7 +136,7 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
         let takers: Vec<&str> = KernelKind::ALL
             .iter()
             .filter(|k| match flags {
-                "--alpha, --fit-alpha and --median-alpha" => k.uses().0,
+                "--alpha, --fit-alpha, --median-alpha and --estimator" => k.uses().0,
                 "--rho and --fit-rho" => k.uses().1,
                 _ => k.uses().2,
             })
@@ -147,8 +147,12 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
             takers.join(", ")
         ))
     };
-    if !alpha && (args.alpha.is_some() || args.fit_alpha || args.median_alpha) {
-        bail!(refuse("--alpha, --fit-alpha and --median-alpha"));
+    if !alpha
+        && (args.alpha.is_some() || args.fit_alpha || args.median_alpha || args.estimator.is_some())
+    {
+        bail!(refuse(
+            "--alpha, --fit-alpha, --median-alpha and --estimator"
+        ));
     }
     if !rho && (args.rho.is_some() || args.fit_rho) {
         bail!(refuse("--rho and --fit-rho"));
@@ -164,16 +168,19 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
             Scales::Fixed(start)
         }
     };
+    let preset = args.preset.kernel_settings();
     let start = args.alpha.unwrap_or(bbk_core::session::DEFAULT_ALPHA);
     let kernel = kind.spec(&KernelSettings {
         alpha: if args.median_alpha {
             Scale::InverseMedianDivergence
         } else if args.fit_alpha {
             Scale::Fitted { initial: start }
+        } else if let Some(alpha) = args.alpha {
+            Scale::Fixed(alpha)
         } else {
-            Scale::Fixed(start)
+            preset.alpha
         },
-        estimator: args.estimator,
+        estimator: args.estimator.unwrap_or(preset.estimator),
         rho: scales(args.rho, args.fit_rho),
         length_scales: scales(args.length_scale, args.fit_length_scale),
     });

@@ -17,8 +17,19 @@ use crate::gp::FitMethod;
 use crate::kernel::Estimator;
 use crate::policy::{Policy, PolicyKind};
 
-/// Default α of the behaviour kernel (the paper's value).
+/// α of the paper's behaviour kernel, and the start of α's fit and the value it keeps before there are
+/// divergences to take it from.
 pub const DEFAULT_ALPHA: f64 = 1.0;
+
+/// The behaviour kernel's default α: taken from the data, 1 / the median divergence at every refit. It
+/// was chosen, with [`DEFAULT_ESTIMATOR`], by the written rule of docs/method_selection.md on the
+/// paper's four domains, and checked on held-out ones (docs/results.md); [`Preset::Paper`] is the
+/// paper's α = 1.
+pub const DEFAULT_ALPHA_SCALE: Scale = Scale::InverseMedianDivergence;
+
+/// The behaviour kernel's default divergence estimator: the exact KL of the action distributions at
+/// the visited states (docs/method_selection.md); [`Preset::Paper`] has the paper's Monte Carlo one.
+pub const DEFAULT_ESTIMATOR: Estimator = Estimator::ExactKl;
 
 /// Default precision ρ of the squared exponential and length-scale of the Matérn kernel, per dimension.
 pub const DEFAULT_SCALE: f64 = 1.0;
@@ -250,32 +261,11 @@ impl KernelKind {
         self.uses().0
     }
 
-    /// The default specification of this kind: α = 1 fixed (the paper's) with the paper's estimator,
-    /// and ρ / length-scales fixed at 1 (the paper's SE baseline); the combined kernels likewise (α = 1,
-    /// ρ = 1, both fixed; fit them with [`Scale::Fitted`] / [`Scales::Fitted`]).
+    /// The default specification of this kind, [`Preset::Default`]'s: the behaviour kernels with
+    /// [`DEFAULT_ALPHA_SCALE`] and [`DEFAULT_ESTIMATOR`], ρ / length-scales fixed at 1 (the paper's SE
+    /// baseline; fit them with [`Scales::Fitted`]).
     pub fn default_spec(self) -> KernelSpec {
-        match self {
-            Self::Behavior => KernelSpec::Behavior {
-                alpha: Scale::Fixed(DEFAULT_ALPHA),
-                estimator: Estimator::Paper,
-            },
-            Self::Se => KernelSpec::Se {
-                rho: Scales::Fixed(DEFAULT_SCALE),
-            },
-            Self::Matern => KernelSpec::Matern {
-                length_scales: Scales::Fixed(DEFAULT_SCALE),
-            },
-            Self::BehaviorTimesSe => KernelSpec::BehaviorTimesSe {
-                alpha: Scale::Fixed(DEFAULT_ALPHA),
-                estimator: Estimator::Paper,
-                rho: Scales::Fixed(DEFAULT_SCALE),
-            },
-            Self::BehaviorPlusSe => KernelSpec::BehaviorPlusSe {
-                alpha: Scale::Fixed(DEFAULT_ALPHA),
-                estimator: Estimator::Paper,
-                rho: Scales::Fixed(DEFAULT_SCALE),
-            },
-        }
+        self.spec(&KernelSettings::default())
     }
 }
 
@@ -294,11 +284,73 @@ pub struct KernelSettings {
 }
 
 impl Default for KernelSettings {
-    /// Every scale fixed at its default (α = 1, ρ = 1, length-scale 1), the paper's estimator.
+    /// [`Preset::Default`]'s: α from the data ([`DEFAULT_ALPHA_SCALE`]), [`DEFAULT_ESTIMATOR`], ρ and
+    /// the length-scales fixed at 1.
     fn default() -> Self {
-        Self {
-            alpha: Scale::Fixed(DEFAULT_ALPHA),
-            estimator: Estimator::Paper,
+        Preset::Default.kernel_settings()
+    }
+}
+
+/// A named configuration of the whole search: bbk's default, or the paper's. A front end starts from
+/// a preset and lets its explicit settings override it (`bbk-cli run --preset paper`, the wheel's
+/// `preset="paper"`).
+///
+/// ```
+/// use bbk_core::kernel::Estimator;
+/// use bbk_core::session::{KernelKind, Preset, Scale};
+/// let paper = Preset::from_name("paper").unwrap().kernel_settings();
+/// assert_eq!((paper.alpha, paper.estimator), (Scale::Fixed(1.0), Estimator::Paper));
+/// assert_eq!(KernelKind::Behavior.spec(&Preset::Default.kernel_settings()), KernelKind::Behavior.default_spec());
+/// assert!(Preset::from_name("fast").is_err());
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Preset {
+    /// bbk's default, chosen by docs/method_selection.md: the exact-KL estimator with α = 1 / median
+    /// divergence; everything else at [`SearchSpec::new`]'s defaults.
+    Default,
+    /// The paper's behaviour kernel (Wilson, Fern & Tadepalli 2011): α = 1 fixed, the Monte Carlo /
+    /// importance-sampling estimator, with the rest of bbk's defaults (the 3-point Latin hypercube of
+    /// the evidence protocol; the paper's one uniform point is `InitialDesign::Uniform { points: 1 }`).
+    /// The reproduction on docs/results.md runs it as `behavior-paper`.
+    Paper,
+}
+
+impl Preset {
+    /// Every preset, in the order front ends list them.
+    pub const ALL: [Self; 2] = [Self::Default, Self::Paper];
+
+    /// The name: `default` or `paper`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Default => "default",
+            Self::Paper => "paper",
+        }
+    }
+
+    /// The preset called `name`.
+    ///
+    /// # Errors
+    /// [`Error::UnknownName`] listing the presets.
+    pub fn from_name(name: &str) -> Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == name.trim().to_ascii_lowercase())
+            .ok_or_else(|| Error::UnknownName {
+                what: "preset",
+                name: name.to_string(),
+                known: Self::ALL.map(Self::name).join(", "),
+            })
+    }
+
+    /// The kernel settings of the preset (ρ and the length-scales fixed at 1 in both).
+    pub fn kernel_settings(self) -> KernelSettings {
+        let (alpha, estimator) = match self {
+            Self::Default => (DEFAULT_ALPHA_SCALE, DEFAULT_ESTIMATOR),
+            Self::Paper => (Scale::Fixed(DEFAULT_ALPHA), Estimator::Paper),
+        };
+        KernelSettings {
+            alpha,
+            estimator,
             rho: Scales::Fixed(DEFAULT_SCALE),
             length_scales: Scales::Fixed(DEFAULT_SCALE),
         }

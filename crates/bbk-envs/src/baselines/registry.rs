@@ -1,12 +1,15 @@
 //! The [`EpisodeMethod`]s by the names `bbk-cli experiment --methods` takes.
 //!
 //! Every method is built with its defaults, the same as `bbk-cli run --kernel <name>` without further
-//! flags: the behaviour kernel with the paper's fixed α = 1, the squared exponential and Matérn 5/2
-//! kernels with a fixed precision / length-scale of 1 in every dimension; the baselines with their
-//! per-domain defaults. The behaviour kernel's variants that the paper's sensitivity study and the
-//! estimator comparison need have names of their own: `behavior-alpha-0.1`, `-alpha-3`, `-alpha-10`
-//! (α fixed at that value; `behavior` is α = 1), `behavior-fit-alpha` (α fitted by marginal likelihood
-//! from 1), `behavior-per-step` and `behavior-exact-kl` (those estimators with α = 1), and
+//! flags: `behavior` is bbk's default ([`Preset::Default`]: the exact-KL estimator with α = 1 / median
+//! divergence), the squared exponential and Matérn 5/2 kernels have a fixed precision / length-scale of
+//! 1 in every dimension; the baselines their per-domain defaults. `behavior-paper` is the paper's
+//! behaviour kernel ([`Preset::Paper`]: α = 1 fixed, the Monte Carlo estimator), the reproduction of
+//! docs/results.md. The variants of the paper's kernel that its sensitivity study and the estimator
+//! comparison need have names of their own: `behavior-alpha-0.1`, `-alpha-3`, `-alpha-10` (the paper's
+//! estimator with α fixed at that value; `behavior-paper` is α = 1), `behavior-fit-alpha` (α fitted by
+//! marginal likelihood from 1), `behavior-per-step` and `behavior-exact-kl` (those estimators with
+//! α = 1), and
 //! `behavior-exact-kl-fit-alpha` (the exact-KL estimator with α fitted from 1, a candidate of the
 //! default's selection, docs/method_selection.md), and the composite candidates `behavior-plus-se-ard`
 //! and `behavior-times-se-ard` (the behaviour kernel plus, or times, an SE on θ, with α and every
@@ -14,7 +17,9 @@
 //! winner): `behavior-per-step-design-6` (a 6-point design), `-ucb` (UCB with β =
 //! [`CANDIDATE_UCB_BETA`]), `-trust-region` (TuRBO's trust region, [`TrustRegion::default`]) and
 //! `-median-alpha` (α = 1 / median divergence, [`Scale::InverseMedianDivergence`]), and
-//! `behavior-exact-kl-median-alpha` is the exact-KL estimator with that α. `se-ard` is the
+//! `behavior-exact-kl-median-alpha` is the exact-KL estimator with that α. The stage-C candidates
+//! `behavior-exact-kl-median-alpha-design-6`, `-ucb` and `-trust-region` make the same three changes to
+//! it. `se-ard` is the
 //! squared exponential at its strongest, as a user would run it: one precision per dimension, all of them
 //! and both variances fitted by marginal likelihood before every ask (`bbk-cli run --kernel se
 //! --fit-rho`), where `se` keeps the paper's fixed ρ = 1. A new method is one arm of [`method`] and one
@@ -22,7 +27,9 @@
 
 use bbk_core::acquisition::Acquisition;
 use bbk_core::kernel::Estimator;
-use bbk_core::session::{DEFAULT_SCALE, KernelKind, KernelSpec, Scale, Scales, TrustRegion};
+use bbk_core::session::{
+    DEFAULT_SCALE, KernelKind, KernelSpec, Preset, Scale, Scales, TrustRegion,
+};
 
 use crate::baselines::cma_es::CmaEsMethod;
 use crate::baselines::lspi::Lspi;
@@ -39,8 +46,30 @@ pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
         alpha: Scale::Fixed(1.0),
         estimator: Estimator::PerStep,
     };
+    let exact_kl_median = KernelSpec::Behavior {
+        alpha: Scale::InverseMedianDivergence,
+        estimator: Estimator::ExactKl,
+    };
+    let design_6 = SearchChanges {
+        initial_points: Some(6),
+        ..SearchChanges::default()
+    };
+    let ucb = SearchChanges {
+        acquisition: Some(Acquisition::UpperConfidenceBound {
+            beta: CANDIDATE_UCB_BETA,
+        }),
+        ..SearchChanges::default()
+    };
+    let trust_region = SearchChanges {
+        trust_region: Some(TrustRegion::default()),
+        ..SearchChanges::default()
+    };
     Some(match name {
         "behavior" => bo(KernelKind::Behavior),
+        "behavior-paper" => variant(
+            name,
+            KernelKind::Behavior.spec(&Preset::Paper.kernel_settings()),
+        ),
         "se" => bo(KernelKind::Se),
         "matern" => bo(KernelKind::Matern),
         "q-learning" => Box::new(QLearning { settings: None }),
@@ -78,32 +107,14 @@ pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
                 },
             },
         ),
-        "behavior-per-step-design-6" => changed(
-            name,
-            per_step,
-            SearchChanges {
-                initial_points: Some(6),
-                ..SearchChanges::default()
-            },
-        ),
-        "behavior-per-step-ucb" => changed(
-            name,
-            per_step,
-            SearchChanges {
-                acquisition: Some(Acquisition::UpperConfidenceBound {
-                    beta: CANDIDATE_UCB_BETA,
-                }),
-                ..SearchChanges::default()
-            },
-        ),
-        "behavior-per-step-trust-region" => changed(
-            name,
-            per_step,
-            SearchChanges {
-                trust_region: Some(TrustRegion::default()),
-                ..SearchChanges::default()
-            },
-        ),
+        "behavior-per-step-design-6" => changed(name, per_step, design_6),
+        "behavior-per-step-ucb" => changed(name, per_step, ucb),
+        "behavior-per-step-trust-region" => changed(name, per_step, trust_region),
+        "behavior-exact-kl-median-alpha-design-6" => changed(name, exact_kl_median, design_6),
+        "behavior-exact-kl-median-alpha-ucb" => changed(name, exact_kl_median, ucb),
+        "behavior-exact-kl-median-alpha-trust-region" => {
+            changed(name, exact_kl_median, trust_region)
+        }
         "behavior-per-step-median-alpha" => {
             behavior_variant(name, Scale::InverseMedianDivergence, Estimator::PerStep)
         }
@@ -126,6 +137,7 @@ pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
 pub fn method_names() -> &'static [&'static str] {
     &[
         "behavior",
+        "behavior-paper",
         "se",
         "matern",
         "q-learning",
@@ -146,6 +158,9 @@ pub fn method_names() -> &'static [&'static str] {
         "behavior-per-step-trust-region",
         "behavior-per-step-median-alpha",
         "behavior-exact-kl-median-alpha",
+        "behavior-exact-kl-median-alpha-design-6",
+        "behavior-exact-kl-median-alpha-ucb",
+        "behavior-exact-kl-median-alpha-trust-region",
         "se-ard",
     ]
 }
@@ -316,6 +331,28 @@ mod tests {
             let expected = changed_search_returns("arm", kernel, change, 8, 4);
             assert_eq!(method_returns(name, "arm", 8, 4), expected, "{name}");
             assert_ne!(expected, base, "{name} changes the search");
+        }
+        // Stage C: the same changes to exact KL with the median α.
+        let exact_kl_median = KernelSpec::Behavior {
+            alpha: Scale::InverseMedianDivergence,
+            estimator: Estimator::ExactKl,
+        };
+        let stage_c_base = search_returns("arm", exact_kl_median.clone(), 8, 4);
+        let changes: [(&str, Change); 3] = [
+            ("behavior-exact-kl-median-alpha-design-6", |s| {
+                s.initial_design = s.initial_design.with_points(6);
+            }),
+            ("behavior-exact-kl-median-alpha-ucb", |s| {
+                s.acquisition = Acquisition::UpperConfidenceBound { beta: 4.0 };
+            }),
+            ("behavior-exact-kl-median-alpha-trust-region", |s| {
+                s.trust_region = Some(TrustRegion::default());
+            }),
+        ];
+        for (name, change) in changes {
+            let expected = changed_search_returns("arm", exact_kl_median.clone(), change, 8, 4);
+            assert_eq!(method_returns(name, "arm", 8, 4), expected, "{name}");
+            assert_ne!(expected, stage_c_base, "{name} changes the search");
         }
     }
 

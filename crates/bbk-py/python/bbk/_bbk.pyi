@@ -212,6 +212,7 @@ class BayesOpt:
         refit: str | None = None,
         acquisition: str = "log-ei",
         trust_region: bool = False,
+        preset: str = "default",
     ) -> BayesOpt: ...
     def ask(self) -> _FloatArray: ...
     def tell(
