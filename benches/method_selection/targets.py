@@ -16,7 +16,7 @@ from pathlib import Path
 
 SOLVED = {"cartpole": 1000.0, "mountain-car": -100.0, "acrobot": -100.0, "arm": -10.0}
 RIVALS = ["botorch", "pycma", "optuna", "se-ard", "random", "q-learning", "lspi"]
-REFERENCE = ["behavior"]
+REFERENCE = ["behavior-paper"]
 DATA = Path(__file__).resolve().parents[2] / "docs/results/data"
 
 

@@ -165,7 +165,7 @@ def parts():
 
 
 ENVS = ["cartpole", "mountain-car", "acrobot", "arm"]
-#: What the behaviour kernel (the paper's estimator, α = 1: `behavior`) is compared with on every domain.
+#: What the behaviour kernel (the paper's estimator, α = 1: `behavior-paper`) is compared with on every domain.
 AGAINST_BEHAVIOR = ["se", "se-ard", "q-learning", "lspi", "random", "cma-es", "botorch", "pycma", "optuna",
                     "behavior-per-step", "behavior-exact-kl", "behavior-fit-alpha"]
 ALPHAS = {"cartpole": ["behavior-alpha-0.1", "behavior-alpha-3", "behavior-alpha-10"],
@@ -175,11 +175,11 @@ METRICS = ["episodes_to_solve", "final_best_return"]
 
 def comparisons():
     """The page's comparisons, fixed before the runs were aggregated: (env, method a, method b), each on
-    both metrics. `behavior` against every other method and α, and our SE-ARD against BoTorch."""
+    both metrics. `behavior-paper` against every other method and α, and our SE-ARD against BoTorch."""
     out = []
     for env in ENVS:
         for b in AGAINST_BEHAVIOR + ALPHAS.get(env, []):
-            out.append((env, "behavior", b))
+            out.append((env, "behavior-paper", b))
         out.append((env, "se-ard", "botorch"))
     return [(env, metric, a, b) for env, a, b in out for metric in METRICS]
 
@@ -238,9 +238,9 @@ def report():
         for env in config["envs"]:
             methods = list(config["methods"]) + list(config.get("external", []))
             # The α and estimator parts compare against the α = 1 runs of the -bo part (same seeds).
-            if part.endswith(("-alpha", "-estimators")) and "behavior" not in methods:
-                if runs(f"{env}-bo", env, "behavior"):
-                    methods = [(f"{env}-bo", "behavior")] + methods
+            if part.endswith(("-alpha", "-estimators")) and "behavior-paper" not in methods:
+                if runs(f"{env}-bo", env, "behavior-paper"):
+                    methods = [(f"{env}-bo", "behavior-paper")] + methods
             print(f"## part `{part}`: {config['runs']} runs × {config['episodes']} episodes\n")
             table(part, env, methods)
 

@@ -40,11 +40,11 @@ PEERS=botorch,pycma,optuna
 spec() {
   case "$1" in
     cartpole-bo|arm-bo|acrobot-bo|mountain-car-bo)
-      echo "${1%-bo} behavior,se,se-ard,random,cma-es 30" ;;
+      echo "${1%-bo} behavior-paper,se,se-ard,random,cma-es 30" ;;
     cartpole-rl|arm-rl|acrobot-rl|mountain-car-rl)
       echo "${1%-rl} q-learning,lspi 300" ;;
     cartpole-alpha)
-      echo "cartpole behavior-alpha-0.1,behavior,behavior-alpha-3,behavior-alpha-10 30" ;;
+      echo "cartpole behavior-alpha-0.1,behavior-paper,behavior-alpha-3,behavior-alpha-10 30" ;;
     mountain-car-alpha)
       echo "mountain-car behavior-alpha-0.1,behavior-alpha-10 30" ;;
     cartpole-estimators|arm-estimators|acrobot-estimators|mountain-car-estimators)
@@ -82,9 +82,9 @@ home() {
 combine() {
   local env=${1%-*} kind=${1##*-} out=$data/$1 methods external
   case $kind in
-    all) methods=behavior,se,se-ard,q-learning,lspi external=botorch,pycma ;;
+    all) methods=behavior-paper,se,se-ard,q-learning,lspi external=botorch,pycma ;;
     paired)
-      methods=behavior,se,se-ard,random,cma-es,q-learning,lspi,behavior-per-step,behavior-exact-kl,behavior-fit-alpha
+      methods=behavior-paper,se,se-ard,random,cma-es,q-learning,lspi,behavior-per-step,behavior-exact-kl,behavior-fit-alpha
       case $env in
         cartpole) methods+=,behavior-alpha-0.1,behavior-alpha-3,behavior-alpha-10 ;;
         mountain-car) methods+=,behavior-alpha-0.1,behavior-alpha-10 ;;
