@@ -4,14 +4,19 @@
 # per domain and candidate into docs/method_selection/data/<env>-<candidate>/. Resumable: rerun it.
 # The candidates that docs/results.md already ran are read from there (benches/method_selection/score.py).
 #
-# Usage: docs/method_selection/run.sh [CANDIDATE...]   (default: the stage-A candidates run here)
+# Usage: docs/method_selection/run.sh [CANDIDATE...]   (default: every candidate run here, stages A-C)
 #   JOBS=2 (default) runs in parallel.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build --release -p bbk-cli
 jobs=${JOBS:-2}
 candidates=("$@")
-[ ${#candidates[@]} -eq 0 ] && candidates=(behavior-exact-kl-fit-alpha behavior-plus-se-ard behavior-times-se-ard)
+[ ${#candidates[@]} -eq 0 ] && candidates=(
+  behavior-exact-kl-fit-alpha behavior-plus-se-ard behavior-times-se-ard
+  behavior-exact-kl-median-alpha behavior-per-step-trust-region behavior-per-step-median-alpha
+  behavior-per-step-design-6 behavior-per-step-ucb
+  behavior-exact-kl-median-alpha-trust-region behavior-exact-kl-median-alpha-design-6
+  behavior-exact-kl-median-alpha-ucb)
 for candidate in "${candidates[@]}"; do
   for env in cartpole mountain-car acrobot arm; do
     episodes=100

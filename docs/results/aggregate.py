@@ -28,7 +28,9 @@ from pathlib import Path
 
 DATA = Path(os.environ.get("BBK_RESULTS_DATA", Path(__file__).resolve().parent / "data"))
 # The domains' solved thresholds (docs/domains.md): a return at or above it solves the task.
-SOLVED = {"cartpole": 1000.0, "mountain-car": -100.0, "acrobot": -100.0, "arm": -10.0}
+SOLVED = {"cartpole": 1000.0, "mountain-car": -100.0, "acrobot": -100.0, "arm": -10.0,
+          # Gymnasium's reward_threshold (crates/bbk-envs/src/registry.rs), for the held-out parts.
+          "CartPole-v1": 475.0, "MountainCar-v0": -110.0, "Acrobot-v1": -100.0}
 CHECKPOINTS = [10, 25, 50, 100]
 # Mountain car's episode limit (docs/domains.md).
 HORIZON = 500
@@ -161,7 +163,8 @@ def parts():
     if not DATA.is_dir():
         return []
     return sorted(p.name for p in DATA.iterdir()
-                  if (p / "experiment.json").exists() and not p.name.endswith(("-all", "-paired")))
+                  if (p / "experiment.json").exists()
+                  and not p.name.endswith(("-all", "-paired", "-default", "-default-runs", "-heldout")))
 
 
 ENVS = ["cartpole", "mountain-car", "acrobot", "arm"]
@@ -232,6 +235,7 @@ def paired_report():
 
 
 def report():
+    default_report()
     paired_report()
     for part in parts():
         config = json.loads((DATA / part / "experiment.json").read_text())
@@ -246,6 +250,59 @@ def report():
 
 
 TABLES_HEADING = "## Tables (from `python3 docs/results/aggregate.py`)"
+
+
+HELDOUT = ["CartPole-v1", "MountainCar-v0", "Acrobot-v1"]
+#: What bbk's default (`behavior`) is compared with: on the development domains (the <env>-default
+#: parts) and on the held-out environments (the <env>-heldout parts, which have no `se`).
+AGAINST_DEFAULT = ["behavior-paper", "se", "se-ard", "random", "cma-es", "q-learning", "lspi",
+                   "botorch", "pycma", "optuna"]
+
+
+def default_comparisons():
+    """The default's section's comparisons, fixed before its runs: (part, env, metric, a, b)."""
+    out = [(f"{env}-default", env, "behavior", b) for env in ENVS for b in AGAINST_DEFAULT]
+    out += [(f"{env}-heldout", env, "behavior", b) for env in HELDOUT for b in AGAINST_DEFAULT
+            if b != "se"]
+    return [(part, env, metric, a, b) for part, env, a, b in out for metric in METRICS]
+
+
+def default_report():
+    """bbk's default against every method: one table per environment, then the paired comparisons
+    with Holm's correction over this section's comparisons."""
+    found = []
+    for part, env, metric, a, b in default_comparisons():
+        path = DATA / part / "paired.csv"
+        if not path.exists():
+            continue
+        with open(path, newline="") as f:
+            for r in csv.DictReader(f):
+                if (r["env"], r["metric"], r["method_a"], r["method_b"]) == (env, metric, a, b):
+                    found.append((part, r))
+    if not found:
+        return
+    print("## The default against every method\n")
+    for kind, envs in (("default", ENVS), ("heldout", HELDOUT)):
+        for env in envs:
+            part = f"{env}-{kind}"
+            if (DATA / part / "experiment.json").exists():
+                config = json.loads((DATA / part / "experiment.json").read_text())
+                table(part, env, list(config["methods"]) + list(config.get("external", [])),
+                      note=" (development)" if kind == "default" else " (held out)")
+    adjusted = holm([float(r["p"]) for _, r in found])
+    print(f"### Paired comparisons of the default\n\n{len(found)} comparisons of "
+          f"{len(default_comparisons())}: `behavior` (a) against every method (b), over the 30 paired runs, "
+          "with Holm's p over these comparisons.\n")
+    print("| environment | metric | b | mean a | mean b | b − a [95 % CI] | p | Holm p | solved a, b | "
+          "distinct a, b |")
+    print("| --- | --- | --- | --: | --: | --: | --: | --: | --: | --: |")
+    for (part, r), p_holm in zip(found, adjusted):
+        name = "episodes to solve" if r["metric"] == "episodes_to_solve" else "final best return"
+        print(f"| {r['env']} | {name} | {r['method_b']} | {float(r['mean_a']):.1f} | "
+              f"{float(r['mean_b']):.1f} | {float(r['mean_difference']):+.1f} "
+              f"[{float(r['ci_low']):+.1f}, {float(r['ci_high']):+.1f}] | {float(r['p']):.2g} | "
+              f"{p_holm:.2g} | {r['solved_a']}, {r['solved_b']} | {r['distinct_a']}, {r['distinct_b']} |")
+    print()
 
 
 def splice(page):

@@ -30,10 +30,14 @@ python=${PYTHON:-python3}
 # the paper's figures.
 episodes() {
   case "$1" in
-    cartpole) echo 50 ;;
+    cartpole|CartPole-v1) echo 50 ;;
     *) echo 100 ;;
   esac
 }
+
+# The default's held-out check (docs/method_selection.md): every method that the protocol names, run
+# once on each of Gymnasium's environments, with the peers.
+HELDOUT_METHODS=behavior,behavior-paper,se-ard,random,cma-es,q-learning,lspi
 
 PEERS=botorch,pycma,optuna
 # part → "env methods runs"
@@ -49,6 +53,8 @@ spec() {
       echo "mountain-car behavior-alpha-0.1,behavior-alpha-10 30" ;;
     cartpole-estimators|arm-estimators|acrobot-estimators|mountain-car-estimators)
       echo "${1%-estimators} behavior-per-step,behavior-exact-kl,behavior-fit-alpha 30" ;;
+    CartPole-v1-heldout|MountainCar-v0-heldout|Acrobot-v1-heldout)
+      echo "${1%-heldout} $HELDOUT_METHODS 30" ;;
     *) echo "unknown part: $1" >&2; exit 2 ;;
   esac
 }
@@ -60,12 +66,16 @@ parts=("$@")
   cartpole-alpha mountain-car-alpha
   cartpole-estimators mountain-car-estimators acrobot-estimators arm-estimators
   cartpole-all mountain-car-all acrobot-all arm-all
-  cartpole-paired mountain-car-paired acrobot-paired arm-paired)
+  cartpole-paired mountain-car-paired acrobot-paired arm-paired
+  cartpole-default-runs mountain-car-default-runs acrobot-default-runs arm-default-runs
+  cartpole-default mountain-car-default acrobot-default arm-default
+  CartPole-v1-heldout MountainCar-v0-heldout Acrobot-v1-heldout)
 
 # The part that runs a method on a domain (its runs are copied from there into the combined parts).
 home() {
   local env=$1 method=$2
   case $method in
+    behavior) echo "$env-default-runs" ;;
     q-learning|lspi) echo "$env-rl" ;;
     behavior-per-step|behavior-exact-kl|behavior-fit-alpha) echo "$env-estimators" ;;
     behavior-alpha-*) echo "$env-alpha" ;;
@@ -73,6 +83,10 @@ home() {
   esac
 }
 
+# The default's parts (issue 15): <env>-default-runs runs bbk's default (`behavior`) on a development
+# domain; <env>-default combines it with every other method there; <env>-heldout runs every method of
+# the held-out check once on a Gymnasium environment (docs/method_selection.md).
+#
 # Combined parts, made of the runs of the others (a run depends only on the seed, the domain, the run
 # index, the method and the episodes, so its file is the same in every part that has it):
 #   <env>-all     the paper-style figure: the paper's four methods, our SE-ARD, BoTorch and pycma;
@@ -83,6 +97,10 @@ combine() {
   local env=${1%-*} kind=${1##*-} out=$data/$1 methods external
   case $kind in
     all) methods=behavior-paper,se,se-ard,q-learning,lspi external=botorch,pycma ;;
+    default)
+      # bbk's default against every method on the development domain; its own runs are the winning
+      # candidate's of docs/method_selection.md, the same search under its registry name.
+      methods=behavior,behavior-paper,se,se-ard,random,cma-es,q-learning,lspi external=$PEERS ;;
     paired)
       methods=behavior-paper,se,se-ard,random,cma-es,q-learning,lspi,behavior-per-step,behavior-exact-kl,behavior-fit-alpha
       case $env in
@@ -109,14 +127,19 @@ combine() {
 
 for part in "${parts[@]}"; do
   case $part in
-    *-all|*-paired) combine "$part"; continue ;;
+    *-all|*-paired|*-default) combine "$part"; continue ;;
+    *-default-runs)
+      env=${part%-default-runs}
+      ./target/release/bbk-cli experiment --env "$env" --methods behavior --runs 30 \
+        --episodes "$(episodes "$env")" --seed 0 --jobs "$jobs" --out "$data/$part" --quiet "${force[@]}"
+      continue ;;
   esac
   read -r env methods runs <<<"$(spec "$part")"
   out=$data/$part
   echo "== $part: $env, $methods, $runs runs × $(episodes "$env") episodes"
   args=(--env "$env" --methods "$methods" --runs "$runs" --episodes "$(episodes "$env")" --seed 0
     --jobs "$jobs" --out "$out" --quiet)
-  if [[ $part == *-bo ]]; then
+  if [[ $part == *-bo || $part == *-heldout ]]; then
     args+=(--external "$PEERS")
     status=0
     ./target/release/bbk-cli experiment "${args[@]}" "${force[@]}" || status=$?

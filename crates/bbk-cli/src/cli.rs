@@ -96,9 +96,13 @@ pub struct RunArgs {
     #[arg(long, value_parser = parse_acquisition, default_value = "log-ei")]
     pub acquisition: bbk_core::acquisition::Acquisition,
     /// Maximise the acquisition in a trust region around the best θ, in the manner of TuRBO (its side
-    /// doubles after 3 improvements and halves after max(4, d) evaluations without; docs/method.md).
-    #[arg(long)]
+    /// doubles after 3 improvements and halves after max(4, d) evaluations without; docs/method.md)
+    /// [default: the preset's: on for the behaviour kernels under --preset default].
+    #[arg(long, conflicts_with = "no_trust_region")]
     pub trust_region: bool,
+    /// Maximise the acquisition over the whole box (no trust region).
+    #[arg(long)]
+    pub no_trust_region: bool,
     /// Seed of all randomness (optimiser and episode start states).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

@@ -355,6 +355,9 @@ fn bad_input_exits_with_code_2_and_writes_nothing() {
         vec!["--env", "acrobot", "--acquisition", "ucb"],
         vec!["--env", "acrobot", "--acquisition", "ucb=-1"],
         vec!["--env", "acrobot", "--acquisition", "thompson"],
+        vec!["--env", "acrobot", "--trust-region", "--no-trust-region"],
+        vec!["--env", "acrobot", "--preset", "fast"],
+        vec!["--env", "acrobot", "--kernel", "se", "--estimator", "paper"],
         vec![
             "--env", "acrobot", "--kernel", "behavior", "--alpha", "-0.5",
         ],
@@ -650,7 +653,7 @@ fn the_acquisition_trust_region_and_median_alpha_flags_reach_the_spec() {
         let episodes = std::fs::read_to_string(dir.join("episodes.csv")).expect("episodes.csv");
         (config, episodes)
     };
-    let (plain, plain_episodes) = run(&["--alpha", "1"], "flags-plain");
+    let (plain, plain_episodes) = run(&["--alpha", "1", "--no-trust-region"], "flags-plain");
     assert!(plain["spec"].get("trust-region").is_none());
     assert_eq!(plain["spec"]["kernel"]["alpha"]["fixed"], 1.0);
     let (changed, changed_episodes) = run(
@@ -666,6 +669,20 @@ fn the_acquisition_trust_region_and_median_alpha_flags_reach_the_spec() {
     assert_eq!(
         changed["spec"]["kernel"]["alpha"],
         "inverse-median-divergence"
+    );
+    // Under the default preset the behaviour kernel's search has the trust region; the paper's does not.
+    let (default, _) = run(&[], "flags-default");
+    assert_eq!(default["spec"]["trust-region"]["initial-side"], 0.8);
+    assert_eq!(
+        default["spec"]["kernel"]["alpha"],
+        "inverse-median-divergence"
+    );
+    let (paper, _) = run(&["--preset", "paper"], "flags-paper");
+    assert!(paper["spec"].get("trust-region").is_none());
+    assert_eq!(paper["spec"]["kernel"]["alpha"]["fixed"], 1.0);
+    assert_eq!(
+        paper["spec"]["kernel"]["estimator"], "per-step",
+        "the explicit flag wins"
     );
     // The design (3 points) is the same; the model-based episodes differ.
     let first = |csv: &str| csv.lines().take(4).collect::<Vec<_>>().join("\n");

@@ -147,7 +147,8 @@ fn rows<'py>(
 /// refit: 1 / the median divergence between the evaluated policies. ``acquisition`` is ``"log-ei"`` (the
 /// default), ``"ei"`` or ``"pi"`` (each with an optional margin, ``"log-ei=0.01"``) or ``"ucb=BETA"``;
 /// ``trust_region=True`` maximises it in a trust region around the best θ, in the manner of TuRBO
-/// (docs/method.md). All
+/// (docs/method.md), ``False`` over the whole box, ``None`` as the preset says (on for the behaviour
+/// kernels under ``preset="default"``). All
 /// randomness flows from ``seed``; ``seed=None`` draws one (``secrets.randbits(64)``), recorded in
 /// ``seed``.
 #[pyclass(module = "bbk._bbk", name = "BayesOpt")]
@@ -197,12 +198,12 @@ impl PyBayesOpt {
         max_jitter = 1e-4,
         refit = None,
         acquisition = "log-ei",
-        trust_region = false,
+        trust_region = None,
         preset = "default",
     ))]
     // Written out because pyo3 renders the default `Some(0)` as `...`.
     #[pyo3(
-        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=False, preset=\"default\")"
+        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=None, preset=\"default\")"
     )]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -222,7 +223,7 @@ impl PyBayesOpt {
         max_jitter: f64,
         refit: Option<&str>,
         acquisition: &str,
-        trust_region: bool,
+        trust_region: Option<bool>,
         preset: &str,
     ) -> PyResult<Self> {
         let spec = Arguments {

@@ -36,7 +36,7 @@ pub(crate) struct Arguments<'a, 'py> {
     pub(crate) max_jitter: f64,
     pub(crate) refit: Option<&'a str>,
     pub(crate) acquisition: &'a str,
-    pub(crate) trust_region: bool,
+    pub(crate) trust_region: Option<bool>,
     pub(crate) preset: &'a str,
 }
 
@@ -84,9 +84,9 @@ impl Arguments<'_, '_> {
             )));
         }
         let (_, uses_rho, uses_length_scale) = kind.uses();
-        let preset = Preset::from_name(self.preset)
-            .map_err(|e| PyValueError::new_err(format!("preset: {e}")))?
-            .kernel_settings();
+        let preset_name = Preset::from_name(self.preset)
+            .map_err(|e| PyValueError::new_err(format!("preset: {e}")))?;
+        let preset = preset_name.kernel_settings();
         let settings = KernelSettings {
             alpha: scalar_scale(self.alpha)?.unwrap_or(preset.alpha),
             estimator: match self.estimator {
@@ -147,9 +147,10 @@ impl Arguments<'_, '_> {
             .acquisition
             .parse()
             .map_err(|e: bbk_core::Error| PyValueError::new_err(format!("acquisition: {e}")))?;
-        spec.trust_region = self
-            .trust_region
-            .then(bbk_core::session::TrustRegion::default);
+        preset_name.apply(&mut spec);
+        if let Some(on) = self.trust_region {
+            spec.trust_region = on.then(bbk_core::session::TrustRegion::default);
+        }
         spec.validate().map_err(errors::core)?;
         Ok(spec)
     }

@@ -56,6 +56,25 @@ def test_acquisition_trust_region_and_median_alpha_are_the_clis(tmp_path: Path) 
     assert [r.theta.tolist() for r in plain.records][3:] != [r.theta.tolist() for r in result.records][3:]
 
 
+@pytest.mark.parametrize("preset", ["default", "paper"])
+def test_presets_are_the_clis(tmp_path: Path, preset: str) -> None:
+    # bbk-cli run --preset P and policy_search(preset=P) run the same search on Gymnasium's CartPole-v1,
+    # and the two presets are different searches.
+    out = tmp_path / "cli"
+    done = run_cli("run", "--env", "CartPole-v1", "--episodes", "8", "--seed", "4", "--out", str(out),
+                   "--preset", preset)
+    assert done.returncode == 0, done.stderr
+    returns = [float(r["return"]) for r in csv.DictReader(open(out / "episodes.csv"))]
+    result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=8, seed=4, preset=preset)
+    assert list(result.returns) == returns
+    other = "paper" if preset == "default" else "default"
+    changed = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=8, seed=4, preset=other)
+    assert [r.theta.tolist() for r in changed.records] != [r.theta.tolist() for r in result.records]
+    config = json.load(open(out / "config.json"))
+    expected = {"default": "inverse-median-divergence", "paper": {"fixed": 1.0}}[preset]
+    assert config["spec"]["kernel"]["alpha"] == expected
+
+
 def test_short_gymnasium_cartpole_example_reaches_500() -> None:
     # The short version of examples/gymnasium_cartpole.py: seed 0 reaches the maximum return at
     # episode 17 (docs/python.md); 20 episodes leave room.
@@ -321,6 +340,7 @@ GOOD_A = np.array([0, 1, 1])
         (dict(acquisition="ucb=-1"), ValueError, "beta"),
         (dict(alpha="median", refit="never"), ValueError, "alpha"),
         (dict(kernel="se", alpha="median"), ValueError, "alpha"),
+        (dict(preset="fast"), ValueError, "preset"),
     ],
 )
 def test_bad_settings_raise(kwargs: dict, error: type, message: str) -> None:

@@ -190,7 +190,12 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
     search.spec.seed = args.seed;
     search.spec.refit = args.refit;
     search.spec.acquisition = args.acquisition;
-    search.spec.trust_region = args.trust_region.then(TrustRegion::default);
+    args.preset.apply(&mut search.spec);
+    if args.trust_region {
+        search.spec.trust_region = Some(TrustRegion::default());
+    } else if args.no_trust_region {
+        search.spec.trust_region = None;
+    }
     search.spec.initial_design = args.initial_design.with_points(args.initial_points);
     search.spec.inner.variant = args.direct_variant.to_core();
     search.spec.inner.budget = args.direct_budget;

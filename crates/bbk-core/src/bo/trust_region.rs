@@ -47,15 +47,20 @@ pub struct TrustRegion {
     pub failures: Option<usize>,
 }
 
+impl TrustRegion {
+    /// TuRBO-1's settings ([`TrustRegion::default`]).
+    pub const TURBO: Self = Self {
+        initial_side: 0.8,
+        min_side: 0.0078125, // 0.5⁷
+        max_side: 1.6,
+        successes: 3,
+        failures: None,
+    };
+}
+
 impl Default for TrustRegion {
     fn default() -> Self {
-        Self {
-            initial_side: 0.8,
-            min_side: 0.5_f64.powi(7),
-            max_side: 1.6,
-            successes: 3,
-            failures: None,
-        }
+        Self::TURBO
     }
 }
 

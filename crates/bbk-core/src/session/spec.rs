@@ -291,9 +291,13 @@ impl Default for KernelSettings {
     }
 }
 
-/// A named configuration of the whole search: bbk's default, or the paper's. A front end starts from
-/// a preset and lets its explicit settings override it (`bbk-cli run --preset paper`, the wheel's
-/// `preset="paper"`).
+/// The trust region of [`Preset::Default`]'s behaviour-kernel searches (docs/method_selection.md).
+pub const DEFAULT_TRUST_REGION: Option<TrustRegion> = Some(TrustRegion::TURBO);
+
+/// A named configuration of a behaviour-kernel search: bbk's default, or the paper's. A front end
+/// starts from a preset and lets its explicit settings override it (`bbk-cli run --preset paper`, the
+/// wheel's `preset="paper"`). The vector kernels (`se`, `matern`) keep their own defaults under either
+/// preset: the presets were chosen for, and differ only in, the behaviour kernel's search.
 ///
 /// ```
 /// use bbk_core::kernel::Estimator;
@@ -306,7 +310,8 @@ impl Default for KernelSettings {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Preset {
     /// bbk's default, chosen by docs/method_selection.md: the exact-KL estimator with α = 1 / median
-    /// divergence; everything else at [`SearchSpec::new`]'s defaults.
+    /// divergence, the trust region [`DEFAULT_TRUST_REGION`]; everything else at [`SearchSpec::new`]'s
+    /// defaults.
     Default,
     /// The paper's behaviour kernel (Wilson, Fern & Tadepalli 2011): α = 1 fixed, the Monte Carlo /
     /// importance-sampling estimator, with the rest of bbk's defaults (the 3-point Latin hypercube of
@@ -340,6 +345,22 @@ impl Preset {
                 name: name.to_string(),
                 known: Self::ALL.map(Self::name).join(", "),
             })
+    }
+
+    /// The trust region of the preset's behaviour-kernel searches.
+    pub fn trust_region(self) -> Option<TrustRegion> {
+        match self {
+            Self::Default => DEFAULT_TRUST_REGION,
+            Self::Paper => None,
+        }
+    }
+
+    /// Writes the preset's settings besides the kernel into `spec` when its kernel is one of the
+    /// behaviour kernels (the kernel comes from [`Preset::kernel_settings`]); other specs are unchanged.
+    pub fn apply(self, spec: &mut SearchSpec) {
+        if spec.kernel.kind().uses_behavior() {
+            spec.trust_region = self.trust_region();
+        }
     }
 
     /// The kernel settings of the preset (ρ and the length-scales fixed at 1 in both).

@@ -636,3 +636,41 @@ fn actions_are_rows_of_either_kind_and_the_wrong_kind_is_an_error_not_a_panic() 
         }
     );
 }
+
+#[test]
+fn presets_configure_the_behaviour_kernels_search_and_leave_the_vector_kernels_alone() {
+    let bounds = vec![(-1.0, 1.0); 2];
+    for kind in KernelKind::ALL {
+        for preset in Preset::ALL {
+            let mut spec = SearchSpec::new(bounds.clone(), kind.spec(&preset.kernel_settings()));
+            preset.apply(&mut spec);
+            let expected = if kind.uses_behavior() {
+                preset.trust_region()
+            } else {
+                None
+            };
+            assert_eq!(spec.trust_region, expected, "{kind:?} {preset:?}");
+        }
+    }
+    assert_eq!(Preset::Default.trust_region(), Some(TrustRegion::default()));
+    assert_eq!(Preset::Paper.trust_region(), None);
+    let default = Preset::Default.kernel_settings();
+    assert_eq!(
+        (default.alpha, default.estimator),
+        (Scale::InverseMedianDivergence, Estimator::ExactKl)
+    );
+    assert_eq!(
+        KernelKind::Se.default_spec(),
+        KernelSpec::Se {
+            rho: Scales::Fixed(1.0)
+        },
+        "the paper's SE baseline"
+    );
+    for name in ["default", "paper", " Paper "] {
+        assert!(Preset::from_name(name).is_ok(), "{name}");
+    }
+    assert!(matches!(
+        Preset::from_name("fast"),
+        Err(Error::UnknownName { what: "preset", .. })
+    ));
+}

@@ -2,7 +2,7 @@
 //!
 //! Every method is built with its defaults, the same as `bbk-cli run --kernel <name>` without further
 //! flags: `behavior` is bbk's default ([`Preset::Default`]: the exact-KL estimator with α = 1 / median
-//! divergence), the squared exponential and Matérn 5/2 kernels have a fixed precision / length-scale of
+//! divergence and the trust region), the squared exponential and Matérn 5/2 kernels have a fixed precision / length-scale of
 //! 1 in every dimension; the baselines their per-domain defaults. `behavior-paper` is the paper's
 //! behaviour kernel ([`Preset::Paper`]: α = 1 fixed, the Monte Carlo estimator), the reproduction of
 //! docs/results.md. The variants of the paper's kernel that its sensitivity study and the estimator
@@ -65,11 +65,8 @@ pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
         ..SearchChanges::default()
     };
     Some(match name {
-        "behavior" => bo(KernelKind::Behavior),
-        "behavior-paper" => variant(
-            name,
-            KernelKind::Behavior.spec(&Preset::Paper.kernel_settings()),
-        ),
+        "behavior" => preset(name, Preset::Default),
+        "behavior-paper" => preset(name, Preset::Paper),
         "se" => bo(KernelKind::Se),
         "matern" => bo(KernelKind::Matern),
         "q-learning" => Box::new(QLearning { settings: None }),
@@ -174,6 +171,18 @@ fn behavior_variant(name: &str, alpha: Scale, estimator: Estimator) -> Box<dyn E
 /// schedule (Srinivas et al. 2010) gives √β ≈ 4–5 at these dimensions and budgets, which its authors
 /// themselves scale down by 5 in their experiments; a fixed β is what BoTorch's UCB takes.
 pub const CANDIDATE_UCB_BETA: f64 = 4.0;
+
+/// BO with the behaviour kernel as `preset` configures it, under the name `name`.
+fn preset(name: &str, preset: Preset) -> Box<dyn EpisodeMethod> {
+    changed(
+        name,
+        KernelKind::Behavior.spec(&preset.kernel_settings()),
+        SearchChanges {
+            trust_region: preset.trust_region(),
+            ..SearchChanges::default()
+        },
+    )
+}
 
 /// BO with `kernel` under its own name `name` (one of [`method_names`]): the runner derives run seeds
 /// and file names from it.

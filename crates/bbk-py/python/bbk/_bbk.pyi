@@ -211,7 +211,7 @@ class BayesOpt:
         max_jitter: float = 0.0001,
         refit: str | None = None,
         acquisition: str = "log-ei",
-        trust_region: bool = False,
+        trust_region: bool | None = None,
         preset: str = "default",
     ) -> BayesOpt: ...
     def ask(self) -> _FloatArray: ...
