@@ -217,6 +217,10 @@ impl<M: EpisodeMethod> EpisodeMethod for Named<M> {
     fn run(&self, domain: &str, episodes: usize, seed: u64, sink: Sink<'_>) -> MethodResult {
         self.inner.run(domain, episodes, seed, sink)
     }
+
+    fn validate(&self, domain: &str, episodes: usize) -> MethodResult {
+        self.inner.validate(domain, episodes)
+    }
 }
 
 #[cfg(test)]
@@ -264,6 +268,18 @@ mod tests {
             })
             .expect("runs");
         returns
+    }
+
+    #[test]
+    fn every_bo_method_refuses_more_evaluations_than_a_gp_holds() {
+        // Named variants validate as the search they run (a wrapper once forgot to pass it on).
+        let too_many = bbk_core::limits::MAX_EVALUATIONS + 1;
+        for &name in method_names() {
+            let method = method(name).expect("listed");
+            let bo = !matches!(name, "q-learning" | "lspi" | "random" | "cma-es");
+            assert_eq!(method.validate("cartpole", too_many).is_err(), bo, "{name}");
+            assert!(method.validate("cartpole", 10).is_ok(), "{name}");
+        }
     }
 
     #[test]
