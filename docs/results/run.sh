@@ -14,12 +14,16 @@
 # same command again aggregates.
 #
 # Usage: docs/results/run.sh [PART...]   (default: every part, in the order below)
-#   JOBS=2 (default) runs in parallel; DATA=DIR writes elsewhere; FORCE=1 starts every named part over
+#   JOBS=2 (default) runs in parallel; DATA=DIR writes elsewhere; BBK_CLI=PATH uses that binary; FORCE=1 starts every named part over
 #   (`--force`: a part made under another protocol or version is otherwise refused or, when its
 #   configuration is the same, resumed).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-cargo build --release -p bbk-cli
+# BBK_CLI=PATH runs that binary (a copy, so that a build during a long study cannot change it).
+if [ -z "${BBK_CLI:-}" ]; then
+  cargo build --release -p bbk-cli
+fi
+cli=${BBK_CLI:-./target/release/bbk-cli}
 jobs=${JOBS:-2}
 data=${DATA:-docs/results/data}
 force=()
@@ -112,7 +116,7 @@ combine() {
   local args=(--env "$env" --methods "$methods" --external "$external" --runs 30
     --episodes "$(episodes "$env")" --seed 0 --jobs 1 --out "$out" --quiet)
   [ ${#force[@]} -eq 0 ] || rm -rf "$out"
-  [ -f "$out/experiment.json" ] || timeout 2 ./target/release/bbk-cli experiment "${args[@]}" >/dev/null 2>&1 || true
+  [ -f "$out/experiment.json" ] || timeout 2 "$cli" experiment "${args[@]}" >/dev/null 2>&1 || true
   for method in ${methods//,/ } ${external//,/ }; do
     local from=$data/$(home "$env" "$method")
     mkdir -p "$out/runs/$env/$method" "$out/timings/$env/$method"
@@ -122,7 +126,7 @@ combine() {
     done
   done
   [ "$kind" = all ] && args+=(--figure-format svg,png)
-  ./target/release/bbk-cli experiment "${args[@]}"
+  "$cli" experiment "${args[@]}"
 }
 
 for part in "${parts[@]}"; do
@@ -130,7 +134,7 @@ for part in "${parts[@]}"; do
     *-all|*-paired|*-default) combine "$part"; continue ;;
     *-default-runs)
       env=${part%-default-runs}
-      ./target/release/bbk-cli experiment --env "$env" --methods behavior --runs 30 \
+      "$cli" experiment --env "$env" --methods behavior --runs 30 \
         --episodes "$(episodes "$env")" --seed 0 --jobs "$jobs" --out "$data/$part" --quiet "${force[@]}"
       continue ;;
   esac
@@ -142,11 +146,11 @@ for part in "${parts[@]}"; do
   if [[ $part == *-bo || $part == *-heldout ]]; then
     args+=(--external "$PEERS")
     status=0
-    ./target/release/bbk-cli experiment "${args[@]}" "${force[@]}" || status=$?
+    "$cli" experiment "${args[@]}" "${force[@]}" || status=$?
     [ "$status" -eq 3 ] || [ "$status" -eq 0 ] || exit "$status"
     "$python" benches/peers/experiment.py "$out" --jobs "$jobs"
-    ./target/release/bbk-cli experiment "${args[@]}"
+    "$cli" experiment "${args[@]}"
   else
-    ./target/release/bbk-cli experiment "${args[@]}" "${force[@]}"
+    "$cli" experiment "${args[@]}" "${force[@]}"
   fi
 done
