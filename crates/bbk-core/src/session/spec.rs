@@ -919,7 +919,7 @@ impl SearchSpec {
                     return Err(Error::InvalidParameter {
                         name: "alpha",
                         value: f64::NAN,
-                        reason: "α = 1 / median divergence is taken at every refit; it needs refits (refit is never)",
+                        reason: "α = 1 / median divergence (the default's) is taken at every refit, which refit = never turns off: fix α (--alpha, alpha=) or keep the refits",
                     });
                 }
                 if let KernelSpec::BehaviorTimesSe { rho, .. }
