@@ -191,9 +191,11 @@ def interrupted_after(delay: float, call: Callable[[], object]) -> float:
 
 
 def test_ctrl_c_interrupts_a_long_ask_and_leaves_the_optimiser_unchanged(tmp_path: Path, fault_report: Report) -> None:
-    # A DIRECT budget of a million evaluations: an ask of many seconds.
+    # An ask of seconds whatever DIRECT does: 400 observations make each acquisition evaluation O(400²),
+    # and the ask refits first. A large DIRECT budget alone is not enough: DIRECT-L stops when the best
+    # rectangle's volume falls below 1e-16, which on 12 observations came after 0.26 s, before the signal.
     bo = bbk.BayesOpt(bounds=[(-1, 1)] * 4, kernel="se", seed=5, initial_points=3, direct_budget=10**6)
-    for _ in range(12):
+    for _ in range(400):
         theta = bo.ask() if len(bo) < 3 else np.random.default_rng(len(bo)).uniform(-1, 1, 4)
         bo.tell(theta, float(-np.sum(np.square(theta))))
     before = tmp_path / "before.json"
