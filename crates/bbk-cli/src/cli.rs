@@ -58,9 +58,10 @@ pub struct RunArgs {
     #[arg(long, conflicts_with_all = ["alpha", "fit_alpha"])]
     pub median_alpha: bool,
     /// Behaviour kernel: divergence estimator: exact-kl (exact symmetric KL of the action
-    /// distributions along the trajectories), paper (Monte Carlo / importance sampling over
-    /// trajectories) or per-step (each trajectory's log ratio divided by its length) [default: the
-    /// preset's: exact-kl, or paper with --preset paper].
+    /// distributions along the trajectories), rao-blackwell-kl (as exact-kl for candidates; between
+    /// evaluated policies each direction of the KL at its own policy's states), paper (Monte Carlo /
+    /// importance sampling over trajectories) or per-step (each trajectory's log ratio divided by its
+    /// length) [default: the preset's: exact-kl, or paper with --preset paper].
     #[arg(long, value_parser = parse_estimator)]
     pub estimator: Option<Estimator>,
     /// The configuration the other flags start from: default (bbk's: the exact-KL estimator with

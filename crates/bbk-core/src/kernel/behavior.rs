@@ -89,6 +89,26 @@ pub enum Estimator {
     /// The exact symmetric KL between the action distributions at each visited state, summed along the
     /// trajectory and averaged over trajectories.
     ExactKl,
+    /// As [`Estimator::ExactKl`] for candidates; between evaluated policies each direction of the KL
+    /// at its own policy's states (the Rao-Blackwellised Monte Carlo estimate, unbiased for the
+    /// trajectory KL).
+    RaoBlackwellKl,
+}
+
+impl Estimator {
+    /// Whether the estimator uses the exact per-state divergences (and so needs a policy family with
+    /// [`TrajectoryPolicy::has_exact_divergence`]).
+    pub fn uses_exact_divergence(self) -> bool {
+        matches!(self, Self::ExactKl | Self::RaoBlackwellKl)
+    }
+
+    /// What the per-trajectory sums of a candidate θ sum along the stored trajectories.
+    pub(crate) fn candidate_quantity(self) -> StepQuantity {
+        match self {
+            Self::Paper | Self::PerStep => StepQuantity::LogDensity,
+            Self::ExactKl | Self::RaoBlackwellKl => StepQuantity::ExactDivergence,
+        }
+    }
 }
 
 /// One evaluated policy handed to [`Dataset::push`] of [`BehaviorData`]: its parameters and the
@@ -129,6 +149,12 @@ pub struct EvaluatedPolicy<'a, A = usize> {
 ///   over the trajectories of both policies, each policy's set weighted equally); for a candidate
 ///   `D̂ = mean_{ξ∈ξj} Σ_t k_θj(s_t)` (no importance weight). This variant is never negative and has no
 ///   sampling noise from the actions, only from the visited states.
+/// * [`Estimator::RaoBlackwellKl`] — between evaluated policies each direction at its own policy's
+///   states, `D̂ = mean_{ξ∈ξi} Σ_t KL(π_i‖π_j)(s_t) + mean_{ξ∈ξj} Σ_t KL(π_j‖π_i)(s_t)`: by the chain rule
+///   of the KL (the dynamics are shared), each mean is unbiased for its direction of the trajectory KL,
+///   which the `ExactKl` pair estimate is not (its limit averages the symmetric step divergence over both
+///   policies' state distributions). Candidates as [`Estimator::ExactKl`]: a candidate has no states of
+///   its own. Never negative.
 ///
 /// # Numerics and clipping
 /// * The paper executes the deterministic policies but evaluates the kernel with the stochastic ones, so
@@ -253,7 +279,7 @@ impl<P: TrajectoryPolicy> BehaviorKernel<P> {
     /// and each evaluated policy of `data` (≥ 0, possibly +∞, never NaN).
     ///
     /// Each candidate's log-probabilities are evaluated once over all stored steps (O(S) policy
-    /// evaluations; for [`Estimator::ExactKl`] the exact step divergences, O(S·A) for the softmax
+    /// evaluations; for the exact-KL estimators the exact step divergences, O(S·A) for the softmax
     /// policy), then reused for every evaluated policy.
     ///
     /// Errors: as [`Kernel::check_query`] and [`Kernel::check_data`], plus [`Error::DimensionMismatch`]
@@ -323,10 +349,7 @@ impl<P: TrajectoryPolicy> BehaviorKernel<P> {
         let m = thetas.len() / p;
         let trajectories = data.lengths.len();
         let per_step = self.estimator == Estimator::PerStep;
-        let quantity = match self.estimator {
-            Estimator::ExactKl => StepQuantity::ExactDivergence,
-            Estimator::Paper | Estimator::PerStep => StepQuantity::LogDensity,
-        };
+        let quantity = self.estimator.candidate_quantity();
 
         // Segments of consecutive trajectories: (first trajectory, end trajectory, first step).
         let mut segments = Vec::new();
@@ -377,7 +400,7 @@ impl<P: TrajectoryPolicy> BehaviorKernel<P> {
             let (lo, hi) = segment_of[tau];
             sums[lo * m + c * (hi - lo) + (tau - lo)]
         };
-        let exact = self.estimator == Estimator::ExactKl;
+        let exact = self.estimator.uses_exact_divergence();
         out.par_chunks_mut(n).enumerate().for_each(|(c, row)| {
             for (j, o) in row.iter_mut().enumerate() {
                 *o = map(if exact {
@@ -402,10 +425,7 @@ impl<P: TrajectoryPolicy> BehaviorKernel<P> {
         scratch: &mut CandidateScratch,
         mut sink: impl FnMut(usize, f64),
     ) -> Result<()> {
-        let quantity = match self.estimator {
-            Estimator::ExactKl => StepQuantity::ExactDivergence,
-            Estimator::Paper | Estimator::PerStep => StepQuantity::LogDensity,
-        };
+        let quantity = self.estimator.candidate_quantity();
         trajectory_sums(
             &data.policy,
             theta,
@@ -416,7 +436,7 @@ impl<P: TrajectoryPolicy> BehaviorKernel<P> {
         );
         let per_step = self.estimator == Estimator::PerStep;
         for j in 0..data.len() {
-            if self.estimator == Estimator::ExactKl {
+            if self.estimator.uses_exact_divergence() {
                 let range = data.trajectories_of(j);
                 let count = range.len() as f64;
                 sink(j, range.map(|tau| scratch.sums[tau]).sum::<f64>() / count);

@@ -20,7 +20,8 @@
 //! nothing measurable (528 ms), so they stay unfused.
 
 use super::{
-    Policy, PolicyKind, dot_rescaled, exp_nonpositive_fused, one_plus_exp_nonpositive_fused,
+    Policy, PolicyKind, dot_rescaled, exp_nonpositive_fused, log_sigmoid_fast,
+    one_plus_exp_nonpositive_fused,
 };
 
 /// Independent accumulators per block: one AVX-512 register of f64, two AVX2 registers. Fixed, so that
@@ -162,6 +163,10 @@ pub(crate) fn binary_block_sum(
 /// for signed logits: flipping both signs flips both factors). That is O(c) per step instead of the
 /// O(2^c) sum over joint actions, and each term is ≥ 0 and exactly 0 when z = z'. σ is evaluated from
 /// `e^(−|z|)` (within a few ulp), so each term is within ≈ 4·2⁻⁵³·|z − z'| of the exact one.
+///
+/// With `directed`, the divergence from the producing policy to θ only, `KL(π_owner ‖ π_θ)`: per choice
+/// the Bernoulli `KL(σ(z') ‖ σ(z))` ([`bernoulli_directed_divergence`]), again invariant under flipping
+/// both signs. The two directions add up to the symmetric term.
 #[inline(always)]
 pub(crate) fn binary_block_kl(
     policy: Policy,
@@ -170,6 +175,7 @@ pub(crate) fn binary_block_kl(
     owner: &[Vec<f64>],
     (rows, actions): (&[f64], &[usize]),
     (start, end): (usize, usize),
+    directed: bool,
     buf: &mut [f64],
 ) -> f64 {
     debug_assert!(columns.is_active() && !matches!(policy.kind, PolicyKind::Softmax { .. }));
@@ -178,7 +184,12 @@ pub(crate) fn binary_block_kl(
     let mut total = 0.0;
     for (f, weights) in theta.chunks_exact(k).enumerate() {
         block_logits(f, weights, columns, (rows, actions), start, z);
-        let value = bernoulli_divergence_sum(z, &owner[f][start..end]);
+        let owner = &owner[f][start..end];
+        let value = if directed {
+            lane_sum(z, owner, bernoulli_directed_divergence)
+        } else {
+            lane_sum(z, owner, bernoulli_divergence)
+        };
         total = if f == 0 { value } else { total + value };
     }
     total
@@ -319,17 +330,16 @@ fn pairwise(v: [f64; LANES]) -> f64 {
     ((v[0] + v[1]) + (v[2] + v[3])) + ((v[4] + v[5]) + (v[6] + v[7]))
 }
 
-/// `Σ_t (σ(z_t) − σ(z'_t)) · (z_t − z'_t)` over a block, [`LANES`] lanes; each term clamped at 0, which
-/// only removes a rounding-level negative when z ≈ z' (σ is monotone). No term is NaN: z − z' can only
-/// overflow when z and z' have opposite signs, and then the σ difference is not 0.
+/// `Σ_t term(z_t, z'_t)` over a block, [`LANES`] lanes, for a term that is exactly 0 at z = z' = 0 (the
+/// padding) and never NaN: [`bernoulli_divergence`] or [`bernoulli_directed_divergence`].
 #[inline(always)]
-fn bernoulli_divergence_sum(z: &[f64], owner: &[f64]) -> f64 {
+fn lane_sum(z: &[f64], owner: &[f64], term: impl Fn(f64, f64) -> f64) -> f64 {
     let mut acc = [0.0f64; LANES];
     let mut zs = z.chunks_exact(LANES);
     let mut os = owner.chunks_exact(LANES);
     for (a, b) in (&mut zs).zip(&mut os) {
         for l in 0..LANES {
-            acc[l] += bernoulli_divergence(a[l], b[l]);
+            acc[l] += term(a[l], b[l]);
         }
     }
     // The last partial chunk as one more vector step, padded with z = z' = 0, whose term is exactly 0:
@@ -341,15 +351,34 @@ fn bernoulli_divergence_sum(z: &[f64], owner: &[f64]) -> f64 {
             padded_lanes(os.remainder(), 0.0),
         );
         for l in 0..LANES {
-            acc[l] += bernoulli_divergence(a[l], b[l]);
+            acc[l] += term(a[l], b[l]);
         }
     }
     pairwise(acc)
 }
 
+/// `(σ(z) − σ(z')) · (z − z')`, the symmetric Bernoulli KL, clamped at 0, which only removes a
+/// rounding-level negative when z ≈ z' (σ is monotone). Never NaN: z − z' can only overflow when z and z'
+/// have opposite signs, and then the σ difference is not 0.
 #[inline(always)]
 fn bernoulli_divergence(z: f64, owner: f64) -> f64 {
     ((sigmoid_fast(z) - sigmoid_fast(owner)) * (z - owner)).max(0.0)
+}
+
+/// `KL(σ(z') ‖ σ(z))` for the owner's logit z' and θ's logit z: the Bregman divergence of the softplus,
+/// `log σ(−z') − log σ(−z) − σ(z')·(z − z')`, clamped at 0 (rounding near z = z'; exactly 0 there).
+/// Never NaN: the log-σ values are finite for finite logits, and the product is taken as 0 when σ(z') is
+/// 0, the only case where it could be 0·∞; z − z' = −∞ with σ(z') > 0 gives +∞, as it should (the owner
+/// takes an action θ never does).
+#[inline(always)]
+pub(crate) fn bernoulli_directed_divergence(z: f64, owner: f64) -> f64 {
+    let p_owner = sigmoid_fast(owner);
+    let linear = if p_owner == 0.0 {
+        0.0
+    } else {
+        p_owner * (z - owner)
+    };
+    (log_sigmoid_fast(-owner) - log_sigmoid_fast(-z) - linear).max(0.0)
 }
 
 /// σ(z) from `e^(−|z|)`: `1/(1 + e)` for z ≥ 0, `e/(1 + e)` below, branch-free.
@@ -491,11 +520,18 @@ mod tests {
             );
             let mut buf = vec![0.0; len];
             let got = binary_block_kl(
-                policy, &theta, &columns, &owner_logits, (&features, &actions), (0, len), &mut buf,
+                policy, &theta, &columns, &owner_logits, (&features, &actions), (0, len), false,
+                &mut buf,
+            );
+            let directed = binary_block_kl(
+                policy, &theta, &columns, &owner_logits, (&features, &actions), (0, len), true,
+                &mut buf,
             );
             let a = policy.num_actions();
             let (mut pt, mut qt) = (vec![0.0; a], vec![0.0; a]);
             let (mut want, mut carry, mut spread) = (0.0f64, 0.0f64, 0.0f64);
+            // KL(owner ‖ θ) over the joint actions, summed plainly (its terms have both signs).
+            let mut want_directed = 0.0f64;
             for x in features.chunks_exact(k) {
                 policy.probabilities(&theta, x, &mut pt).expect("valid");
                 policy.probabilities(&owner, x, &mut qt).expect("valid");
@@ -504,6 +540,7 @@ mod tests {
                     let t = want + v;
                     carry = (t - want) - v;
                     want = t;
+                    want_directed += qa * (qa.ln() - pa.ln());
                 }
                 for f in 0..c {
                     let w = |th: &[f64]| (0..k).map(|d| th[f * k + d] * x[d]).sum::<f64>();
@@ -513,11 +550,23 @@ mod tests {
             prop_assert!(got >= 0.0);
             let tol = 1e-13 * (1.0 + spread);
             prop_assert!((got - want).abs() <= tol, "{} vs {} (tol {})", got, want, tol);
-            // The owner's own θ is at exactly 0.
-            let same = binary_block_kl(
-                policy, &owner, &columns, &owner_logits, (&features, &actions), (0, len), &mut buf,
+            // The directed form: the joint sum over 2^c actions above, the per-choice Bernoulli sum in
+            // the code (the KL of independent choices adds up); the plain reference sum has rounding
+            // of its own, of the order of its terms' size, hence the looser scale.
+            prop_assert!(directed >= 0.0);
+            let tol_directed = 1e-12 * (1.0 + spread + want);
+            prop_assert!(
+                (directed - want_directed).abs() <= tol_directed,
+                "{} vs {} (tol {})", directed, want_directed, tol_directed
             );
-            prop_assert_eq!(same.to_bits(), 0f64.to_bits());
+            // The owner's own θ is at exactly 0, in both forms.
+            for directed in [false, true] {
+                let same = binary_block_kl(
+                    policy, &owner, &columns, &owner_logits, (&features, &actions), (0, len),
+                    directed, &mut buf,
+                );
+                prop_assert_eq!(same.to_bits(), 0f64.to_bits());
+            }
         }
     }
     }

@@ -858,3 +858,79 @@ fn block_sums_match_the_per_step_values() {
         }
     }
 }
+
+/// `KL(Bernoulli(σ(owner)) ‖ Bernoulli(σ(z)))` the textbook way, `p log(p/q) + (1 − p) log((1 − p)/(1 − q))`,
+/// with the logs of the probabilities from libm's log σ (`1 − q` itself would lose digits to cancellation
+/// once q is near 1).
+fn naive_bernoulli_kl(owner: f64, z: f64) -> f64 {
+    let (p, not_p) = (sigmoid(owner), sigmoid(-owner));
+    p * (log_sigmoid(owner) - log_sigmoid(z)) + not_p * (log_sigmoid(-owner) - log_sigmoid(-z))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(512))]
+
+    /// The directed Bernoulli divergence matches the textbook formula to 1e-12 (its rounding is that of
+    /// log σ at O(|z|), against a result that is O((z − z')²) near z = z'), and its two directions add
+    /// up to the symmetric one.
+    #[test]
+    fn directed_bernoulli_divergence_is_the_kl_and_its_directions_add_up(
+        owner in -30.0f64..30.0,
+        z in -30.0f64..30.0,
+    ) {
+        let forward = columns::bernoulli_directed_divergence(z, owner);
+        let backward = columns::bernoulli_directed_divergence(owner, z);
+        let naive = naive_bernoulli_kl(owner, z);
+        prop_assert!(forward >= 0.0 && backward >= 0.0);
+        prop_assert!((forward - naive).abs() <= 1e-12 * (1.0 + naive), "{forward} vs {naive}");
+        let (p, q) = (sigmoid(z), sigmoid(owner));
+        let symmetric = (p - q) * (z - owner);
+        prop_assert!((forward + backward - symmetric).abs() <= 1e-12 * (1.0 + symmetric));
+    }
+
+    /// Any logits, huge ones included: never NaN, never negative, exactly 0 on the diagonal.
+    #[test]
+    fn directed_bernoulli_divergence_is_never_nan(owner in hostile_value(), z in hostile_value()) {
+        prop_assume!(owner.is_finite() && z.is_finite());
+        let d = columns::bernoulli_directed_divergence(z, owner);
+        prop_assert!(d >= 0.0, "{d} at z = {z}, owner = {owner}");
+        prop_assert_eq!(columns::bernoulli_directed_divergence(owner, owner), 0.0);
+    }
+
+    /// The directed KL of two softmax distributions matches Σ p log(p/q), and the two directions add
+    /// up to the symmetric divergence the exact-KL estimator uses.
+    #[test]
+    fn directed_softmax_kl_matches_its_definition(
+        a in prop::collection::vec(-20.0f64..20.0, 2..6),
+        shift in prop::collection::vec(-5.0f64..5.0, 6),
+    ) {
+        let log_softmax = |logits: &[f64]| {
+            let m = logits.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let log_total = logits.iter().map(|l| (l - m).exp()).sum::<f64>().ln() + m;
+            logits.iter().map(|l| l - log_total).collect::<Vec<_>>()
+        };
+        let b: Vec<f64> = a.iter().zip(&shift).map(|(x, s)| x + s).collect();
+        let (lp, lq) = (log_softmax(&a), log_softmax(&b));
+        let naive: f64 = lp.iter().zip(&lq).map(|(p, q)| p.exp() * (p - q)).sum();
+        let forward = trajectory::directed_kl(&lp, &lq);
+        let backward = trajectory::directed_kl(&lq, &lp);
+        prop_assert!(forward >= 0.0 && (forward - naive.max(0.0)).abs() <= 1e-12 * (1.0 + naive.abs()));
+        let symmetric = trajectory::symmetric_kl(&lp, &lq);
+        prop_assert!((forward + backward - symmetric).abs() <= 1e-11 * (1.0 + symmetric));
+        prop_assert_eq!(trajectory::directed_kl(&lp, &lp), 0.0);
+    }
+}
+
+#[test]
+fn directed_softmax_kl_keeps_the_mass_of_actions_the_owner_never_takes() {
+    // The owner takes action 0 (action 1 underflowed to probability 0); θ takes each half the time:
+    // KL(owner ‖ θ) = log 2, which a term-by-term non-negative form that skips the owner's impossible
+    // actions would get wrong (Σ p (e^d − 1 − d) gives 1/2 − 1 + log 2, 0.5 short).
+    let owner = [0.0, f64::NEG_INFINITY];
+    let theta = [-std::f64::consts::LN_2, -std::f64::consts::LN_2];
+    let d = trajectory::directed_kl(&owner, &theta);
+    assert!((d - std::f64::consts::LN_2).abs() < 1e-15, "{d}");
+    // θ never takes the owner's action: +∞; the other way round it is finite.
+    assert_eq!(trajectory::directed_kl(&theta, &owner), f64::INFINITY);
+    assert!(trajectory::directed_kl(&owner, &[0.0, f64::NEG_INFINITY]) == 0.0);
+}

@@ -6,7 +6,8 @@
 //!   run of stored trajectories ([`StepQuantity::LogDensity`]);
 //! * optionally, **an exact per-state divergence**: the same sums of the symmetric KL divergence between
 //!   the action distributions of θ and of the policy that produced each step
-//!   ([`StepQuantity::ExactDivergence`], for [`Estimator::ExactKl`](crate::kernel::Estimator::ExactKl)).
+//!   ([`StepQuantity::ExactDivergence`], for [`Estimator::ExactKl`](crate::kernel::Estimator::ExactKl)),
+//!   and each of its two directions ([`StepQuantity::DirectedDivergence`]).
 //!
 //! A family may keep a cache beside the stored steps ([`TrajectoryPolicy::StepCache`]) to make those sums
 //! fast: [`Policy`] keeps the steps again column by column with signed features (the SIMD loop of the
@@ -48,6 +49,17 @@ pub enum StepQuantity {
     /// produced step t, at x_t. Only for a family with [`TrajectoryPolicy::has_exact_divergence`], over
     /// steps whose cache was built with `exact_divergence = true`.
     ExactDivergence,
+    /// One direction of it: `KL(π_owner(·|x_t) ‖ π_θ(·|x_t))`, from the policy that produced step t to
+    /// θ (for [`Estimator::RaoBlackwellKl`](crate::kernel::Estimator::RaoBlackwellKl)). The same
+    /// requirements as [`StepQuantity::ExactDivergence`].
+    DirectedDivergence,
+}
+
+impl StepQuantity {
+    /// Whether this is one of the exact divergences (which need the producing policy in the cache).
+    pub fn is_divergence(self) -> bool {
+        matches!(self, Self::ExactDivergence | Self::DirectedDivergence)
+    }
 }
 
 /// The narrow interface between a policy family and the behaviour kernel; see the
@@ -238,13 +250,13 @@ impl TrajectoryPolicy for Policy {
         let p = Policy::num_parameters(self);
         let trajectories = lengths.len();
         debug_assert_eq!(out.len(), thetas.len() / p * trajectories);
-        let softmax_exact =
-            quantity == StepQuantity::ExactDivergence && !steps.cache.columns.is_active();
+        let softmax_exact = quantity.is_divergence() && !steps.cache.columns.is_active();
         for (pass, chunk) in thetas.chunks(THETAS_PER_PASS * p).enumerate() {
             let out =
                 &mut out[pass * THETAS_PER_PASS * trajectories..][..chunk.len() / p * trajectories];
             if softmax_exact {
-                self.softmax_divergence_sums(chunk, steps, first_step, lengths, out);
+                let directed = quantity == StepQuantity::DirectedDivergence;
+                self.softmax_divergence_sums(chunk, steps, first_step, lengths, directed, out);
             } else {
                 pulp::Arch::new().dispatch(TrajectorySums {
                     policy: *self,
@@ -271,13 +283,15 @@ impl Policy {
     }
 
     /// The exact divergence sums of the softmax policy: per step, the symmetric KL between θ's
-    /// all-action log-probabilities and the producing policy's, summed along each trajectory in step order.
+    /// all-action log-probabilities and the producing policy's (with `directed`, the KL from the producing
+    /// policy's to θ's), summed along each trajectory in step order.
     fn softmax_divergence_sums(
         &self,
         thetas: &[f64],
         steps: StoredSteps<'_, Self>,
         first_step: usize,
         lengths: &[usize],
+        directed: bool,
         out: &mut [f64],
     ) {
         let (p, k, a) = (
@@ -298,7 +312,12 @@ impl Policy {
                         &steps.features[t * k..(t + 1) * k],
                         &mut logp,
                     );
-                    sum += symmetric_kl(&logp, &own[t * a..(t + 1) * a]);
+                    let owner = &own[t * a..(t + 1) * a];
+                    sum += if directed {
+                        directed_kl(owner, &logp)
+                    } else {
+                        symmetric_kl(&logp, owner)
+                    };
                     t += 1;
                 }
                 out[c * trajectories + tau] = sum;
@@ -326,6 +345,25 @@ pub(crate) fn symmetric_kl(lp: &[f64], lq: &[f64]) -> f64 {
         total += libm::exp(p.max(q)) * -libm::expm1(-d) * d;
     }
     total
+}
+
+/// `KL(p ‖ q) = Σ_a p_a (log p_a − log q_a)` from log-probabilities, clamped at 0 (rounding when p ≈ q;
+/// exactly 0 when the two are equal bit for bit). Actions impossible under p add nothing; an action
+/// possible under p and impossible under q makes it +∞. The plain sum rather than a form that is
+/// non-negative term by term (`Σ p (e^d − 1 − d)`, d = log q − log p): that form drops the mass q puts on
+/// actions whose p underflowed to 0, which a deterministic-looking owner has.
+pub(crate) fn directed_kl(lp: &[f64], lq: &[f64]) -> f64 {
+    let mut total = 0.0;
+    for (&p, &q) in lp.iter().zip(lq) {
+        if p == f64::NEG_INFINITY {
+            continue;
+        }
+        if q == f64::NEG_INFINITY {
+            return f64::INFINITY;
+        }
+        total += libm::exp(p) * (p - q);
+    }
+    total.max(0.0)
 }
 
 /// Per-trajectory sums of up to [`THETAS_PER_PASS`] θ's (row-major in `thetas`), each block of
@@ -373,7 +411,10 @@ impl pulp::WithSimd for TrajectorySums<'_> {
                             block_sum(policy, steps, theta, block, end, buf)
                         }
                         StepQuantity::ExactDivergence => {
-                            block_exact_kl(policy, steps, theta, block, end, buf)
+                            block_exact_kl(policy, steps, theta, block, end, false, buf)
+                        }
+                        StepQuantity::DirectedDivergence => {
+                            block_exact_kl(policy, steps, theta, block, end, true, buf)
                         }
                     };
                 }
@@ -430,6 +471,7 @@ fn block_exact_kl(
     theta: &[f64],
     start: usize,
     end: usize,
+    directed: bool,
     buf: &mut [f64],
 ) -> f64 {
     let k = policy.feature_dim();
@@ -443,6 +485,7 @@ fn block_exact_kl(
             &steps.actions[start..end],
         ),
         (start, end),
+        directed,
         buf,
     )
 }

@@ -504,26 +504,39 @@ impl KernelSpec {
 /// ```
 ///
 /// # Errors
-/// [`Error::UnknownName`] listing the names (`paper`, `per-step`, `exact-kl`; `_` may stand for `-`).
+/// [`Error::UnknownName`] listing the names (`paper`, `per-step`, `exact-kl`, `rao-blackwell-kl`; `_`
+/// may stand for `-`).
 pub fn estimator_from_name(name: &str) -> Result<Estimator> {
-    match name.to_ascii_lowercase().replace('_', "-").as_str() {
-        "paper" => Ok(Estimator::Paper),
-        "per-step" => Ok(Estimator::PerStep),
-        "exact-kl" => Ok(Estimator::ExactKl),
-        _ => Err(Error::UnknownName {
+    ESTIMATOR_NAMES
+        .iter()
+        .find(|(known, _)| *known == name.to_ascii_lowercase().replace('_', "-"))
+        .map(|&(_, estimator)| estimator)
+        .ok_or_else(|| Error::UnknownName {
             what: "estimator",
             name: name.to_string(),
-            known: "paper, per-step, exact-kl".into(),
-        }),
-    }
+            known: ESTIMATOR_NAMES
+                .iter()
+                .map(|(known, _)| *known)
+                .collect::<Vec<_>>()
+                .join(", "),
+        })
 }
 
-/// The canonical name of an estimator (`paper`, `per-step`, `exact-kl`).
+/// Every estimator by its canonical name, in the order the documentation lists them.
+pub const ESTIMATOR_NAMES: [(&str, Estimator); 4] = [
+    ("paper", Estimator::Paper),
+    ("per-step", Estimator::PerStep),
+    ("exact-kl", Estimator::ExactKl),
+    ("rao-blackwell-kl", Estimator::RaoBlackwellKl),
+];
+
+/// The canonical name of an estimator (`paper`, `per-step`, `exact-kl`, `rao-blackwell-kl`).
 pub fn estimator_name(estimator: Estimator) -> &'static str {
     match estimator {
+        Estimator::Paper => "paper",
         Estimator::PerStep => "per-step",
         Estimator::ExactKl => "exact-kl",
-        _ => "paper",
+        Estimator::RaoBlackwellKl => "rao-blackwell-kl",
     }
 }
 

@@ -112,6 +112,14 @@ pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
         "behavior-exact-kl-median-alpha-trust-region" => {
             changed(name, exact_kl_median, trust_region)
         }
+        "behavior-rao-blackwell-kl-median-alpha-trust-region" => changed(
+            name,
+            KernelSpec::Behavior {
+                alpha: Scale::InverseMedianDivergence,
+                estimator: Estimator::RaoBlackwellKl,
+            },
+            trust_region,
+        ),
         "behavior-per-step-median-alpha" => {
             behavior_variant(name, Scale::InverseMedianDivergence, Estimator::PerStep)
         }
@@ -158,6 +166,7 @@ pub fn method_names() -> &'static [&'static str] {
         "behavior-exact-kl-median-alpha-design-6",
         "behavior-exact-kl-median-alpha-ucb",
         "behavior-exact-kl-median-alpha-trust-region",
+        "behavior-rao-blackwell-kl-median-alpha-trust-region",
         "se-ard",
     ]
 }
@@ -379,6 +388,17 @@ mod tests {
             assert_eq!(method_returns(name, "arm", 8, 4), expected, "{name}");
             assert_ne!(expected, stage_c_base, "{name} changes the search");
         }
+        // Stage D: the default with the Rao-Blackwellised estimator, which changes the search.
+        let with_trust_region: Change = |s| s.trust_region = Some(TrustRegion::default());
+        let name = "behavior-rao-blackwell-kl-median-alpha-trust-region";
+        let rao_blackwell = KernelSpec::Behavior {
+            alpha: Scale::InverseMedianDivergence,
+            estimator: Estimator::RaoBlackwellKl,
+        };
+        let expected = changed_search_returns("arm", rao_blackwell, with_trust_region, 8, 4);
+        assert_eq!(method_returns(name, "arm", 8, 4), expected, "{name}");
+        let default = changed_search_returns("arm", exact_kl_median, with_trust_region, 8, 4);
+        assert_ne!(expected, default, "{name} changes the search");
     }
 
     #[test]

@@ -17,7 +17,7 @@ use crate::policy::{Policy, StepQuantity, StoredSteps, TrajectoryPolicy};
 ///
 /// Memory: θ's, S stored steps (row-major features and action rows), the family's step cache (for
 /// [`Policy`]: signed feature columns for the logistic families, c·k·S values for c binary choices; with
-/// [`Estimator::ExactKl`] S × A all-action log-probabilities of the producing policy for the softmax, S × c
+/// an exact-KL estimator S × A all-action log-probabilities of the producing policy for the softmax, S × c
 /// signed logits for a logistic family), the per-trajectory log-probability sums of every evaluated policy
 /// over every stored trajectory (n × total trajectories), and the n(n + 1)/2 divergences. With a fixed
 /// number of trajectories per policy the sums and divergences grow like n², the steps like n.
@@ -59,15 +59,16 @@ impl BehaviorData<Policy> {
 impl<P: TrajectoryPolicy> BehaviorData<P> {
     /// An empty training set for any policy family.
     ///
-    /// Errors: [`Error::InvalidParameter`] (`estimator`) for [`Estimator::ExactKl`] with a family
+    /// Errors: [`Error::InvalidParameter`] (`estimator`) for [`Estimator::ExactKl`] or
+    /// [`Estimator::RaoBlackwellKl`] with a family
     /// without an exact per-state divergence ([`TrajectoryPolicy::has_exact_divergence`]).
     pub fn for_family(policy: P, estimator: Estimator) -> Result<Self> {
-        let exact = estimator == Estimator::ExactKl;
+        let exact = estimator.uses_exact_divergence();
         if exact && !policy.has_exact_divergence() {
             return Err(Error::InvalidParameter {
                 name: "estimator",
                 value: estimator as u8 as f64,
-                reason: "the exact-KL estimator needs a policy family with an exact per-state divergence",
+                reason: "the exact-KL estimators need a policy family with an exact per-state divergence",
             });
         }
         Ok(Self {
@@ -204,7 +205,8 @@ impl<P: TrajectoryPolicy> BehaviorData<P> {
         match self.estimator {
             Estimator::Paper => self.monte_carlo_pair(i, j, false),
             Estimator::PerStep => self.monte_carlo_pair(i, j, true),
-            Estimator::ExactKl => self.exact_pair(i, j),
+            Estimator::ExactKl => self.exact_pair(i, j, StepQuantity::ExactDivergence),
+            Estimator::RaoBlackwellKl => self.exact_pair(i, j, StepQuantity::DirectedDivergence),
         }
     }
 
@@ -301,9 +303,11 @@ impl<P: TrajectoryPolicy> BehaviorData<P> {
         half(i, j) + half(j, i)
     }
 
-    /// Exact-KL estimate between evaluated i and j: half the sum of the means, over each policy's
-    /// trajectories, of the per-trajectory sums of the step divergences to the other policy.
-    pub(super) fn exact_pair(&self, i: usize, j: usize) -> f64 {
+    /// Exact-KL estimate between evaluated i and j from the means, over each policy's trajectories, of
+    /// the per-trajectory sums of the step divergences to the other policy: half their sum for the
+    /// symmetric step divergence ([`Estimator::ExactKl`]), their sum for the directed one
+    /// ([`Estimator::RaoBlackwellKl`]: owner's distribution to the partner's, at the owner's states).
+    pub(super) fn exact_pair(&self, i: usize, j: usize, quantity: StepQuantity) -> f64 {
         let mut sums = Vec::new();
         let mut half = |owner: usize, partner: usize| {
             let range = self.trajectories_of(owner);
@@ -311,14 +315,17 @@ impl<P: TrajectoryPolicy> BehaviorData<P> {
             trajectory_sums(
                 &self.policy,
                 self.theta(partner),
-                StepQuantity::ExactDivergence,
+                quantity,
                 self.steps(),
                 (self.step_offsets[owner], &self.lengths[range]),
                 &mut sums,
             );
             sums.iter().sum::<f64>() / count
         };
-        0.5 * (half(i, j) + half(j, i))
+        match quantity {
+            StepQuantity::DirectedDivergence => half(i, j) + half(j, i),
+            _ => 0.5 * (half(i, j) + half(j, i)),
+        }
     }
 }
 

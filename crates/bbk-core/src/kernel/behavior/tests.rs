@@ -6,7 +6,12 @@ use faer::{Mat, Side};
 use proptest::prelude::*;
 use rand::SeedableRng;
 
-const ESTIMATORS: [Estimator; 3] = [Estimator::Paper, Estimator::PerStep, Estimator::ExactKl];
+const ESTIMATORS: [Estimator; 4] = [
+    Estimator::Paper,
+    Estimator::PerStep,
+    Estimator::ExactKl,
+    Estimator::RaoBlackwellKl,
+];
 
 /// One trajectory: features (steps × k) and actions.
 type Traj = (Vec<f64>, Vec<usize>);
@@ -71,6 +76,24 @@ fn sym_kl_along(policy: Policy, ti: &[f64], tj: &[f64], traj: &Traj) -> f64 {
     s
 }
 
+/// Σ_t KL(π_from ‖ π_to) at the states of `traj`, from the policies' probabilities (the reference the
+/// Rao-Blackwellised estimator is checked against).
+fn kl_along(policy: Policy, from: &[f64], to: &[f64], traj: &Traj) -> f64 {
+    let k = policy.feature_dim();
+    let na = policy.num_actions();
+    let (mut p, mut q) = (vec![0.0; na], vec![0.0; na]);
+    let mut s = 0.0;
+    for t in 0..traj.1.len() {
+        let x = &traj.0[t * k..(t + 1) * k];
+        policy.probabilities(from, x, &mut p).expect("valid");
+        policy.probabilities(to, x, &mut q).expect("valid");
+        for a in 0..na {
+            s += p[a] * (p[a].ln() - q[a].ln());
+        }
+    }
+    s
+}
+
 fn mean(v: impl Iterator<Item = f64>) -> f64 {
     let v: Vec<f64> = v.collect();
     v.iter().sum::<f64>() / v.len() as f64
@@ -97,6 +120,10 @@ fn reference_pair(policy: Policy, est: Estimator, spec: &[Evaluated], i: usize, 
             0.5 * (mean(xi.iter().map(|t| sym_kl_along(policy, ti, tj, t)))
                 + mean(xj.iter().map(|t| sym_kl_along(policy, ti, tj, t))))
         }
+        Estimator::RaoBlackwellKl => {
+            mean(xi.iter().map(|t| kl_along(policy, ti, tj, t)))
+                + mean(xj.iter().map(|t| kl_along(policy, tj, ti, t)))
+        }
     }
 }
 
@@ -116,7 +143,9 @@ fn reference_candidate(
             }
             (lw.exp() - 1.0) * lw
         })),
-        Estimator::ExactKl => mean(xj.iter().map(|t| sym_kl_along(policy, theta, tj, t))),
+        Estimator::ExactKl | Estimator::RaoBlackwellKl => {
+            mean(xj.iter().map(|t| sym_kl_along(policy, theta, tj, t)))
+        }
     }
 }
 
@@ -1138,6 +1167,66 @@ fn exact_kl_converges_to_its_enumerated_limit() {
 }
 
 #[test]
+fn rao_blackwellised_kl_converges_to_the_trajectory_kl() {
+    // The MDP and policies of the test above, where the exact-KL estimate's limit (4.23) is not the
+    // trajectory KL (4.04). The Rao-Blackwellised pair estimate's limit is E_i[Σ_t KL(π_i‖π_j)] +
+    // E_j[Σ_t KL(π_j‖π_i)], which the chain rule makes the trajectory KL itself; both are enumerated
+    // here, independently of the code (the trajectory KL from the four trajectories' probabilities).
+    let policy = Policy::logistic(2).expect("valid");
+    let ti = [1.5f64, 3.0];
+    let tj = [-1.5f64, -1.0];
+    let bernoulli = |theta: &[f64], s: usize| 1.0 / (1.0 + (-theta[s]).exp());
+    let kl_at = |from: &[f64], to: &[f64], s: usize| {
+        let (p, q) = (bernoulli(from, s), bernoulli(to, s));
+        p * (p / q).ln() + (1.0 - p) * ((1.0 - p) / (1.0 - q)).ln()
+    };
+    let g_i = |a0: usize, _a1: usize| kl_at(&ti, &tj, 0) + kl_at(&ti, &tj, a0);
+    let g_j = |a0: usize, _a1: usize| kl_at(&tj, &ti, 0) + kl_at(&tj, &ti, a0);
+    let limit = mdp_expect(&ti, g_i) + mdp_expect(&tj, g_j);
+    let trajectory_kl = {
+        let mut s = 0.0;
+        for a0 in 0..2 {
+            for a1 in 0..2 {
+                let (pa, pb) = (
+                    mdp_trajectory_prob(&ti, a0, a1),
+                    mdp_trajectory_prob(&tj, a0, a1),
+                );
+                s += (pa - pb) * (pa / pb).ln();
+            }
+        }
+        s
+    };
+    assert!(
+        (limit - trajectory_kl).abs() < 1e-12,
+        "{limit} vs {trajectory_kl}"
+    );
+    let var = |theta: &[f64], g: &dyn Fn(usize, usize) -> f64| {
+        let m = mdp_expect(theta, g);
+        mdp_expect(theta, |a0, a1| (g(a0, a1) - m).powi(2))
+    };
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+    for episodes in [100usize, 5_000] {
+        let spec: Vec<Evaluated> = vec![
+            (ti.to_vec(), mdp_sample(&ti, episodes, &mut rng)),
+            (tj.to_vec(), mdp_sample(&tj, episodes, &mut rng)),
+        ];
+        let e = episodes as f64;
+        // Five standard errors of mean_i + mean_j.
+        let tol = 5.0 * ((var(&ti, &g_i) + var(&tj, &g_j)) / e).sqrt();
+        let got = build(policy, Estimator::RaoBlackwellKl, &spec).estimate_pair(0, 1);
+        assert!(
+            (got - trajectory_kl).abs() < tol,
+            "E = {episodes}: {got} vs {trajectory_kl} ± {tol}"
+        );
+        // And on 5 000 episodes the exact-KL estimate is visibly off it (its bias, 0.19, is ≫ tol).
+        if episodes == 5_000 {
+            let exact = build(policy, Estimator::ExactKl, &spec).estimate_pair(0, 1);
+            assert!((exact - trajectory_kl).abs() > 3.0 * tol, "{exact}");
+        }
+    }
+}
+
+#[test]
 fn hyperparameter_fit_runs_with_the_behavior_kernel() {
     let (policy, spec) = hand_made();
     let config = GpConfig::new(BehaviorKernel::new(0.5, Estimator::ExactKl).expect("valid"))
@@ -1347,6 +1436,11 @@ impl crate::policy::TrajectoryPolicy for FixedGaussian {
                             let d = self.mean(theta, x) - steps.cache[t];
                             d * d / (self.sigma * self.sigma)
                         }
+                        // Equal variances: each direction is half the symmetric divergence.
+                        StepQuantity::DirectedDivergence => {
+                            let d = self.mean(theta, x) - steps.cache[t];
+                            0.5 * d * d / (self.sigma * self.sigma)
+                        }
                     };
                     t += 1;
                 }
@@ -1499,13 +1593,15 @@ fn a_family_without_an_exact_divergence_refuses_the_exact_estimator_and_bad_acti
         sigma: 1.0,
         exact: false,
     };
-    assert!(matches!(
-        BehaviorData::for_family(family.clone(), Estimator::ExactKl),
-        Err(Error::InvalidParameter {
-            name: "estimator",
-            ..
-        })
-    ));
+    for estimator in [Estimator::ExactKl, Estimator::RaoBlackwellKl] {
+        assert!(matches!(
+            BehaviorData::for_family(family.clone(), estimator),
+            Err(Error::InvalidParameter {
+                name: "estimator",
+                ..
+            })
+        ));
+    }
     let mut data = BehaviorData::for_family(family, Estimator::Paper).expect("supported");
     // Two steps need two action rows of width 1.
     let err = data

@@ -7,7 +7,12 @@ use faer::Mat;
 use proptest::prelude::*;
 use rand::{RngExt, SeedableRng};
 
-const ESTIMATORS: [Estimator; 3] = [Estimator::Paper, Estimator::PerStep, Estimator::ExactKl];
+const ESTIMATORS: [Estimator; 4] = [
+    Estimator::Paper,
+    Estimator::PerStep,
+    Estimator::ExactKl,
+    Estimator::RaoBlackwellKl,
+];
 
 /// One policy of each family (the logistic families and the softmax take different paths through the
 /// behaviour kernel): softmax with 3 actions (p = 4), logistic (p = 2), factored logistic with 2 choices
