@@ -164,7 +164,7 @@ pub(crate) fn binary_block_sum(
 /// O(2^c) sum over joint actions, and each term is ≥ 0 and exactly 0 when z = z'. σ is evaluated from
 /// `e^(−|z|)` (within a few ulp), so each term is within ≈ 4·2⁻⁵³·|z − z'| of the exact one.
 ///
-/// With `directed`, the divergence from the producing policy to θ only, `KL(π_owner ‖ π_θ)`: per choice
+/// With `directed` true, the divergence from the producing policy to θ only, `KL(π_owner ‖ π_θ)`: per choice
 /// the Bernoulli `KL(σ(z') ‖ σ(z))` ([`bernoulli_directed_divergence`]), again invariant under flipping
 /// both signs. The two directions add up to the symmetric term.
 #[inline(always)]
@@ -172,10 +172,9 @@ pub(crate) fn binary_block_kl(
     policy: Policy,
     theta: &[f64],
     columns: &StepColumns,
-    owner: &[Vec<f64>],
+    (owner, directed): (&[Vec<f64>], bool),
     (rows, actions): (&[f64], &[usize]),
     (start, end): (usize, usize),
-    directed: bool,
     buf: &mut [f64],
 ) -> f64 {
     debug_assert!(columns.is_active() && !matches!(policy.kind, PolicyKind::Softmax { .. }));
@@ -520,11 +519,11 @@ mod tests {
             );
             let mut buf = vec![0.0; len];
             let got = binary_block_kl(
-                policy, &theta, &columns, &owner_logits, (&features, &actions), (0, len), false,
+                policy, &theta, &columns, (&owner_logits, false), (&features, &actions), (0, len),
                 &mut buf,
             );
             let directed = binary_block_kl(
-                policy, &theta, &columns, &owner_logits, (&features, &actions), (0, len), true,
+                policy, &theta, &columns, (&owner_logits, true), (&features, &actions), (0, len),
                 &mut buf,
             );
             let a = policy.num_actions();
@@ -562,8 +561,8 @@ mod tests {
             // The owner's own θ is at exactly 0, in both forms.
             for directed in [false, true] {
                 let same = binary_block_kl(
-                    policy, &owner, &columns, &owner_logits, (&features, &actions), (0, len),
-                    directed, &mut buf,
+                    policy, &owner, &columns, (&owner_logits, directed), (&features, &actions),
+                    (0, len), &mut buf,
                 );
                 prop_assert_eq!(same.to_bits(), 0f64.to_bits());
             }

@@ -479,13 +479,12 @@ fn block_exact_kl(
         policy,
         theta,
         &steps.cache.columns,
-        &steps.cache.owner_logits,
+        (&steps.cache.owner_logits, directed),
         (
             &steps.features[start * k..end * k],
             &steps.actions[start..end],
         ),
         (start, end),
-        directed,
         buf,
     )
 }
