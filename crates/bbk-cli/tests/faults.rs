@@ -59,6 +59,26 @@ fn counts_beyond_their_limits_are_refused_before_anything_is_written() {
 }
 
 #[test]
+fn a_direct_volume_tolerance_outside_the_unit_interval_is_refused_naming_it() {
+    let out = fresh_dir("vol-tol");
+    for value in ["-0.5", "2", "NaN"] {
+        let flag = format!("--direct-vol-tol={value}");
+        let args = [
+            "run",
+            "--env",
+            "cartpole",
+            &flag,
+            "--quiet",
+            "--out",
+            path(&out),
+        ];
+        let message = refused(&bbk(&args), value);
+        assert!(message.contains("direct_vol_tol"), "{value}: {message}");
+        assert!(!out.exists(), "{value} wrote {}", out.display());
+    }
+}
+
+#[test]
 fn the_worker_pool_is_sized_by_the_work_not_by_jobs() {
     let out = fresh_dir("jobs");
     let started = Instant::now();

@@ -195,6 +195,7 @@ impl PyBayesOpt {
         // Literals, so that the text signature (and the stubs checked against it) show them; the
         // compile-time assertions at the end of this file keep them equal to the session's defaults.
         direct_budget = 2000,
+        direct_vol_tol = 1e-16,
         max_jitter = 1e-4,
         refit = None,
         acquisition = "log-ei",
@@ -203,7 +204,7 @@ impl PyBayesOpt {
     ))]
     // Written out because pyo3 renders the default `Some(0)` as `...`.
     #[pyo3(
-        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=None, preset=\"default\")"
+        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, direct_vol_tol=1e-16, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=None, preset=\"default\")"
     )]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -220,6 +221,7 @@ impl PyBayesOpt {
         initial_design: &str,
         direct: &str,
         #[pyo3(from_py_with = crate::convert::direct_budget)] direct_budget: usize,
+        direct_vol_tol: f64,
         max_jitter: f64,
         refit: Option<&str>,
         acquisition: &str,
@@ -239,6 +241,7 @@ impl PyBayesOpt {
             initial_design,
             direct,
             direct_budget,
+            direct_vol_tol,
             max_jitter,
             refit,
             acquisition,
@@ -477,3 +480,5 @@ const _: () = assert!(matches!(
     bbk_core::session::InitialDesign::LatinHypercube { points: 3 }
 ));
 const _: () = assert!(bbk_core::session::DEFAULT_MAX_JITTER.to_bits() == 1e-4f64.to_bits());
+const _: () =
+    assert!(bbk_core::session::DEFAULT_DIRECT_VOLUME_TOLERANCE.to_bits() == 1e-16f64.to_bits());

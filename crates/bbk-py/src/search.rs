@@ -246,7 +246,7 @@ fn differences(a: &SearchSpec, b: &SearchSpec) -> Vec<&'static str> {
         out.push("trust_region");
     }
     if a.inner != b.inner {
-        out.push("direct or direct_budget");
+        out.push("direct, direct_budget or direct_vol_tol");
     }
     if a.initial_design != b.initial_design {
         out.push("initial_design or initial_points");

@@ -33,6 +33,7 @@ pub(crate) struct Arguments<'a, 'py> {
     pub(crate) initial_design: &'a str,
     pub(crate) direct: &'a str,
     pub(crate) direct_budget: usize,
+    pub(crate) direct_vol_tol: f64,
     pub(crate) max_jitter: f64,
     pub(crate) refit: Option<&'a str>,
     pub(crate) acquisition: &'a str,
@@ -137,6 +138,7 @@ impl Arguments<'_, '_> {
             }
         };
         spec.inner.budget = self.direct_budget;
+        spec.inner.volume_tolerance = self.direct_vol_tol;
         spec.max_jitter = self.max_jitter;
         if let Some(text) = self.refit {
             spec.refit = text

@@ -56,6 +56,20 @@ def test_acquisition_trust_region_and_median_alpha_are_the_clis(tmp_path: Path) 
     assert [r.theta.tolist() for r in plain.records][3:] != [r.theta.tolist() for r in result.records][3:]
 
 
+def test_the_rao_blackwellised_estimator_is_the_clis_and_its_own_search(tmp_path: Path) -> None:
+    # `--estimator rao-blackwell-kl` and `estimator="rao-blackwell-kl"` give the same search on
+    # Gymnasium's CartPole-v1, and it is not the default's exact-KL one (the Gram matrix differs).
+    out = tmp_path / "cli"
+    done = run_cli("run", "--env", "CartPole-v1", "--episodes", "10", "--seed", "6", "--out", str(out),
+                   "--estimator", "rao-blackwell-kl")
+    assert done.returncode == 0, done.stderr
+    returns = [float(r["return"]) for r in csv.DictReader(open(out / "episodes.csv"))]
+    result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=10, seed=6, estimator="rao-blackwell-kl")
+    assert list(result.returns) == returns
+    exact = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=10, seed=6, estimator="exact-kl")
+    assert [r.theta.tolist() for r in exact.records][3:] != [r.theta.tolist() for r in result.records][3:]
+
+
 @pytest.mark.parametrize("preset", ["default", "paper"])
 def test_presets_are_the_clis(tmp_path: Path, preset: str) -> None:
     # bbk-cli run --preset P and policy_search(preset=P) run the same search on Gymnasium's CartPole-v1,

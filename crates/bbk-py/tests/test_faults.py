@@ -40,6 +40,12 @@ def test_negative_and_huge_counts_are_value_errors_naming_the_argument(
         call(2.5)
 
 
+def test_a_direct_volume_tolerance_outside_the_unit_interval_is_a_value_error_naming_it() -> None:
+    for value in (-0.5, 2.0, float("nan")):
+        with pytest.raises(ValueError, match="direct_vol_tol"):
+            bbk.BayesOpt(bbk.Policy.logistic(2), [(-1, 1)] * 2, direct_vol_tol=value)
+
+
 def test_counts_above_their_documented_maximum_are_refused_at_once() -> None:
     with pytest.raises(ValueError, match=r"direct_budget = 1000000000000 exceeds the maximum 1000000"):
         bbk.BayesOpt(bbk.Policy.logistic(2), [(-1, 1)] * 2, direct_budget=10**12)

@@ -347,6 +347,26 @@ impl BayesOptConfig {
         Ok(self)
     }
 
+    /// DIRECT's volume tolerance for the inner optimisation, in `[0, 1]` (default 1e-16, scipy's
+    /// `vol_tol`; 0 lets only the budget and the length tolerance stop it). The volume is relative to
+    /// the searched box, so on a peaked acquisition the default can stop DIRECT-L long before its
+    /// budget: in d dimensions the best rectangle's volume falls below 1e-16 after about 33/d
+    /// divisions of each side.
+    ///
+    /// ```
+    /// # use bbk_core::bo::BayesOptConfig;
+    /// let config = BayesOptConfig::new(vec![(0.0, 1.0)]).unwrap();
+    /// assert!(config.clone().with_inner_volume_tolerance(-1.0).is_err());
+    /// assert!(config.with_inner_volume_tolerance(0.0).is_ok());
+    /// ```
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] outside `[0, 1]` or NaN.
+    pub fn with_inner_volume_tolerance(mut self, tolerance: f64) -> Result<Self> {
+        self.inner = self.inner.with_volume_tolerance(tolerance)?;
+        Ok(self)
+    }
+
     /// The hyper-parameter policy (default [`HyperPolicy::default`]).
     ///
     /// ```

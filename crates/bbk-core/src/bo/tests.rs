@@ -154,6 +154,58 @@ fn same_seed_gives_the_same_points_bit_for_bit() {
     assert_eq!(fingerprint(&a), fingerprint(&b));
 }
 
+/// DIRECT evaluations of the 5 model-based asks of a Matérn BO (length scales 1) on an 8-dimensional
+/// bowl after 40 initial points, with the inner DIRECT's volume tolerance `tolerance` and a budget of
+/// 2000. With that many points log-EI has a narrow peak, which DIRECT-L divides into deeply; after only
+/// a few points it is broad and the budget runs out first (3 initial points: 1999 evaluations per ask
+/// under either tolerance).
+fn direct_evaluations_per_ask(tolerance: f64) -> Vec<usize> {
+    let (initial, asks) = (40, 5);
+    let config = BayesOptConfig::new(vec![(-1.0, 1.0); 8])
+        .and_then(|c| c.with_initial_points(initial))
+        .and_then(|c| c.with_inner_budget(2000))
+        .and_then(|c| c.with_inner_volume_tolerance(tolerance))
+        .expect("valid");
+    let mut bo = BayesOpt::for_points(
+        config,
+        GpConfig::new(Matern52::new(&[1.0; 8]).expect("valid")),
+    )
+    .expect("valid");
+    let counts = Arc::new(Mutex::new(Vec::new()));
+    let sink = Arc::clone(&counts);
+    bo.add_observer(move |e: &Event<'_>| {
+        if let Event::Asked {
+            direct_evaluations,
+            acquisition_value: Some(_),
+            ..
+        } = e
+        {
+            sink.lock().expect("unpoisoned").push(*direct_evaluations);
+        }
+    });
+    let mut rng = Pcg64::seed_from_u64(8);
+    for _ in 0..initial + asks {
+        let theta = bo.ask(&mut rng).expect("ask");
+        let value = -theta.iter().map(|x| (x - 0.3) * (x - 0.3)).sum::<f64>();
+        bo.tell_point(&theta, value).expect("tell");
+    }
+    let counts = counts.lock().expect("unpoisoned");
+    counts.clone()
+}
+
+#[test]
+fn the_volume_tolerance_decides_whether_direct_spends_its_budget_in_eight_dimensions() {
+    // In 8 dimensions the best rectangle's volume is below 1e-16 of the box after about four
+    // divisions of each side, so on a peaked acquisition the default tolerance (scipy's) ends DIRECT-L
+    // long before 2000 evaluations (about 480 here); with 0 only the budget ends it (DIRECT-L may leave
+    // one evaluation unused).
+    let default = direct_evaluations_per_ask(1e-16);
+    let whole = direct_evaluations_per_ask(0.0);
+    assert_eq!((default.len(), whole.len()), (5, 5));
+    assert!(default.iter().all(|&n| n < 1500), "{default:?}");
+    assert!(whole.iter().all(|&n| n >= 1999), "{whole:?}");
+}
+
 #[test]
 fn initial_points_are_uniform_draws_then_the_acquisition_takes_over() {
     let config = BayesOptConfig::new(vec![(-1.0, 1.0), (10.0, 20.0)])

@@ -31,6 +31,7 @@ impl SearchSpec {
             .with_acquisition(self.acquisition)?
             .with_inner_variant(self.inner.variant)
             .with_inner_budget(self.inner.budget)?
+            .with_inner_volume_tolerance(self.inner.volume_tolerance)?
             .with_hyperparameters(self.hyper_policy()?)?
             .with_trust_region(self.trust_region)?
             .with_foreign_points(true);

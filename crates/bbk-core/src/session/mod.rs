@@ -67,10 +67,10 @@ pub use optimizer::{
     Observation, ObservationData, Optimizer, OwnedTrajectories, StoredObservation, Trajectories,
 };
 pub use spec::{
-    DEFAULT_ALPHA, DEFAULT_ALPHA_SCALE, DEFAULT_DIRECT_BUDGET, DEFAULT_ESTIMATOR,
-    DEFAULT_INITIAL_DESIGN, DEFAULT_MAX_JITTER, DEFAULT_SCALE, InitialDesign, InnerOptimizer,
-    KernelKind, KernelSettings, KernelSpec, PolicySpec, Preset, RefitPolicy, Scale, Scales,
-    SearchSpec, TrustRegion, estimator_from_name, estimator_name,
+    DEFAULT_ALPHA, DEFAULT_ALPHA_SCALE, DEFAULT_DIRECT_BUDGET, DEFAULT_DIRECT_VOLUME_TOLERANCE,
+    DEFAULT_ESTIMATOR, DEFAULT_INITIAL_DESIGN, DEFAULT_MAX_JITTER, DEFAULT_SCALE, ESTIMATOR_NAMES,
+    InitialDesign, InnerOptimizer, KernelKind, KernelSettings, KernelSpec, PolicySpec, Preset,
+    RefitPolicy, Scale, Scales, SearchSpec, TrustRegion, estimator_from_name, estimator_name,
 };
 
 use crate::error::{Error, Result};

@@ -36,6 +36,10 @@ pub const DEFAULT_SCALE: f64 = 1.0;
 
 /// Default number of acquisition evaluations DIRECT may spend per ask.
 pub const DEFAULT_DIRECT_BUDGET: usize = 2000;
+/// DIRECT's volume tolerance in the acquisition's maximiser (scipy's `vol_tol` default): the run also
+/// stops once the best point's rectangle has at most this fraction of the box's volume. On a peaked
+/// acquisition, the more so the more dimensions, that comes before the budget is spent (docs/method.md, §4).
+pub const DEFAULT_DIRECT_VOLUME_TOLERANCE: f64 = 1e-16;
 
 /// Default ceiling of the GP's jitter ladder, relative to the mean diagonal of the covariance (the
 /// ladder runs from 1e-12 by factors of 10 and stops at the first jitter that factorises). The behaviour
@@ -498,9 +502,15 @@ impl KernelSpec {
 ///
 /// ```
 /// use bbk_core::kernel::Estimator;
-/// use bbk_core::session::estimator_from_name;
+/// use bbk_core::session::{ESTIMATOR_NAMES, estimator_from_name, estimator_name};
 /// assert_eq!(estimator_from_name("exact_kl").unwrap(), Estimator::ExactKl);
+/// assert_eq!(estimator_from_name("Rao-Blackwell-KL").unwrap(), Estimator::RaoBlackwellKl);
 /// assert!(estimator_from_name("exact").is_err());
+/// // Every canonical name parses to its estimator and back.
+/// for (name, estimator) in ESTIMATOR_NAMES {
+///     assert_eq!(estimator_from_name(name).unwrap(), estimator);
+///     assert_eq!(estimator_name(estimator), name);
+/// }
 /// ```
 ///
 /// # Errors
@@ -601,14 +611,32 @@ pub struct InnerOptimizer {
     pub variant: DirectVariant,
     /// Acquisition evaluations per ask (≥ 1).
     pub budget: usize,
+    /// DIRECT's volume tolerance, in `[0, 1]` (default [`DEFAULT_DIRECT_VOLUME_TOLERANCE`]; 0: only
+    /// the budget and the length tolerance stop it). Left out of the serialised form at its default,
+    /// so that specifications and checkpoints written before it existed read and write unchanged.
+    #[serde(
+        default = "default_volume_tolerance",
+        skip_serializing_if = "is_default_volume_tolerance"
+    )]
+    pub volume_tolerance: f64,
+}
+
+fn default_volume_tolerance() -> f64 {
+    DEFAULT_DIRECT_VOLUME_TOLERANCE
+}
+
+fn is_default_volume_tolerance(tolerance: &f64) -> bool {
+    tolerance.to_bits() == DEFAULT_DIRECT_VOLUME_TOLERANCE.to_bits()
 }
 
 impl Default for InnerOptimizer {
-    /// DIRECT-L with [`DEFAULT_DIRECT_BUDGET`] evaluations.
+    /// DIRECT-L with [`DEFAULT_DIRECT_BUDGET`] evaluations and the volume tolerance
+    /// [`DEFAULT_DIRECT_VOLUME_TOLERANCE`].
     fn default() -> Self {
         Self {
             variant: DirectVariant::LocallyBiased,
             budget: DEFAULT_DIRECT_BUDGET,
+            volume_tolerance: DEFAULT_DIRECT_VOLUME_TOLERANCE,
         }
     }
 }
@@ -976,6 +1004,13 @@ impl SearchSpec {
             self.inner.budget as u64,
             MAX_DIRECT_EVALUATIONS,
         )?;
+        if !(0.0..=1.0).contains(&self.inner.volume_tolerance) {
+            return Err(Error::InvalidParameter {
+                name: "direct_vol_tol",
+                value: self.inner.volume_tolerance,
+                reason: "must lie in [0, 1] (a fraction of the box's volume)",
+            });
+        }
         if !(self.max_jitter.is_finite() && self.max_jitter >= 1e-12) {
             return Err(Error::InvalidParameter {
                 name: "max_jitter",

@@ -124,6 +124,8 @@ pub struct SearchChanges {
     pub acquisition: Option<Acquisition>,
     /// [`SearchSpec::trust_region`].
     pub trust_region: Option<TrustRegion>,
+    /// DIRECT's volume tolerance ([`InnerOptimizer::volume_tolerance`](bbk_core::session::InnerOptimizer::volume_tolerance)).
+    pub direct_volume_tolerance: Option<f64>,
 }
 
 impl SearchChanges {
@@ -137,6 +139,9 @@ impl SearchChanges {
         }
         if self.trust_region.is_some() {
             spec.trust_region = self.trust_region;
+        }
+        if let Some(tolerance) = self.direct_volume_tolerance {
+            spec.inner.volume_tolerance = tolerance;
         }
     }
 }

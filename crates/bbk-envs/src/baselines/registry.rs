@@ -112,6 +112,14 @@ pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
         "behavior-exact-kl-median-alpha-trust-region" => {
             changed(name, exact_kl_median, trust_region)
         }
+        "behavior-exact-kl-median-alpha-trust-region-vol-tol-0" => changed(
+            name,
+            exact_kl_median,
+            SearchChanges {
+                direct_volume_tolerance: Some(0.0),
+                ..trust_region
+            },
+        ),
         "behavior-rao-blackwell-kl-median-alpha-trust-region" => changed(
             name,
             KernelSpec::Behavior {
@@ -167,6 +175,7 @@ pub fn method_names() -> &'static [&'static str] {
         "behavior-exact-kl-median-alpha-ucb",
         "behavior-exact-kl-median-alpha-trust-region",
         "behavior-rao-blackwell-kl-median-alpha-trust-region",
+        "behavior-exact-kl-median-alpha-trust-region-vol-tol-0",
         "se-ard",
     ]
 }
@@ -397,7 +406,18 @@ mod tests {
         };
         let expected = changed_search_returns("arm", rao_blackwell, with_trust_region, 8, 4);
         assert_eq!(method_returns(name, "arm", 8, 4), expected, "{name}");
-        let default = changed_search_returns("arm", exact_kl_median, with_trust_region, 8, 4);
+        let default =
+            changed_search_returns("arm", exact_kl_median.clone(), with_trust_region, 8, 4);
+        assert_ne!(expected, default, "{name} changes the search");
+        // Stage E: the default with DIRECT stopped by its budget only (the arm has 6 parameters, where
+        // the default volume tolerance ends DIRECT-L early), which changes the search.
+        let name = "behavior-exact-kl-median-alpha-trust-region-vol-tol-0";
+        let whole_budget: Change = |s| {
+            s.trust_region = Some(TrustRegion::default());
+            s.inner.volume_tolerance = 0.0;
+        };
+        let expected = changed_search_returns("arm", exact_kl_median, whole_budget, 8, 4);
+        assert_eq!(method_returns(name, "arm", 8, 4), expected, "{name}");
         assert_ne!(expected, default, "{name} changes the search");
     }
 

@@ -271,7 +271,8 @@ def policy_search(
         episodes: number of episodes.
         kernel: "behavior" (default), "se" or "matern" (with the aliases of ``BayesOpt``); further
             ``BayesOpt`` settings (``alpha``, ``estimator``, ``rho``, ``length_scale``,
-            ``initial_points``, ``initial_design``, ``direct``, ``direct_budget``, ``max_jitter``, ``refit``,
+            ``initial_points``, ``initial_design``, ``direct``, ``direct_budget``, ``direct_vol_tol``,
+            ``max_jitter``, ``refit``,
             ``acquisition``, ``trust_region``) go in ``options``.
         seed: all randomness flows from it (the optimiser and the episode resets); ``None`` draws one,
             recorded in ``result.seed``.
