@@ -59,39 +59,36 @@ fn log_p(policy: Policy, theta: &[f64], traj: &Traj) -> f64 {
     s
 }
 
-/// Σ_t symmetric KL of the action distributions along a trajectory, from plain probabilities.
-fn sym_kl_along(policy: Policy, ti: &[f64], tj: &[f64], traj: &Traj) -> f64 {
+/// Σ_t Σ_a term(π_a(a|x_t), π_b(a|x_t)) along a trajectory, from plain probabilities.
+fn sum_along(
+    policy: Policy,
+    theta_a: &[f64],
+    theta_b: &[f64],
+    traj: &Traj,
+    term: impl Fn(f64, f64) -> f64,
+) -> f64 {
     let k = policy.feature_dim();
     let na = policy.num_actions();
     let (mut p, mut q) = (vec![0.0; na], vec![0.0; na]);
     let mut s = 0.0;
     for t in 0..traj.1.len() {
         let x = &traj.0[t * k..(t + 1) * k];
-        policy.probabilities(ti, x, &mut p).expect("valid");
-        policy.probabilities(tj, x, &mut q).expect("valid");
-        for a in 0..na {
-            s += (p[a] - q[a]) * (p[a].ln() - q[a].ln());
-        }
+        policy.probabilities(theta_a, x, &mut p).expect("valid");
+        policy.probabilities(theta_b, x, &mut q).expect("valid");
+        s += p.iter().zip(&q).map(|(&pa, &qa)| term(pa, qa)).sum::<f64>();
     }
     s
 }
 
-/// Σ_t KL(π_from ‖ π_to) at the states of `traj`, from the policies' probabilities (the reference the
-/// Rao-Blackwellised estimator is checked against).
+/// Σ_t symmetric KL of the action distributions along a trajectory.
+fn sym_kl_along(policy: Policy, ti: &[f64], tj: &[f64], traj: &Traj) -> f64 {
+    sum_along(policy, ti, tj, traj, |p, q| (p - q) * (p.ln() - q.ln()))
+}
+
+/// Σ_t KL(π_from ‖ π_to) at the states of `traj` (the reference the Rao-Blackwellised estimator is
+/// checked against).
 fn kl_along(policy: Policy, from: &[f64], to: &[f64], traj: &Traj) -> f64 {
-    let k = policy.feature_dim();
-    let na = policy.num_actions();
-    let (mut p, mut q) = (vec![0.0; na], vec![0.0; na]);
-    let mut s = 0.0;
-    for t in 0..traj.1.len() {
-        let x = &traj.0[t * k..(t + 1) * k];
-        policy.probabilities(from, x, &mut p).expect("valid");
-        policy.probabilities(to, x, &mut q).expect("valid");
-        for a in 0..na {
-            s += p[a] * (p[a].ln() - q[a].ln());
-        }
-    }
-    s
+    sum_along(policy, from, to, traj, |p, q| p * (p.ln() - q.ln()))
 }
 
 fn mean(v: impl Iterator<Item = f64>) -> f64 {
@@ -647,6 +644,22 @@ fn mdp_trajectory_prob(theta: &[f64], a0: usize, a1: usize) -> f64 {
     p(0, a0) * p(a0, a1)
 }
 
+/// The symmetric KL between the trajectory distributions of two policies of the MDP above, enumerated
+/// over its four trajectories.
+fn mdp_symmetric_trajectory_kl(ti: &[f64], tj: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for a0 in 0..2 {
+        for a1 in 0..2 {
+            let (pa, pb) = (
+                mdp_trajectory_prob(ti, a0, a1),
+                mdp_trajectory_prob(tj, a0, a1),
+            );
+            s += (pa - pb) * (pa / pb).ln();
+        }
+    }
+    s
+}
+
 fn mdp_features(a0: usize) -> Vec<f64> {
     let mut f = vec![1.0, 0.0];
     f.extend_from_slice(if a0 == 0 { &[1.0, 0.0] } else { &[0.0, 1.0] });
@@ -685,21 +698,8 @@ fn monte_carlo_and_importance_sampling_converge_to_the_exact_trajectory_kl() {
     let lr = |a: &[f64], b: &[f64], a0: usize, a1: usize| {
         (mdp_trajectory_prob(a, a0, a1) / mdp_trajectory_prob(b, a0, a1)).ln()
     };
-    let exact = |a: &[f64], b: &[f64]| {
-        let mut s = 0.0;
-        for a0 in 0..2 {
-            for a1 in 0..2 {
-                let (pa, pb) = (
-                    mdp_trajectory_prob(a, a0, a1),
-                    mdp_trajectory_prob(b, a0, a1),
-                );
-                s += (pa - pb) * (pa / pb).ln();
-            }
-        }
-        s
-    };
-    let exact_ij = exact(&ti, &tj);
-    let exact_cj = exact(&tc, &tj);
+    let exact_ij = mdp_symmetric_trajectory_kl(&ti, &tj);
+    let exact_cj = mdp_symmetric_trajectory_kl(&tc, &tj);
     // Exact variances of the per-trajectory terms, for the tolerances.
     let var = |theta: &[f64], term: &dyn Fn(usize, usize) -> f64| {
         let m = mdp_expect(theta, term);
@@ -1131,19 +1131,7 @@ fn exact_kl_converges_to_its_enumerated_limit() {
         let m = mdp_expect(theta, g);
         mdp_expect(theta, |a0, a1| (g(a0, a1) - m).powi(2))
     };
-    let trajectory_kl = {
-        let mut s = 0.0;
-        for a0 in 0..2 {
-            for a1 in 0..2 {
-                let (pa, pb) = (
-                    mdp_trajectory_prob(&ti, a0, a1),
-                    mdp_trajectory_prob(&tj, a0, a1),
-                );
-                s += (pa - pb) * (pa / pb).ln();
-            }
-        }
-        s
-    };
+    let trajectory_kl = mdp_symmetric_trajectory_kl(&ti, &tj);
     assert!(
         (limit - trajectory_kl).abs() > 0.05,
         "{limit} vs {trajectory_kl}"
@@ -1183,19 +1171,7 @@ fn rao_blackwellised_kl_converges_to_the_trajectory_kl() {
     let g_i = |a0: usize, _a1: usize| kl_at(&ti, &tj, 0) + kl_at(&ti, &tj, a0);
     let g_j = |a0: usize, _a1: usize| kl_at(&tj, &ti, 0) + kl_at(&tj, &ti, a0);
     let limit = mdp_expect(&ti, g_i) + mdp_expect(&tj, g_j);
-    let trajectory_kl = {
-        let mut s = 0.0;
-        for a0 in 0..2 {
-            for a1 in 0..2 {
-                let (pa, pb) = (
-                    mdp_trajectory_prob(&ti, a0, a1),
-                    mdp_trajectory_prob(&tj, a0, a1),
-                );
-                s += (pa - pb) * (pa / pb).ln();
-            }
-        }
-        s
-    };
+    let trajectory_kl = mdp_symmetric_trajectory_kl(&ti, &tj);
     assert!(
         (limit - trajectory_kl).abs() < 1e-12,
         "{limit} vs {trajectory_kl}"
