@@ -517,9 +517,10 @@ impl KernelSpec {
 /// [`Error::UnknownName`] listing the names (`paper`, `per-step`, `exact-kl`, `rao-blackwell-kl`; `_`
 /// may stand for `-`).
 pub fn estimator_from_name(name: &str) -> Result<Estimator> {
+    let canonical = name.to_ascii_lowercase().replace('_', "-");
     ESTIMATOR_NAMES
         .iter()
-        .find(|(known, _)| *known == name.to_ascii_lowercase().replace('_', "-"))
+        .find(|(known, _)| *known == canonical)
         .map(|&(_, estimator)| estimator)
         .ok_or_else(|| Error::UnknownName {
             what: "estimator",

@@ -205,8 +205,8 @@ impl<P: TrajectoryPolicy> BehaviorData<P> {
         match self.estimator {
             Estimator::Paper => self.monte_carlo_pair(i, j, false),
             Estimator::PerStep => self.monte_carlo_pair(i, j, true),
-            Estimator::ExactKl => self.exact_pair(i, j, StepQuantity::ExactDivergence),
-            Estimator::RaoBlackwellKl => self.exact_pair(i, j, StepQuantity::DirectedDivergence),
+            Estimator::ExactKl => self.exact_pair(i, j, false),
+            Estimator::RaoBlackwellKl => self.exact_pair(i, j, true),
         }
     }
 
@@ -305,9 +305,14 @@ impl<P: TrajectoryPolicy> BehaviorData<P> {
 
     /// Exact-KL estimate between evaluated i and j from the means, over each policy's trajectories, of
     /// the per-trajectory sums of the step divergences to the other policy: half their sum for the
-    /// symmetric step divergence ([`Estimator::ExactKl`]), their sum for the directed one
-    /// ([`Estimator::RaoBlackwellKl`]: owner's distribution to the partner's, at the owner's states).
-    pub(super) fn exact_pair(&self, i: usize, j: usize, quantity: StepQuantity) -> f64 {
+    /// symmetric step divergence ([`Estimator::ExactKl`]), with `directed` their sum for the directed
+    /// one ([`Estimator::RaoBlackwellKl`]: owner's distribution to the partner's, at the owner's states).
+    pub(super) fn exact_pair(&self, i: usize, j: usize, directed: bool) -> f64 {
+        let quantity = if directed {
+            StepQuantity::DirectedDivergence
+        } else {
+            StepQuantity::ExactDivergence
+        };
         let mut sums = Vec::new();
         let mut half = |owner: usize, partner: usize| {
             let range = self.trajectories_of(owner);
@@ -322,10 +327,8 @@ impl<P: TrajectoryPolicy> BehaviorData<P> {
             );
             sums.iter().sum::<f64>() / count
         };
-        match quantity {
-            StepQuantity::DirectedDivergence => half(i, j) + half(j, i),
-            _ => 0.5 * (half(i, j) + half(j, i)),
-        }
+        let both = half(i, j) + half(j, i);
+        if directed { both } else { 0.5 * both }
     }
 }
 
