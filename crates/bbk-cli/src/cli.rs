@@ -123,9 +123,10 @@ pub struct RunArgs {
     /// DIRECT also stops once the best point's rectangle holds at most this fraction of the searched
     /// box's volume (scipy's vol_tol); on a peaked acquisition that often comes before the budget is
     /// spent, the sooner the more dimensions (docs/method.md).
-    /// 0 lets only the budget (and the length tolerance) stop it.
-    #[arg(long, default_value_t = bbk_core::session::DEFAULT_DIRECT_VOLUME_TOLERANCE)]
-    pub direct_vol_tol: f64,
+    /// 0 lets only the budget (and the length tolerance) stop it
+    /// [default: the preset's: 0 for the behaviour kernels under --preset default, else scipy's 1e-16].
+    #[arg(long)]
+    pub direct_vol_tol: Option<f64>,
     /// Largest jitter the GP may add to an indefinite covariance, relative to its mean diagonal.
     #[arg(long, default_value_t = bbk_envs::search::DEFAULT_MAX_JITTER)]
     pub max_jitter: f64,

@@ -677,8 +677,24 @@ fn the_acquisition_trust_region_and_median_alpha_flags_reach_the_spec() {
         default["spec"]["kernel"]["alpha"],
         "inverse-median-divergence"
     );
+    // ... and DIRECT stopped by its budget alone (stage E of docs/method_selection.md); the paper's
+    // keeps scipy's volume tolerance, which the file leaves out at its default.
+    assert_eq!(default["spec"]["inner"]["volume-tolerance"], 0.0);
+    // An explicit tolerance overrides the preset's (that it changes a search is the registry's test
+    // of `behavior` against stage C's name).
+    let (scipy_tolerance, _) = run(&["--direct-vol-tol", "1e-16"], "flags-vol-tol");
+    assert!(
+        scipy_tolerance["spec"]["inner"]
+            .get("volume-tolerance")
+            .is_none()
+    );
+    assert_eq!(
+        scipy_tolerance["spec"]["trust-region"], default["spec"]["trust-region"],
+        "only the tolerance changes"
+    );
     let (paper, _) = run(&["--preset", "paper"], "flags-paper");
     assert!(paper["spec"].get("trust-region").is_none());
+    assert!(paper["spec"]["inner"].get("volume-tolerance").is_none());
     assert_eq!(paper["spec"]["kernel"]["alpha"]["fixed"], 1.0);
     assert_eq!(
         paper["spec"]["kernel"]["estimator"], "per-step",

@@ -148,7 +148,10 @@ fn rows<'py>(
 /// default), ``"ei"`` or ``"pi"`` (each with an optional margin, ``"log-ei=0.01"``) or ``"ucb=BETA"``;
 /// ``trust_region=True`` maximises it in a trust region around the best θ, in the manner of TuRBO
 /// (docs/method.md), ``False`` over the whole box, ``None`` as the preset says (on for the behaviour
-/// kernels under ``preset="default"``). All
+/// kernels under ``preset="default"``). DIRECT stops after ``direct_budget`` acquisition evaluations,
+/// or once the best point's rectangle holds at most ``direct_vol_tol`` of the searched box's volume
+/// (scipy's ``vol_tol``; ``None``: as the preset says, 0 -- the budget alone -- for the behaviour
+/// kernels under ``preset="default"``, scipy's 1e-16 otherwise). All
 /// randomness flows from ``seed``; ``seed=None`` draws one (``secrets.randbits(64)``), recorded in
 /// ``seed``.
 #[pyclass(module = "bbk._bbk", name = "BayesOpt")]
@@ -195,7 +198,7 @@ impl PyBayesOpt {
         // Literals, so that the text signature (and the stubs checked against it) show them; the
         // compile-time assertions at the end of this file keep them equal to the session's defaults.
         direct_budget = 2000,
-        direct_vol_tol = 1e-16,
+        direct_vol_tol = None,
         max_jitter = 1e-4,
         refit = None,
         acquisition = "log-ei",
@@ -204,7 +207,7 @@ impl PyBayesOpt {
     ))]
     // Written out because pyo3 renders the default `Some(0)` as `...`.
     #[pyo3(
-        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, direct_vol_tol=1e-16, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=None, preset=\"default\")"
+        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, direct_vol_tol=None, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=None, preset=\"default\")"
     )]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -221,7 +224,7 @@ impl PyBayesOpt {
         initial_design: &str,
         direct: &str,
         #[pyo3(from_py_with = crate::convert::direct_budget)] direct_budget: usize,
-        direct_vol_tol: f64,
+        direct_vol_tol: Option<f64>,
         max_jitter: f64,
         refit: Option<&str>,
         acquisition: &str,
@@ -480,5 +483,3 @@ const _: () = assert!(matches!(
     bbk_core::session::InitialDesign::LatinHypercube { points: 3 }
 ));
 const _: () = assert!(bbk_core::session::DEFAULT_MAX_JITTER.to_bits() == 1e-4f64.to_bits());
-const _: () =
-    assert!(bbk_core::session::DEFAULT_DIRECT_VOLUME_TOLERANCE.to_bits() == 1e-16f64.to_bits());

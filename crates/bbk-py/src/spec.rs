@@ -33,7 +33,7 @@ pub(crate) struct Arguments<'a, 'py> {
     pub(crate) initial_design: &'a str,
     pub(crate) direct: &'a str,
     pub(crate) direct_budget: usize,
-    pub(crate) direct_vol_tol: f64,
+    pub(crate) direct_vol_tol: Option<f64>,
     pub(crate) max_jitter: f64,
     pub(crate) refit: Option<&'a str>,
     pub(crate) acquisition: &'a str,
@@ -138,7 +138,6 @@ impl Arguments<'_, '_> {
             }
         };
         spec.inner.budget = self.direct_budget;
-        spec.inner.volume_tolerance = self.direct_vol_tol;
         spec.max_jitter = self.max_jitter;
         if let Some(text) = self.refit {
             spec.refit = text
@@ -152,6 +151,9 @@ impl Arguments<'_, '_> {
         preset_name.apply(&mut spec);
         if let Some(on) = self.trust_region {
             spec.trust_region = on.then(bbk_core::session::TrustRegion::default);
+        }
+        if let Some(tolerance) = self.direct_vol_tol {
+            spec.inner.volume_tolerance = tolerance;
         }
         spec.validate().map_err(errors::core)?;
         Ok(spec)

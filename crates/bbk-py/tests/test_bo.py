@@ -87,6 +87,23 @@ def test_presets_are_the_clis(tmp_path: Path, preset: str) -> None:
     config = json.load(open(out / "config.json"))
     expected = {"default": "inverse-median-divergence", "paper": {"fixed": 1.0}}[preset]
     assert config["spec"]["kernel"]["alpha"] == expected
+    # DIRECT's volume tolerance: 0 under the default (stage E of docs/method_selection.md), scipy's
+    # 1e-16 under the paper's, which the file leaves out.
+    assert config["spec"]["inner"].get("volume-tolerance") == {"default": 0.0, "paper": None}[preset]
+
+
+def test_the_direct_volume_tolerance_overrides_the_preset_as_the_clis_does(tmp_path: Path) -> None:
+    # direct_vol_tol=1e-16 under the default preset is bbk-cli's --direct-vol-tol 1e-16 on Gymnasium's
+    # CartPole-v1, episode for episode: the explicit setting overrides the preset's 0 in both front
+    # ends.
+    out = tmp_path / "cli"
+    done = run_cli("run", "--env", "CartPole-v1", "--episodes", "6", "--seed", "1", "--out", str(out),
+                   "--direct-vol-tol", "1e-16")
+    assert done.returncode == 0, done.stderr
+    returns = [float(r["return"]) for r in csv.DictReader(open(out / "episodes.csv"))]
+    result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=6, seed=1, direct_vol_tol=1e-16)
+    assert list(result.returns) == returns
+    assert "volume-tolerance" not in json.load(open(out / "config.json"))["spec"]["inner"]
 
 
 def test_short_gymnasium_cartpole_example_reaches_500() -> None:

@@ -199,7 +199,9 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
     search.spec.initial_design = args.initial_design.with_points(args.initial_points);
     search.spec.inner.variant = args.direct_variant.to_core();
     search.spec.inner.budget = args.direct_budget;
-    search.spec.inner.volume_tolerance = args.direct_vol_tol;
+    if let Some(tolerance) = args.direct_vol_tol {
+        search.spec.inner.volume_tolerance = tolerance;
+    }
     search.spec.max_jitter = args.max_jitter;
     search.validate().map_err(usage)?;
     Ok(search)

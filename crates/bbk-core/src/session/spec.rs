@@ -314,7 +314,8 @@ pub const DEFAULT_TRUST_REGION: Option<TrustRegion> = Some(TrustRegion::TURBO);
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Preset {
     /// bbk's default, chosen by docs/method_selection.md: the exact-KL estimator with α = 1 / median
-    /// divergence, the trust region [`DEFAULT_TRUST_REGION`]; everything else at [`SearchSpec::new`]'s
+    /// divergence, the trust region [`DEFAULT_TRUST_REGION`], and DIRECT stopped by its evaluation
+    /// budget alone ([`Preset::direct_volume_tolerance`]); everything else at [`SearchSpec::new`]'s
     /// defaults.
     Default,
     /// The paper's behaviour kernel (Wilson, Fern & Tadepalli 2011): α = 1 fixed, the Monte Carlo /
@@ -359,11 +360,31 @@ impl Preset {
         }
     }
 
-    /// Writes the preset's settings besides the kernel into `spec` when its kernel is one of the
-    /// behaviour kernels (the kernel comes from [`Preset::kernel_settings`]); other specs are unchanged.
+    /// DIRECT's volume tolerance in the preset's behaviour-kernel searches
+    /// ([`InnerOptimizer::volume_tolerance`]): 0 under the default, so that DIRECT spends its whole
+    /// evaluation budget on the acquisition (stage E of docs/method_selection.md), scipy's
+    /// [`DEFAULT_DIRECT_VOLUME_TOLERANCE`] under the paper's.
+    ///
+    /// ```
+    /// use bbk_core::session::{DEFAULT_DIRECT_VOLUME_TOLERANCE, Preset};
+    /// assert_eq!(Preset::Default.direct_volume_tolerance(), 0.0);
+    /// assert_eq!(Preset::Paper.direct_volume_tolerance(), DEFAULT_DIRECT_VOLUME_TOLERANCE);
+    /// ```
+    pub fn direct_volume_tolerance(self) -> f64 {
+        match self {
+            Self::Default => 0.0,
+            Self::Paper => DEFAULT_DIRECT_VOLUME_TOLERANCE,
+        }
+    }
+
+    /// Writes the preset's settings besides the kernel (the trust region and DIRECT's volume
+    /// tolerance) into `spec` when its kernel is one of the behaviour kernels (the kernel comes from
+    /// [`Preset::kernel_settings`]); other specs are unchanged. A front end applies the preset first
+    /// and its explicit settings after, so that they override it.
     pub fn apply(self, spec: &mut SearchSpec) {
         if spec.kernel.kind().uses_behavior() {
             spec.trust_region = self.trust_region();
+            spec.inner.volume_tolerance = self.direct_volume_tolerance();
         }
     }
 

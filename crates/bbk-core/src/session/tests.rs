@@ -645,15 +645,29 @@ fn presets_configure_the_behaviour_kernels_search_and_leave_the_vector_kernels_a
             let mut spec = SearchSpec::new(bounds.clone(), kind.spec(&preset.kernel_settings()));
             preset.apply(&mut spec);
             let expected = if kind.uses_behavior() {
-                preset.trust_region()
+                (preset.trust_region(), preset.direct_volume_tolerance())
             } else {
-                None
+                (None, DEFAULT_DIRECT_VOLUME_TOLERANCE)
             };
-            assert_eq!(spec.trust_region, expected, "{kind:?} {preset:?}");
+            assert_eq!(
+                (spec.trust_region, spec.inner.volume_tolerance),
+                expected,
+                "{kind:?} {preset:?}"
+            );
         }
     }
     assert_eq!(Preset::Default.trust_region(), Some(TrustRegion::default()));
     assert_eq!(Preset::Paper.trust_region(), None);
+    // Stage E of docs/method_selection.md: DIRECT spends its whole budget under the default; the
+    // paper's search keeps scipy's tolerance, as its reproduction ran it.
+    assert_eq!(
+        Preset::Default.direct_volume_tolerance().to_bits(),
+        0f64.to_bits()
+    );
+    assert_eq!(
+        Preset::Paper.direct_volume_tolerance().to_bits(),
+        DEFAULT_DIRECT_VOLUME_TOLERANCE.to_bits()
+    );
     let default = Preset::Default.kernel_settings();
     assert_eq!(
         (default.alpha, default.estimator),

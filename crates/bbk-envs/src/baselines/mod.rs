@@ -118,6 +118,10 @@ impl BayesianOptimisation {
 /// and the wheel set too.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SearchChanges {
+    /// A preset's settings besides the kernel ([`Preset::apply`](bbk_core::session::Preset::apply)),
+    /// written first, as `bbk-cli run --preset` and the wheel's `preset=` write them; the fields below
+    /// override it.
+    pub preset: Option<bbk_core::session::Preset>,
     /// [`SearchSpec::initial_design`]'s number of points (the design's kind is kept).
     pub initial_points: Option<usize>,
     /// [`SearchSpec::acquisition`].
@@ -131,6 +135,9 @@ pub struct SearchChanges {
 impl SearchChanges {
     /// Writes the changes into `spec`.
     pub fn apply(&self, spec: &mut SearchSpec) {
+        if let Some(preset) = self.preset {
+            preset.apply(spec);
+        }
         if let Some(points) = self.initial_points {
             spec.initial_design = spec.initial_design.with_points(points);
         }

@@ -2,7 +2,9 @@
 //!
 //! Every method is built with its defaults, the same as `bbk-cli run --kernel <name>` without further
 //! flags: `behavior` is bbk's default ([`Preset::Default`]: the exact-KL estimator with α = 1 / median
-//! divergence and the trust region), the squared exponential and Matérn 5/2 kernels have a fixed precision / length-scale of
+//! divergence, the trust region and DIRECT stopped by its budget alone; the same search as stage E's
+//! `behavior-exact-kl-median-alpha-trust-region-vol-tol-0`, while
+//! `behavior-exact-kl-median-alpha-trust-region` is the default before stage E), the squared exponential and Matérn 5/2 kernels have a fixed precision / length-scale of
 //! 1 in every dimension; the baselines their per-domain defaults. `behavior-paper` is the paper's
 //! behaviour kernel ([`Preset::Paper`]: α = 1 fixed, the Monte Carlo estimator), the reproduction of
 //! docs/results.md. The variants of the paper's kernel that its sensitivity study and the estimator
@@ -196,7 +198,7 @@ fn preset(name: &str, preset: Preset) -> Box<dyn EpisodeMethod> {
         name,
         KernelKind::Behavior.spec(&preset.kernel_settings()),
         SearchChanges {
-            trust_region: preset.trust_region(),
+            preset: Some(preset),
             ..SearchChanges::default()
         },
     )
@@ -419,6 +421,17 @@ mod tests {
         let expected = changed_search_returns("arm", exact_kl_median, whole_budget, 8, 4);
         assert_eq!(method_returns(name, "arm", 8, 4), expected, "{name}");
         assert_ne!(expected, default, "{name} changes the search");
+        // Stage E's candidate won and is bbk's default since: `behavior` runs its search, and
+        // stage C's name keeps the default before stage E.
+        assert_eq!(
+            method_returns("behavior", "arm", 8, 4),
+            expected,
+            "behavior"
+        );
+        assert_eq!(
+            method_returns("behavior-exact-kl-median-alpha-trust-region", "arm", 8, 4),
+            default
+        );
     }
 
     #[test]

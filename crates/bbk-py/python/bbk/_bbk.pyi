@@ -208,7 +208,7 @@ class BayesOpt:
         initial_design: str = "latin-hypercube",
         direct: str = "direct-l",
         direct_budget: int = 2000,
-        direct_vol_tol: float = 1e-16,
+        direct_vol_tol: float | None = None,
         max_jitter: float = 0.0001,
         refit: str | None = None,
         acquisition: str = "log-ei",
