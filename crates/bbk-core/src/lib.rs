@@ -14,6 +14,7 @@
 //! | [`acquisition`] | EI, a log-EI that stays finite far in the tail, PI, UCB; batch forms | mpmath at 80 digits |
 //! | [`special`] | φ, Φ, log Φ, erfcx, log1mexp, accurate in both tails | mpmath, scipy |
 //! | [`direct`] | DIRECT and DIRECT-L with a batch objective | scipy.optimize.direct 1.17.1 |
+//! | [`model`] | a k-nearest-neighbour model of the environment from stored steps, and the returns it predicts for policies not yet run | exact rollouts of known systems, brute-force neighbours |
 //! | [`policy`] | logistic, softmax and factored-logistic policies with batched log-probabilities | naive formulas, exact asymptotics |
 //! | [`session`] | the search specification, its one builder, the object-safe [`Optimizer`](session::Optimizer), the episode loop with observers, and checkpoints restored without replay | the uninterrupted run, bit for bit |
 //! | [`random`] | numpy's `SeedSequence` and `PCG64`, bit for bit, and the seed streams | numpy 2.4.6 |
@@ -70,6 +71,7 @@ pub mod interrupt;
 pub mod kernel;
 pub mod limits;
 pub mod linalg;
+pub mod model;
 pub mod policy;
 pub mod random;
 pub mod session;

@@ -1,0 +1,526 @@
+//! A model of the environment learned from stored steps, and the returns it predicts for policies that
+//! have not been run: the model-based prior mean of Wilson, Fern & Tadepalli's journal version (JMLR
+//! 2014, "Using trajectory data to improve Bayesian optimization for reinforcement learning"), in the
+//! form stage F of docs/method_selection.md fixed before it was built.
+//!
+//! [`StepModel`] holds every stored step as a sample of the environment: from the observation `o_t`
+//! and the discrete action `a_t`, the change `o_{t+1} − o_t`, the reward `r_t` and whether the step
+//! ended the episode. It predicts a step by the mean of the `k` nearest samples with the same action
+//! (Euclidean distance between observations divided by the range the stored steps span in each
+//! component). [`StepModel::predicted_return`] rolls a policy out in it: the policy acts
+//! deterministically (its most probable action, as the search executes it) on the features an
+//! [`AffineFeatureMap`] makes of the simulated observation, the predicted rewards add up, and the
+//! simulated episode ends when at least half of the neighbours ended theirs, or at a horizon.
+//!
+//! The model works on observations, not on the policy's features: the features are not a state on
+//! every domain (acrobot's are the sines of its two angles without their cosines, the arm's two of its
+//! five observations), but on every domain they are an affine map of the observation.
+//!
+//! ```
+//! use bbk_core::model::{AffineFeatureMap, StepModel, StoredEpisode};
+//! use bbk_core::policy::Policy;
+//!
+//! // A walk on a line: action 1 moves by +0.1 and pays the new position. Forty stored episodes of two
+//! // steps from x = −2, −1.9, …, 1.9 (cut by the time limit, so each gives one sample: its first step).
+//! let stored: Vec<([f64; 2], [usize; 2], [f64; 2])> = (0..40)
+//!     .map(|i| {
+//!         let x = -2.0 + 0.1 * f64::from(i);
+//!         ([x, x + 0.1], [1, 1], [x + 0.1, x + 0.2])
+//!     })
+//!     .collect();
+//! let episodes: Vec<StoredEpisode> = stored
+//!     .iter()
+//!     .map(|(o, a, r)| StoredEpisode { observations: o, actions: a, rewards: r, terminated: false })
+//!     .collect();
+//! let model = StepModel::new(1, 2, 1, &episodes)?;
+//! // One neighbour per prediction; the policy "always action 1" (logistic on the features [x, 1]).
+//! let policy = Policy::logistic(2)?;
+//! let features = AffineFeatureMap::new(1, vec![1.0, 0.0], vec![0.0, 1.0])?;
+//! let mut scratch = model.scratch();
+//! let predicted = model.predicted_return(&policy, &[0.0, 10.0], &features, &[0.0], 3, None, &mut scratch)?;
+//! // From 0: rewards 0.1, 0.2, 0.3.
+//! assert!((predicted - 0.6).abs() < 1e-9, "{predicted}");
+//! # Ok::<(), bbk_core::Error>(())
+//! ```
+
+mod neighbours;
+#[cfg(test)]
+mod tests;
+
+use rayon::prelude::*;
+
+use crate::error::{Error, Result, ensure_finite, ensure_len};
+use crate::policy::Policy;
+
+use neighbours::{KdTree, MAX_NEIGHBOURS, Neighbours};
+
+/// The policy's features as an affine map of the observation: `features = matrix · observation +
+/// offset`, with `matrix` row-major (one row per feature).
+///
+/// Every registry domain's feature map is one: a scaling and a selection of the observation's
+/// components, and a constant feature (the bias) as a zero row with offset 1.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AffineFeatureMap {
+    observation_dim: usize,
+    matrix: Vec<f64>,
+    offset: Vec<f64>,
+}
+
+impl AffineFeatureMap {
+    /// The map from observations of `observation_dim` components to `offset.len()` features.
+    ///
+    /// # Errors
+    /// [`Error::Empty`] for no observation component or no feature; [`Error::DimensionMismatch`]
+    /// when `matrix` does not hold `offset.len() × observation_dim` entries; [`Error::NonFinite`] for
+    /// a NaN or infinite entry.
+    pub fn new(observation_dim: usize, matrix: Vec<f64>, offset: Vec<f64>) -> Result<Self> {
+        if observation_dim == 0 {
+            return Err(Error::Empty {
+                what: "observation of the feature map",
+            });
+        }
+        if offset.is_empty() {
+            return Err(Error::Empty {
+                what: "features of the feature map",
+            });
+        }
+        ensure_len(
+            "feature map's matrix (features × observation components)",
+            offset.len() * observation_dim,
+            matrix.len(),
+        )?;
+        ensure_finite("feature map's matrix", &matrix)?;
+        ensure_finite("feature map's offset", &offset)?;
+        Ok(Self {
+            observation_dim,
+            matrix,
+            offset,
+        })
+    }
+
+    /// Components of an observation.
+    pub fn observation_dim(&self) -> usize {
+        self.observation_dim
+    }
+
+    /// Features made.
+    pub fn feature_dim(&self) -> usize {
+        self.offset.len()
+    }
+
+    /// The features of `observation`, into `features`.
+    pub fn apply(&self, observation: &[f64], features: &mut [f64]) {
+        for ((f, row), b) in features
+            .iter_mut()
+            .zip(self.matrix.chunks_exact(self.observation_dim))
+            .zip(&self.offset)
+        {
+            *f = b + row.iter().zip(observation).map(|(m, o)| m * o).sum::<f64>();
+        }
+    }
+}
+
+/// One stored episode as the model reads it: the observation of every state in which an action was
+/// chosen (row-major, one row per step), the actions and the rewards, and whether the task ended it
+/// (a goal or a failure, as opposed to the time limit).
+#[derive(Debug, Clone, Copy)]
+pub struct StoredEpisode<'a> {
+    /// `steps × observation_dim` values: row `t` is the observation in which action `t` was chosen.
+    pub observations: &'a [f64],
+    /// The discrete action of every step.
+    pub actions: &'a [usize],
+    /// The reward of every step.
+    pub rewards: &'a [f64],
+    /// The task ended the episode after its last step.
+    pub terminated: bool,
+}
+
+/// The samples of one action: the scaled observations in a k-d tree, and per sample the change of
+/// the observation, the reward and whether the step ended its episode.
+#[derive(Debug, Clone)]
+struct ActionSamples {
+    tree: KdTree,
+    change: Vec<f64>,
+    reward: Vec<f64>,
+    ended: Vec<bool>,
+}
+
+impl ActionSamples {
+    fn new(dim: usize, samples: &Samples) -> Option<Self> {
+        (!samples.groups.is_empty()).then(|| Self {
+            tree: KdTree::new(dim, &samples.points, &samples.groups),
+            change: samples.change.clone(),
+            reward: samples.reward.clone(),
+            ended: samples.ended.clone(),
+        })
+    }
+}
+
+#[derive(Debug, Default)]
+struct Samples {
+    points: Vec<f64>,
+    groups: Vec<u32>,
+    change: Vec<f64>,
+    reward: Vec<f64>,
+    ended: Vec<bool>,
+}
+
+/// A k-nearest-neighbour model of the environment from stored episodes (the module's docs).
+#[derive(Debug, Clone)]
+pub struct StepModel {
+    observation_dim: usize,
+    neighbours: usize,
+    /// Each observation component is divided by this (the stored steps' range; 1 where constant).
+    scale: Vec<f64>,
+    /// The samples of each action (`None`: the action was never stored).
+    by_action: Vec<Option<ActionSamples>>,
+    /// Every sample, for an action that was never stored (or whose only samples are left out).
+    any_action: ActionSamples,
+    /// The first observation of every stored episode, row-major.
+    starts: Vec<f64>,
+    longest_episode: usize,
+}
+
+/// Buffers of one rollout, reused across rollouts ([`StepModel::scratch`]).
+#[derive(Debug, Clone)]
+pub struct RolloutScratch {
+    observation: Vec<f64>,
+    scaled: Vec<f64>,
+    features: Vec<f64>,
+    found: Neighbours,
+}
+
+impl StepModel {
+    /// The model of `episodes`, over observations of `observation_dim` components and `actions`
+    /// discrete actions, predicting each step from its `neighbours` nearest samples.
+    ///
+    /// A step is a sample when its successor is stored (the change is known) or when it ended its
+    /// episode by the task; the last step of an episode cut by the time limit is not one. Each
+    /// episode's index in `episodes` is its group, which [`StepModel::predicted_return`] can leave out.
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] for `neighbours` outside 1..=16 or fewer than 2 actions;
+    /// [`Error::Empty`] for no observation component, no episode, an episode without steps or no
+    /// sample at all; [`Error::DimensionMismatch`] when an episode's observations, actions and rewards
+    /// disagree in length; [`Error::OutOfDomain`] for an action ≥ `actions`; [`Error::NonFinite`] for a
+    /// NaN or infinite observation or reward.
+    pub fn new(
+        observation_dim: usize,
+        actions: usize,
+        neighbours: usize,
+        episodes: &[StoredEpisode<'_>],
+    ) -> Result<Self> {
+        if !(1..=MAX_NEIGHBOURS).contains(&neighbours) {
+            return Err(Error::InvalidParameter {
+                name: "model neighbours",
+                value: neighbours as f64,
+                reason: "must be an integer in 1..=16",
+            });
+        }
+        if actions < 2 {
+            return Err(Error::InvalidParameter {
+                name: "model actions",
+                value: actions as f64,
+                reason: "must be at least 2",
+            });
+        }
+        if observation_dim == 0 {
+            return Err(Error::Empty {
+                what: "observation of the model",
+            });
+        }
+        if episodes.is_empty() {
+            return Err(Error::Empty {
+                what: "stored episodes of the model",
+            });
+        }
+        let d = observation_dim;
+        for episode in episodes {
+            let steps = episode.actions.len();
+            if steps == 0 {
+                return Err(Error::Empty {
+                    what: "stored episode of the model (it has no step)",
+                });
+            }
+            ensure_len(
+                "stored episode's observations (steps × observation components)",
+                steps * d,
+                episode.observations.len(),
+            )?;
+            ensure_len("stored episode's rewards", steps, episode.rewards.len())?;
+            ensure_finite("stored episode's observations", episode.observations)?;
+            ensure_finite("stored episode's rewards", episode.rewards)?;
+            if let Some(index) = episode.actions.iter().position(|&a| a >= actions) {
+                return Err(Error::OutOfDomain {
+                    what: "stored episode's actions",
+                    index,
+                    value: episode.actions[index] as f64,
+                    reason: "must be an action index of the policy",
+                });
+            }
+        }
+        let mut scale = vec![(f64::INFINITY, f64::NEG_INFINITY); d];
+        for episode in episodes {
+            for row in episode.observations.chunks_exact(d) {
+                for (s, &x) in scale.iter_mut().zip(row) {
+                    *s = (s.0.min(x), s.1.max(x));
+                }
+            }
+        }
+        let scale: Vec<f64> = scale
+            .into_iter()
+            .map(|(lo, hi)| if hi > lo { hi - lo } else { 1.0 })
+            .collect();
+        let mut by_action: Vec<Samples> = (0..actions).map(|_| Samples::default()).collect();
+        let mut every = Samples::default();
+        for (group, episode) in episodes.iter().enumerate() {
+            let group = group as u32;
+            let steps = episode.actions.len();
+            for t in 0..steps {
+                let ended = t + 1 == steps;
+                if ended && !episode.terminated {
+                    continue;
+                }
+                let now = &episode.observations[t * d..(t + 1) * d];
+                for samples in [&mut by_action[episode.actions[t]], &mut every] {
+                    samples
+                        .points
+                        .extend(now.iter().zip(&scale).map(|(x, s)| x / s));
+                    samples.groups.push(group);
+                    if ended {
+                        samples.change.extend(std::iter::repeat_n(0.0, d));
+                    } else {
+                        let next = &episode.observations[(t + 1) * d..(t + 2) * d];
+                        samples
+                            .change
+                            .extend(next.iter().zip(now).map(|(b, a)| b - a));
+                    }
+                    samples.reward.push(episode.rewards[t]);
+                    samples.ended.push(ended);
+                }
+            }
+        }
+        let any_action = ActionSamples::new(d, &every).ok_or(Error::Empty {
+            what: "model samples (a stored step with a stored successor, or one that ended its episode)",
+        })?;
+        Ok(Self {
+            observation_dim: d,
+            neighbours,
+            scale,
+            by_action: by_action.iter().map(|s| ActionSamples::new(d, s)).collect(),
+            any_action,
+            starts: episodes
+                .iter()
+                .flat_map(|e| e.observations[..d].iter().copied())
+                .collect(),
+            longest_episode: episodes.iter().map(|e| e.actions.len()).max().unwrap_or(0),
+        })
+    }
+
+    /// Components of an observation.
+    pub fn observation_dim(&self) -> usize {
+        self.observation_dim
+    }
+
+    /// Episodes stored.
+    pub fn episodes(&self) -> usize {
+        self.starts.len() / self.observation_dim
+    }
+
+    /// The first observation of stored episode `episode`.
+    ///
+    /// # Errors
+    /// [`Error::OutOfDomain`] for an episode that is not stored.
+    pub fn start(&self, episode: usize) -> Result<&[f64]> {
+        if episode >= self.episodes() {
+            return Err(Error::OutOfDomain {
+                what: "model episode",
+                index: 0,
+                value: episode as f64,
+                reason: "must be the index of a stored episode",
+            });
+        }
+        let d = self.observation_dim;
+        Ok(&self.starts[episode * d..(episode + 1) * d])
+    }
+
+    /// Steps of the longest stored episode.
+    pub fn longest_episode(&self) -> usize {
+        self.longest_episode
+    }
+
+    /// Buffers for [`StepModel::predicted_return`].
+    pub fn scratch(&self) -> RolloutScratch {
+        RolloutScratch {
+            observation: vec![0.0; self.observation_dim],
+            scaled: vec![0.0; self.observation_dim],
+            features: Vec::new(),
+            found: Neighbours::default(),
+        }
+    }
+
+    /// The return the model predicts for the policy `policy` with parameters `theta`, acting
+    /// deterministically on `features` of the simulated observations, from the observation `start`,
+    /// for at most `horizon` steps; `exclude` leaves the samples of that stored episode out.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] when `start`, `features` and `policy` disagree with the model or
+    /// with each other; the policy's errors for θ; [`Error::Empty`] when `exclude` leaves no sample.
+    #[allow(clippy::too_many_arguments)]
+    pub fn predicted_return(
+        &self,
+        policy: &Policy,
+        theta: &[f64],
+        features: &AffineFeatureMap,
+        start: &[f64],
+        horizon: usize,
+        exclude: Option<usize>,
+        scratch: &mut RolloutScratch,
+    ) -> Result<f64> {
+        self.check_rollout(policy, features, start)?;
+        ensure_finite("model rollout's start", start)?;
+        let exclude = exclude.map(|e| e as u32);
+        let k = self.neighbours;
+        let RolloutScratch {
+            observation,
+            scaled,
+            features: row,
+            found,
+        } = scratch;
+        observation.clear();
+        observation.extend_from_slice(start);
+        row.resize(features.feature_dim(), 0.0);
+        scaled.resize(self.observation_dim, 0.0);
+        let mut total = 0.0;
+        for _ in 0..horizon {
+            features.apply(observation, row);
+            let action = policy.act_deterministic(theta, row)?;
+            for ((s, x), c) in scaled.iter_mut().zip(observation.iter()).zip(&self.scale) {
+                *s = x / c;
+            }
+            let mut samples = &self.any_action;
+            if let Some(own) = &self.by_action[action] {
+                own.tree.nearest(scaled, k, exclude, found);
+                samples = own;
+            } else {
+                found.clear();
+            }
+            if found.samples().is_empty() {
+                self.any_action.tree.nearest(scaled, k, exclude, found);
+                samples = &self.any_action;
+            }
+            let chosen = found.samples();
+            if chosen.is_empty() {
+                return Err(Error::Empty {
+                    what: "model samples outside the left-out episode",
+                });
+            }
+            let n = chosen.len() as f64;
+            total += chosen
+                .iter()
+                .map(|&i| samples.reward[i as usize])
+                .sum::<f64>()
+                / n;
+            let ended = chosen
+                .iter()
+                .filter(|&&i| samples.ended[i as usize])
+                .count();
+            if 2 * ended >= chosen.len() {
+                break;
+            }
+            // The change is the mean over the neighbours that went on.
+            let went_on = (chosen.len() - ended) as f64;
+            let d = self.observation_dim;
+            for (j, x) in observation.iter_mut().enumerate() {
+                *x += chosen
+                    .iter()
+                    .filter(|&&i| !samples.ended[i as usize])
+                    .map(|&i| samples.change[i as usize * d + j])
+                    .sum::<f64>()
+                    / went_on;
+            }
+        }
+        Ok(total)
+    }
+
+    /// [`StepModel::predicted_return`] averaged over the starts `starts` (row-major), for every θ in
+    /// `thetas` (row-major, `policy.num_parameters()` each), into `out`; on rayon's threads, each θ's
+    /// value computed alone, so the same inputs give the same bits at any thread count.
+    ///
+    /// # Errors
+    /// As [`StepModel::predicted_return`]; [`Error::DimensionMismatch`] when `thetas`, `starts` and
+    /// `out` disagree in length, [`Error::Empty`] for no start.
+    #[allow(clippy::too_many_arguments)]
+    pub fn predicted_returns(
+        &self,
+        policy: &Policy,
+        thetas: &[f64],
+        features: &AffineFeatureMap,
+        starts: &[f64],
+        horizon: usize,
+        exclude: Option<usize>,
+        out: &mut [f64],
+    ) -> Result<()> {
+        let p = policy.num_parameters();
+        ensure_len(
+            "model thetas (candidates × parameters)",
+            out.len() * p,
+            thetas.len(),
+        )?;
+        let d = self.observation_dim;
+        if starts.is_empty() {
+            return Err(Error::Empty {
+                what: "model rollout starts",
+            });
+        }
+        ensure_len(
+            "model rollout starts (starts × observation components)",
+            starts.len().div_ceil(d) * d,
+            starts.len(),
+        )?;
+        let count = (starts.len() / d) as f64;
+        out.par_iter_mut()
+            .zip(thetas.par_chunks_exact(p))
+            .try_for_each_init(
+                || self.scratch(),
+                |scratch, (value, theta)| {
+                    let mut sum = 0.0;
+                    for start in starts.chunks_exact(d) {
+                        sum += self.predicted_return(
+                            policy, theta, features, start, horizon, exclude, scratch,
+                        )?;
+                    }
+                    *value = sum / count;
+                    Ok(())
+                },
+            )
+    }
+
+    fn check_rollout(
+        &self,
+        policy: &Policy,
+        features: &AffineFeatureMap,
+        start: &[f64],
+    ) -> Result<()> {
+        ensure_len(
+            "model rollout's start (observation components)",
+            self.observation_dim,
+            start.len(),
+        )?;
+        ensure_len(
+            "feature map's observation (the model's observation components)",
+            self.observation_dim,
+            features.observation_dim(),
+        )?;
+        ensure_len(
+            "feature map's features (the policy's)",
+            policy.feature_dim(),
+            features.feature_dim(),
+        )?;
+        ensure_len(
+            "policy actions (the model's)",
+            self.by_action.len(),
+            policy.num_actions(),
+        )
+    }
+}

@@ -1,0 +1,329 @@
+use proptest::prelude::*;
+
+use super::neighbours::{KdTree, Neighbours, brute_force};
+use super::*;
+use crate::random::Pcg64;
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(200))]
+
+    /// The tree finds the k smallest distances that a scan of every point finds, with or without a
+    /// left-out group (the distances are compared: which of two equidistant points is kept may differ).
+    #[test]
+    fn the_tree_finds_the_distances_of_a_full_scan(
+        dim in 1usize..6,
+        n in 1usize..150,
+        k in 1usize..=16,
+        seed in any::<u64>(),
+        exclude in proptest::option::of(0u32..4),
+        grid in any::<bool>(),
+    ) {
+        let mut rng = Pcg64::from_seed(seed);
+        // On a coarse grid many points tie in distance and coordinate, the hard case for the split.
+        let coordinate = |rng: &mut Pcg64| {
+            let u = rng.uniform_valid(-1.0, 1.0);
+            if grid { (u * 3.0).round() } else { u }
+        };
+        let points: Vec<f64> = (0..n * dim).map(|_| coordinate(&mut rng)).collect();
+        let groups: Vec<u32> = (0..n).map(|_| (rng.next_u64() % 4) as u32).collect();
+        let query: Vec<f64> = (0..dim).map(|_| coordinate(&mut rng)).collect();
+        let tree = KdTree::new(dim, &points, &groups);
+        let mut found = Neighbours::default();
+        tree.nearest(&query, k, exclude, &mut found);
+        let expected = brute_force(dim, &points, &groups, &query, exclude);
+        let expected = &expected[..k.min(expected.len())];
+        prop_assert_eq!(found.squared_distances(), expected);
+        for &s in found.samples() {
+            prop_assert!(exclude != Some(groups[s as usize]), "a left-out point was returned");
+        }
+    }
+}
+
+/// The test system, simulated here independently of the model: a point on [−1, 1] that action 1
+/// moves by +0.05 and action 0 by −0.05, paying −x² after the move; it ends (by the task) when it
+/// leaves (−1, 1).
+fn real_step(x: f64, action: usize) -> (f64, f64, bool) {
+    let next = x + if action == 1 { 0.05 } else { -0.05 };
+    (next, -next * next, next.abs() >= 1.0)
+}
+
+/// The deterministic threshold policy "action 1 while x < c" as a logistic policy on the features
+/// [x, 1]: θ = [−w, w·c] with a large w makes the logit w·(c − x).
+fn threshold_policy(c: f64) -> (Policy, Vec<f64>, AffineFeatureMap) {
+    let policy = Policy::logistic(2).expect("shape");
+    let map = AffineFeatureMap::new(1, vec![1.0, 0.0], vec![0.0, 1.0]).expect("map");
+    (policy, vec![-1e3, 1e3 * c], map)
+}
+
+fn real_return(c: f64, start: f64, horizon: usize) -> f64 {
+    let mut x = start;
+    let mut total = 0.0;
+    for _ in 0..horizon {
+        let (next, reward, ended) = real_step(x, usize::from(x < c));
+        total += reward;
+        x = next;
+        if ended {
+            break;
+        }
+    }
+    total
+}
+
+/// An episode as the tests write it: observations, actions, rewards, ended by the task.
+type Episode = (Vec<f64>, Vec<usize>, Vec<f64>, bool);
+
+/// `episodes` stored episodes of random actions from random starts, each at most `steps` long.
+fn random_episodes(episodes: usize, steps: usize, seed: u64) -> Vec<Episode> {
+    let mut rng = Pcg64::from_seed(seed);
+    (0..episodes)
+        .map(|_| {
+            let mut x = rng.uniform_valid(-0.95, 0.95);
+            let (mut o, mut a, mut r) = (Vec::new(), Vec::new(), Vec::new());
+            let mut terminated = false;
+            for _ in 0..steps {
+                let action = usize::from(rng.next_f64() < 0.5);
+                let (next, reward, ended) = real_step(x, action);
+                o.push(x);
+                a.push(action);
+                r.push(reward);
+                x = next;
+                if ended {
+                    terminated = true;
+                    break;
+                }
+            }
+            (o, a, r, terminated)
+        })
+        .collect()
+}
+
+fn stored(data: &[Episode]) -> Vec<StoredEpisode<'_>> {
+    data.iter()
+        .map(|(o, a, r, t)| StoredEpisode {
+            observations: o,
+            actions: a,
+            rewards: r,
+            terminated: *t,
+        })
+        .collect()
+}
+
+#[test]
+fn the_predicted_return_of_an_unseen_policy_is_its_real_return_on_dense_data() {
+    // 3000 random-action episodes of 20 steps visit about 21 000 distinct positions of [−1, 1] (a
+    // walk revisits its own lattice start + 0.05·j), so the nearest stored position is typically 1e-4
+    // away. With one neighbour the change (±0.05 everywhere) is exact and each predicted reward is off
+    // by about |d(x²)/dx| times that gap: measured 0.005 over 60 steps for c = −0.575, where 0.05 is
+    // allowed. A model with a wrong sign, a wrong action or no termination misses by whole units.
+    let data = random_episodes(3000, 20, 1);
+    let model = StepModel::new(1, 2, 1, &stored(&data)).expect("model");
+    let mut scratch = model.scratch();
+    // The thresholds lie halfway between the points a walk from its start visits, so that no decision
+    // hangs on the last bit of a position (the model adds the changes in another order than the walk).
+    for (c, start) in [(0.325, -0.5), (-0.575, 0.2), (0.025, 0.9), (2.0, 0.025)] {
+        let (policy, theta, map) = threshold_policy(c);
+        let predicted = model
+            .predicted_return(&policy, &theta, &map, &[start], 60, None, &mut scratch)
+            .expect("rollout");
+        let real = real_return(c, start, 60);
+        assert!(
+            (predicted - real).abs() < 0.05,
+            "c {c}, start {start}: {predicted} vs {real}"
+        );
+    }
+    // c = 2 walks to the boundary, and the episode ends there at step 20, in the model as in reality
+    // (from 0.025, so that the last position, 0.975, is not on the edge of the stored ones that end).
+    let (policy, theta, map) = threshold_policy(2.0);
+    let long = model
+        .predicted_return(&policy, &theta, &map, &[0.025], 500, None, &mut scratch)
+        .expect("rollout");
+    assert!((long - real_return(2.0, 0.025, 20)).abs() < 0.05, "{long}");
+}
+
+#[test]
+fn more_neighbours_average_the_step_and_a_majority_ends_the_episode() {
+    // Three one-step samples at x = 0 for action 1, two ended by the task: with k = 3 the reward is
+    // the mean of the three and the simulated episode ends (2 of 3); with k = 1 the nearest decides.
+    let episodes = [
+        (vec![0.0], vec![1], vec![3.0], true),
+        (vec![0.0], vec![1], vec![6.0], true),
+        (vec![0.0, 0.5], vec![1, 1], vec![0.0, 9.0], false),
+    ];
+    let (policy, theta, map) = threshold_policy(10.0);
+    let model = StepModel::new(1, 2, 3, &stored(&episodes)).expect("model");
+    let mut scratch = model.scratch();
+    let value = model
+        .predicted_return(&policy, &theta, &map, &[0.0], 10, None, &mut scratch)
+        .expect("rollout");
+    assert!((value - 3.0).abs() < 1e-12, "{value}");
+    // Leaving out episode 0: the two left tie, one ended and one went on, so it ends (half).
+    let value = model
+        .predicted_return(&policy, &theta, &map, &[0.0], 10, Some(0), &mut scratch)
+        .expect("rollout");
+    assert!((value - 3.0).abs() < 1e-12, "{value}");
+    // Leaving out episode 1: rewards 3 and 0, one ended: it ends with their mean.
+    let value = model
+        .predicted_return(&policy, &theta, &map, &[0.0], 10, Some(1), &mut scratch)
+        .expect("rollout");
+    assert!((value - 1.5).abs() < 1e-12, "{value}");
+}
+
+#[test]
+fn an_action_never_stored_is_predicted_from_every_action_and_an_empty_model_is_an_error() {
+    // Only action 0 stored (moving −0.05); the policy takes action 1: its steps come from action 0's
+    // samples, the best the model knows.
+    let episodes = [(
+        vec![0.0, -0.05, -0.1],
+        vec![0, 0, 0],
+        vec![-1.0, -2.0, -3.0],
+        false,
+    )];
+    let model = StepModel::new(1, 2, 1, &stored(&episodes)).expect("model");
+    let (policy, theta, map) = threshold_policy(10.0);
+    let mut scratch = model.scratch();
+    let value = model
+        .predicted_return(&policy, &theta, &map, &[0.0], 2, None, &mut scratch)
+        .expect("rollout");
+    assert!((value + 3.0).abs() < 1e-12, "{value}");
+    // Leaving out the only episode leaves nothing.
+    assert!(matches!(
+        model.predicted_return(&policy, &theta, &map, &[0.0], 2, Some(0), &mut scratch),
+        Err(Error::Empty { .. })
+    ));
+    // A single step cut by the time limit is no sample.
+    let cut = [(vec![0.0], vec![1], vec![1.0], false)];
+    assert!(matches!(
+        StepModel::new(1, 2, 1, &stored(&cut)),
+        Err(Error::Empty { .. })
+    ));
+}
+
+#[test]
+fn bad_models_and_rollouts_are_errors_naming_the_problem() {
+    let good = [(vec![0.0, 0.1], vec![1, 1], vec![1.0, 1.0], false)];
+    let message = |e: Error| e.to_string();
+    for neighbours in [0, 17] {
+        let e = StepModel::new(1, 2, neighbours, &stored(&good)).expect_err("neighbours");
+        assert!(message(e).contains("model neighbours"));
+    }
+    let e = StepModel::new(1, 1, 1, &stored(&good)).expect_err("actions");
+    assert!(message(e).contains("model actions"));
+    let e = StepModel::new(0, 2, 1, &stored(&good)).expect_err("dimension");
+    assert!(matches!(e, Error::Empty { .. }));
+    assert!(matches!(
+        StepModel::new(1, 2, 1, &[]),
+        Err(Error::Empty { .. })
+    ));
+    let cases: [(Episode, &str); 4] = [
+        (
+            (vec![0.0], vec![1, 1], vec![1.0, 1.0], false),
+            "observations",
+        ),
+        ((vec![0.0, 0.1], vec![1, 1], vec![1.0], false), "rewards"),
+        (
+            (vec![0.0, f64::NAN], vec![1, 1], vec![1.0, 1.0], false),
+            "observations",
+        ),
+        (
+            (vec![0.0, 0.1], vec![1, 2], vec![1.0, 1.0], false),
+            "actions",
+        ),
+    ];
+    for (episode, what) in cases {
+        let data = [episode];
+        let e = StepModel::new(1, 2, 1, &stored(&data)).expect_err(what);
+        assert!(message(e).contains(what), "{what}");
+    }
+    let empty = [(vec![], vec![], vec![], false)];
+    assert!(matches!(
+        StepModel::new(1, 2, 1, &stored(&empty)),
+        Err(Error::Empty { .. })
+    ));
+
+    let model = StepModel::new(1, 2, 1, &stored(&good)).expect("model");
+    let (policy, theta, map) = threshold_policy(0.0);
+    let mut scratch = model.scratch();
+    let rollout =
+        |start: &[f64], map: &AffineFeatureMap, policy: &Policy, scratch: &mut RolloutScratch| {
+            model.predicted_return(policy, &theta, map, start, 3, None, scratch)
+        };
+    assert!(
+        rollout(&[0.0, 1.0], &map, &policy, &mut scratch).is_err(),
+        "start's length"
+    );
+    assert!(
+        rollout(&[f64::INFINITY], &map, &policy, &mut scratch).is_err(),
+        "start not finite"
+    );
+    let wide = AffineFeatureMap::new(2, vec![1.0, 0.0, 0.0, 0.0], vec![0.0, 1.0]).expect("map");
+    assert!(
+        rollout(&[0.0], &wide, &policy, &mut scratch).is_err(),
+        "map's observation"
+    );
+    let three = Policy::logistic(3).expect("shape");
+    assert!(
+        rollout(&[0.0], &map, &three, &mut scratch).is_err(),
+        "policy's features"
+    );
+    assert!(AffineFeatureMap::new(1, vec![1.0], vec![0.0, 1.0]).is_err());
+    assert!(AffineFeatureMap::new(1, vec![f64::NAN, 0.0], vec![0.0, 1.0]).is_err());
+    assert!(AffineFeatureMap::new(0, vec![], vec![1.0]).is_err());
+    assert!(AffineFeatureMap::new(1, vec![], vec![]).is_err());
+    assert!(model.start(1).is_err());
+    assert_eq!(model.start(0).expect("stored"), &[0.0]);
+}
+
+#[test]
+fn batched_predictions_are_the_single_ones_averaged_at_any_thread_count() {
+    let data = random_episodes(50, 30, 2);
+    let model = StepModel::new(1, 2, 5, &stored(&data)).expect("model");
+    let (policy, _, map) = threshold_policy(0.0);
+    let thetas: Vec<f64> = (0..40)
+        .flat_map(|i| [-1e3, 1e3 * (-0.9 + 0.045 * f64::from(i))])
+        .collect();
+    let starts = [
+        model.start(0).expect("0")[0],
+        model.start(1).expect("1")[0],
+        0.3,
+    ];
+    let batch = |threads: usize| {
+        let mut out = vec![0.0; 40];
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool")
+            .install(|| {
+                model.predicted_returns(&policy, &thetas, &map, &starts, 45, Some(3), &mut out)
+            })
+            .expect("batch");
+        out
+    };
+    let one = batch(1);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&one), bits(&batch(2)));
+    assert_eq!(bits(&one), bits(&batch(4)));
+    let mut scratch = model.scratch();
+    for (theta, value) in thetas.chunks_exact(2).zip(&one) {
+        let single: f64 = starts
+            .iter()
+            .map(|s| {
+                model
+                    .predicted_return(&policy, theta, &map, &[*s], 45, Some(3), &mut scratch)
+                    .expect("rollout")
+            })
+            .sum::<f64>()
+            / 3.0;
+        assert_eq!(single.to_bits(), value.to_bits());
+    }
+    let mut short = vec![0.0; 39];
+    assert!(
+        model
+            .predicted_returns(&policy, &thetas, &map, &starts, 45, None, &mut short)
+            .is_err()
+    );
+    assert!(
+        model
+            .predicted_returns(&policy, &thetas, &map, &[], 45, None, &mut vec![0.0; 40])
+            .is_err()
+    );
+}
