@@ -1,6 +1,7 @@
 //! The policy family the search uses for a Gymnasium environment, which has no features of its own:
 //! a logistic or softmax policy over the observation scaled to about unit size.
 
+use bbk_core::model::{FeatureMap, FeatureSource};
 use bbk_core::policy::Policy;
 
 use crate::domains::PolicyDomain;
@@ -124,6 +125,13 @@ impl<D: Dynamics> PolicyDomain for ObservationPolicy<D> {
     }
     fn features(&self, observation: &[f32], features: &mut [f64]) {
         scaled_features(&self.scale, observation, features);
+    }
+    fn feature_map(&self) -> FeatureMap {
+        let mut sources: Vec<FeatureSource> = (self.scale.iter().enumerate())
+            .map(|(i, &(centre, half))| crate::domains::scaled(i, centre, half))
+            .collect();
+        sources.push(FeatureSource::Bias);
+        crate::domains::domain_map(self.scale.len(), sources)
     }
     fn policy(&self) -> Policy {
         let k = self.feature_dim();

@@ -133,6 +133,53 @@ fn plain_env_search_domain_and_feature_function_agree() {
 }
 
 #[test]
+fn every_feature_map_is_the_feature_function_bit_for_bit() {
+    // The model-based prior mean (bbk_core::model) gives a policy its features at simulated
+    // observations through the domain's feature map, so it has to be the feature function itself: at
+    // the observations of random-action episodes and at arbitrary ones (wide, negative zero, tiny).
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for spec in registry::all() {
+        let id = spec.id;
+        let domain = spec.make_domain();
+        let map = domain.feature_map();
+        let k = domain.feature_dim();
+        assert_eq!(map.feature_dim(), k, "{id}");
+        let mut env = spec.make();
+        let dim = env.observation_space().low.len();
+        assert_eq!(map.observation_dim(), dim, "{id}");
+        let (mut expected, mut mapped) = (vec![0.0; k], vec![0.0; k]);
+        let mut check = |observation: &[f32]| {
+            (spec.features)(observation, &mut expected);
+            let wide: Vec<f64> = observation.iter().map(|&o| f64::from(o)).collect();
+            map.apply(&wide, &mut mapped);
+            assert_eq!(bits(&mapped), bits(&expected), "{id} at {observation:?}");
+        };
+        let actions = env.action_space().num_discrete().expect("discrete actions") as u64;
+        let mut rng = Pcg64::from_seed(7);
+        for seed in 0..5 {
+            let mut observation = env.reset(Some(seed)).expect("reset").to_vec();
+            for _ in 0..200 {
+                check(&observation);
+                let action = (rng.next_u64() % actions) as usize;
+                let step = env.step(action.into()).expect("step");
+                observation = env.observation().to_vec();
+                if step.done() {
+                    break;
+                }
+            }
+        }
+        for _ in 0..200 {
+            let observation: Vec<f32> = (0..dim)
+                .map(|_| (20.0 * rng.next_f64() - 10.0) as f32)
+                .collect();
+            check(&observation);
+        }
+        check(&vec![-0.0; dim]);
+        check(&vec![f32::MIN_POSITIVE; dim]);
+    }
+}
+
+#[test]
 fn thresholds_are_the_documented_ones() {
     for spec in registry::gymnasium_envs() {
         let (_, documented) = GYMNASIUM_REWARD_THRESHOLDS

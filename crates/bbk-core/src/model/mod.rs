@@ -8,16 +8,17 @@
 //! ended the episode. It predicts a step by the mean of the `k` nearest samples with the same action
 //! (Euclidean distance between observations divided by the range the stored steps span in each
 //! component). [`StepModel::predicted_return`] rolls a policy out in it: the policy acts
-//! deterministically (its most probable action, as the search executes it) on the features an
-//! [`AffineFeatureMap`] makes of the simulated observation, the predicted rewards add up, and the
+//! deterministically (its most probable action, as the search executes it) on the features a
+//! [`FeatureMap`] makes of the simulated observation, the predicted rewards add up, and the
 //! simulated episode ends when at least half of the neighbours ended theirs, or at a horizon.
 //!
 //! The model works on observations, not on the policy's features: the features are not a state on
 //! every domain (acrobot's are the sines of its two angles without their cosines, the arm's two of its
-//! five observations), but on every domain they are an affine map of the observation.
+//! five observations), but on every domain each is an observation component centred and scaled, or a
+//! bias.
 //!
 //! ```
-//! use bbk_core::model::{AffineFeatureMap, StepModel, StoredEpisode};
+//! use bbk_core::model::{FeatureMap, FeatureSource, StepModel, StoredEpisode};
 //! use bbk_core::policy::Policy;
 //!
 //! // A walk on a line: action 1 moves by +0.1 and pays the new position. Forty stored episodes of two
@@ -35,7 +36,10 @@
 //! let model = StepModel::new(1, 2, 1, &episodes)?;
 //! // One neighbour per prediction; the policy "always action 1" (logistic on the features [x, 1]).
 //! let policy = Policy::logistic(2)?;
-//! let features = AffineFeatureMap::new(1, vec![1.0, 0.0], vec![0.0, 1.0])?;
+//! let features = FeatureMap::new(1, vec![
+//!     FeatureSource::Observation { index: 0, centre: 0.0, scale: 1.0 },
+//!     FeatureSource::Bias,
+//! ])?;
 //! let mut scratch = model.scratch();
 //! let predicted = model.predicted_return(&policy, &[0.0, 10.0], &features, &[0.0], 3, None, &mut scratch)?;
 //! // From 0: rewards 0.1, 0.2, 0.3.
@@ -54,47 +58,93 @@ use crate::policy::Policy;
 
 use neighbours::{KdTree, MAX_NEIGHBOURS, Neighbours};
 
-/// The policy's features as an affine map of the observation: `features = matrix · observation +
-/// offset`, with `matrix` row-major (one row per feature).
-///
-/// Every registry domain's feature map is one: a scaling and a selection of the observation's
-/// components, and a constant feature (the bias) as a zero row with offset 1.
-#[derive(Debug, Clone, PartialEq)]
-pub struct AffineFeatureMap {
-    observation_dim: usize,
-    matrix: Vec<f64>,
-    offset: Vec<f64>,
+/// Where one policy feature comes from: an observation component, centred and scaled, or the bias.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FeatureSource {
+    /// `(observation[index] − centre) / scale`.
+    Observation {
+        /// The observation component.
+        index: usize,
+        /// Subtracted first.
+        centre: f64,
+        /// Divides the difference (finite, non-zero).
+        scale: f64,
+    },
+    /// The constant 1.
+    Bias,
 }
 
-impl AffineFeatureMap {
-    /// The map from observations of `observation_dim` components to `offset.len()` features.
+/// The policy's features as a function of the observation, one [`FeatureSource`] per feature.
+///
+/// Every registry domain's features are of this form (bbk-envs' `PolicyDomain::feature_map` gives
+/// them, equal bit for bit to the domain's own feature function), so a model of observations can give
+/// the policy its features at a simulated observation.
+///
+/// ```
+/// use bbk_core::model::{FeatureMap, FeatureSource};
+/// // A position centred on −0.25 and scaled by 0.5, a velocity scaled by 0.0625, and a bias.
+/// let map = FeatureMap::new(2, vec![
+///     FeatureSource::Observation { index: 0, centre: -0.25, scale: 0.5 },
+///     FeatureSource::Observation { index: 1, centre: 0.0, scale: 0.0625 },
+///     FeatureSource::Bias,
+/// ])?;
+/// let mut features = [0.0; 3];
+/// map.apply(&[0.25, 0.0625], &mut features);
+/// assert_eq!(features, [1.0, 1.0, 1.0]);
+/// # Ok::<(), bbk_core::Error>(())
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeatureMap {
+    observation_dim: usize,
+    sources: Vec<FeatureSource>,
+}
+
+impl FeatureMap {
+    /// The map from observations of `observation_dim` components to one feature per source.
     ///
     /// # Errors
-    /// [`Error::Empty`] for no observation component or no feature; [`Error::DimensionMismatch`]
-    /// when `matrix` does not hold `offset.len() × observation_dim` entries; [`Error::NonFinite`] for
-    /// a NaN or infinite entry.
-    pub fn new(observation_dim: usize, matrix: Vec<f64>, offset: Vec<f64>) -> Result<Self> {
+    /// [`Error::Empty`] for no observation component or no feature; [`Error::OutOfDomain`] for a source
+    /// index outside the observation; [`Error::NonFinite`] for a centre or scale that is not finite,
+    /// [`Error::InvalidParameter`] for a zero scale.
+    pub fn new(observation_dim: usize, sources: Vec<FeatureSource>) -> Result<Self> {
         if observation_dim == 0 {
             return Err(Error::Empty {
                 what: "observation of the feature map",
             });
         }
-        if offset.is_empty() {
+        if sources.is_empty() {
             return Err(Error::Empty {
                 what: "features of the feature map",
             });
         }
-        ensure_len(
-            "feature map's matrix (features × observation components)",
-            offset.len() * observation_dim,
-            matrix.len(),
-        )?;
-        ensure_finite("feature map's matrix", &matrix)?;
-        ensure_finite("feature map's offset", &offset)?;
+        for (i, source) in sources.iter().enumerate() {
+            if let FeatureSource::Observation {
+                index,
+                centre,
+                scale,
+            } = *source
+            {
+                if index >= observation_dim {
+                    return Err(Error::OutOfDomain {
+                        what: "feature map's observation indices",
+                        index: i,
+                        value: index as f64,
+                        reason: "must be a component of the observation",
+                    });
+                }
+                ensure_finite("feature map's centres and scales", &[centre, scale])?;
+                if scale == 0.0 {
+                    return Err(Error::InvalidParameter {
+                        name: "feature map's scale",
+                        value: scale,
+                        reason: "must not be 0",
+                    });
+                }
+            }
+        }
         Ok(Self {
             observation_dim,
-            matrix,
-            offset,
+            sources,
         })
     }
 
@@ -105,17 +155,25 @@ impl AffineFeatureMap {
 
     /// Features made.
     pub fn feature_dim(&self) -> usize {
-        self.offset.len()
+        self.sources.len()
+    }
+
+    /// Where each feature comes from.
+    pub fn sources(&self) -> &[FeatureSource] {
+        &self.sources
     }
 
     /// The features of `observation`, into `features`.
     pub fn apply(&self, observation: &[f64], features: &mut [f64]) {
-        for ((f, row), b) in features
-            .iter_mut()
-            .zip(self.matrix.chunks_exact(self.observation_dim))
-            .zip(&self.offset)
-        {
-            *f = b + row.iter().zip(observation).map(|(m, o)| m * o).sum::<f64>();
+        for (f, source) in features.iter_mut().zip(&self.sources) {
+            *f = match *source {
+                FeatureSource::Observation {
+                    index,
+                    centre,
+                    scale,
+                } => (observation[index] - centre) / scale,
+                FeatureSource::Bias => 1.0,
+            };
         }
     }
 }
@@ -371,7 +429,7 @@ impl StepModel {
         &self,
         policy: &Policy,
         theta: &[f64],
-        features: &AffineFeatureMap,
+        features: &FeatureMap,
         start: &[f64],
         horizon: usize,
         exclude: Option<usize>,
@@ -455,7 +513,7 @@ impl StepModel {
         &self,
         policy: &Policy,
         thetas: &[f64],
-        features: &AffineFeatureMap,
+        features: &FeatureMap,
         starts: &[f64],
         horizon: usize,
         exclude: Option<usize>,
@@ -496,12 +554,7 @@ impl StepModel {
             )
     }
 
-    fn check_rollout(
-        &self,
-        policy: &Policy,
-        features: &AffineFeatureMap,
-        start: &[f64],
-    ) -> Result<()> {
+    fn check_rollout(&self, policy: &Policy, features: &FeatureMap, start: &[f64]) -> Result<()> {
         ensure_len(
             "model rollout's start (observation components)",
             self.observation_dim,

@@ -47,11 +47,20 @@ fn real_step(x: f64, action: usize) -> (f64, f64, bool) {
     (next, -next * next, next.abs() >= 1.0)
 }
 
+/// Observation component `index` as it is.
+fn position(index: usize) -> FeatureSource {
+    FeatureSource::Observation {
+        index,
+        centre: 0.0,
+        scale: 1.0,
+    }
+}
+
 /// The deterministic threshold policy "action 1 while x < c" as a logistic policy on the features
 /// [x, 1]: θ = [−w, w·c] with a large w makes the logit w·(c − x).
-fn threshold_policy(c: f64) -> (Policy, Vec<f64>, AffineFeatureMap) {
+fn threshold_policy(c: f64) -> (Policy, Vec<f64>, FeatureMap) {
     let policy = Policy::logistic(2).expect("shape");
-    let map = AffineFeatureMap::new(1, vec![1.0, 0.0], vec![0.0, 1.0]).expect("map");
+    let map = FeatureMap::new(1, vec![position(0), FeatureSource::Bias]).expect("map");
     (policy, vec![-1e3, 1e3 * c], map)
 }
 
@@ -244,7 +253,7 @@ fn bad_models_and_rollouts_are_errors_naming_the_problem() {
     let (policy, theta, map) = threshold_policy(0.0);
     let mut scratch = model.scratch();
     let rollout =
-        |start: &[f64], map: &AffineFeatureMap, policy: &Policy, scratch: &mut RolloutScratch| {
+        |start: &[f64], map: &FeatureMap, policy: &Policy, scratch: &mut RolloutScratch| {
             model.predicted_return(policy, &theta, map, start, 3, None, scratch)
         };
     assert!(
@@ -255,7 +264,7 @@ fn bad_models_and_rollouts_are_errors_naming_the_problem() {
         rollout(&[f64::INFINITY], &map, &policy, &mut scratch).is_err(),
         "start not finite"
     );
-    let wide = AffineFeatureMap::new(2, vec![1.0, 0.0, 0.0, 0.0], vec![0.0, 1.0]).expect("map");
+    let wide = FeatureMap::new(2, vec![position(0), FeatureSource::Bias]).expect("map");
     assert!(
         rollout(&[0.0], &wide, &policy, &mut scratch).is_err(),
         "map's observation"
@@ -265,10 +274,22 @@ fn bad_models_and_rollouts_are_errors_naming_the_problem() {
         rollout(&[0.0], &map, &three, &mut scratch).is_err(),
         "policy's features"
     );
-    assert!(AffineFeatureMap::new(1, vec![1.0], vec![0.0, 1.0]).is_err());
-    assert!(AffineFeatureMap::new(1, vec![f64::NAN, 0.0], vec![0.0, 1.0]).is_err());
-    assert!(AffineFeatureMap::new(0, vec![], vec![1.0]).is_err());
-    assert!(AffineFeatureMap::new(1, vec![], vec![]).is_err());
+    let source = |index, centre, scale| FeatureSource::Observation {
+        index,
+        centre,
+        scale,
+    };
+    for (sources, what) in [
+        (vec![source(1, 0.0, 1.0)], "observation indices"),
+        (vec![source(0, f64::NAN, 1.0)], "centres and scales"),
+        (vec![source(0, 0.0, f64::INFINITY)], "centres and scales"),
+        (vec![source(0, 0.0, 0.0)], "scale"),
+        (vec![], "features of the feature map"),
+    ] {
+        let e = FeatureMap::new(1, sources).expect_err(what);
+        assert!(message(e).contains(what), "{what}");
+    }
+    assert!(FeatureMap::new(0, vec![FeatureSource::Bias]).is_err());
     assert!(model.start(1).is_err());
     assert_eq!(model.start(0).expect("stored"), &[0.0]);
 }

@@ -10,9 +10,10 @@ use crate::env::{Dynamics, Transition};
 use crate::seeding::Pcg64;
 use crate::spaces::BoxSpace;
 
+use bbk_core::model::{FeatureMap, FeatureSource};
 use bbk_core::policy::Policy;
 
-use super::PolicyDomain;
+use super::{PolicyDomain, domain_map, scaled};
 
 /// Hip torques of the two actions (the paper: −1 or +1).
 pub const TORQUES: [f64; 2] = [-1.0, 1.0];
@@ -117,6 +118,16 @@ impl PolicyDomain for PaperAcrobot {
         features[2] = f64::from(observation[4]) / MAX_VEL_1;
         features[3] = f64::from(observation[5]) / MAX_VEL_2;
         features[4] = 1.0;
+    }
+    fn feature_map(&self) -> FeatureMap {
+        let sources = vec![
+            scaled(1, 0.0, 1.0),
+            scaled(3, 0.0, 1.0),
+            scaled(4, 0.0, MAX_VEL_1),
+            scaled(5, 0.0, MAX_VEL_2),
+            FeatureSource::Bias,
+        ];
+        domain_map(6, sources)
     }
     fn policy(&self) -> Policy {
         // Shapes fixed at compile time: the constructor cannot fail for them.

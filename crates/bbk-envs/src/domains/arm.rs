@@ -4,9 +4,10 @@ use crate::env::{Dynamics, Transition};
 use crate::seeding::Pcg64;
 use crate::spaces::BoxSpace;
 
+use bbk_core::model::FeatureMap;
 use bbk_core::policy::Policy;
 
-use super::PolicyDomain;
+use super::{PolicyDomain, domain_map, scaled};
 
 /// Length of each of the three links (the paper: 1/3 each, so the arm reaches 1).
 pub const LINK_LENGTH: f64 = 1.0 / 3.0;
@@ -104,6 +105,9 @@ impl PolicyDomain for PaperArm {
     fn features(&self, observation: &[f32], features: &mut [f64]) {
         features[0] = f64::from(observation[3]);
         features[1] = f64::from(observation[4]);
+    }
+    fn feature_map(&self) -> FeatureMap {
+        domain_map(5, vec![scaled(3, 0.0, 1.0), scaled(4, 0.0, 1.0)])
     }
     fn policy(&self) -> Policy {
         // Shapes fixed at compile time: the constructor cannot fail for them.

@@ -7,9 +7,10 @@ use crate::env::{Dynamics, Transition};
 use crate::seeding::Pcg64;
 use crate::spaces::BoxSpace;
 
+use bbk_core::model::FeatureMap;
 use bbk_core::policy::Policy;
 
-use super::PolicyDomain;
+use super::{PolicyDomain, domain_map, scaled};
 
 /// Episode length: the paper balances for 1000 steps.
 pub const HORIZON: usize = 1000;
@@ -86,6 +87,10 @@ impl PolicyDomain for PaperCartPole {
         for ((f, o), s) in features.iter_mut().zip(observation).zip(FEATURE_SCALES) {
             *f = f64::from(*o) / s;
         }
+    }
+    fn feature_map(&self) -> FeatureMap {
+        let sources = (0..4).map(|i| scaled(i, 0.0, FEATURE_SCALES[i])).collect();
+        domain_map(4, sources)
     }
     fn policy(&self) -> Policy {
         // Shapes fixed at compile time: the constructor cannot fail for them.

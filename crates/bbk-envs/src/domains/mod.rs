@@ -18,6 +18,7 @@ pub use arm::PaperArm;
 pub use cartpole::PaperCartPole;
 pub use mountain_car::PaperMountainCar;
 
+use bbk_core::model::{FeatureMap, FeatureSource};
 use bbk_core::policy::Policy;
 
 use crate::env::{Dynamics, Env, Episode};
@@ -30,6 +31,11 @@ pub trait PolicyDomain: Dynamics {
     /// The policy's features of an observation (length [`PolicyDomain::feature_dim`]).
     fn features(&self, observation: &[f32], features: &mut [f64]);
 
+    /// [`PolicyDomain::features`] as data: where each feature comes from in the observation, for a
+    /// learned model of observations that has to give the policy its features
+    /// ([`bbk_core::model`]); the same values bit for bit.
+    fn feature_map(&self) -> FeatureMap;
+
     /// The policy searched over (its features are [`PolicyDomain::features`]).
     fn policy(&self) -> Policy;
 
@@ -40,6 +46,21 @@ pub trait PolicyDomain: Dynamics {
 
     /// A deterministic episode return at or above this counts as solving the domain.
     fn solved_threshold(&self) -> f64;
+}
+
+/// Observation component `index`, centred on `centre` and divided by `scale`.
+pub(crate) fn scaled(index: usize, centre: f64, scale: f64) -> FeatureSource {
+    FeatureSource::Observation {
+        index,
+        centre,
+        scale,
+    }
+}
+
+/// The feature map of a domain, whose shape and constants are fixed in the code.
+pub(crate) fn domain_map(observation_dim: usize, sources: Vec<FeatureSource>) -> FeatureMap {
+    FeatureMap::new(observation_dim, sources)
+        .unwrap_or_else(|e| unreachable!("a domain's own feature map is valid: {e}"))
 }
 
 /// Half-width of the default parameter box, `[-5, 5]` per weight. Features are scaled to about unit
@@ -55,6 +76,8 @@ pub trait DomainEnv: Env {
     fn feature_dim(&self) -> usize;
     /// The policy features of the current observation.
     fn current_features(&self, features: &mut [f64]);
+    /// The features as a function of the observation ([`PolicyDomain::feature_map`]).
+    fn feature_map(&self) -> FeatureMap;
     /// The policy searched over.
     fn policy(&self) -> Policy;
     /// The default parameter box.
@@ -71,6 +94,9 @@ impl<D: PolicyDomain> DomainEnv for Episode<D> {
     }
     fn current_features(&self, features: &mut [f64]) {
         self.dynamics().features(self.observation(), features);
+    }
+    fn feature_map(&self) -> FeatureMap {
+        self.dynamics().feature_map()
     }
     fn policy(&self) -> Policy {
         self.dynamics().policy()

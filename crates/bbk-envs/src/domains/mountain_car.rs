@@ -7,9 +7,10 @@ use crate::env::{Dynamics, Transition};
 use crate::seeding::Pcg64;
 use crate::spaces::BoxSpace;
 
+use bbk_core::model::{FeatureMap, FeatureSource};
 use bbk_core::policy::Policy;
 
-use super::PolicyDomain;
+use super::{PolicyDomain, domain_map, scaled};
 
 /// Fixed start `(position, velocity)`: the bottom of the valley at rest (our choice, so that the
 /// steps-to-goal of a deterministic policy is a single number, as the paper reports it).
@@ -78,6 +79,14 @@ impl PolicyDomain for PaperMountainCar {
         features[0] = (f64::from(observation[0]) - POSITION_SCALE.0) / POSITION_SCALE.1;
         features[1] = f64::from(observation[1]) / MAX_SPEED;
         features[2] = 1.0;
+    }
+    fn feature_map(&self) -> FeatureMap {
+        let sources = vec![
+            scaled(0, POSITION_SCALE.0, POSITION_SCALE.1),
+            scaled(1, 0.0, MAX_SPEED),
+            FeatureSource::Bias,
+        ];
+        domain_map(2, sources)
     }
     fn policy(&self) -> Policy {
         // Shapes fixed at compile time: the constructor cannot fail for them.
