@@ -66,10 +66,12 @@ use crate::direct::{self, Batch};
 use crate::error::{Error, Result, ensure_finite, ensure_len};
 use crate::gp::{Curvature, Gp, GpConfig, MAX_TARGET_MAGNITUDE, RepairStats};
 use crate::kernel::{ClippedEstimates, Dataset, Kernel, Points};
+use crate::model::StoredEpisode;
 
 mod config;
 mod design;
 mod events;
+mod learned_mean;
 mod trust_region;
 
 pub use config::{
@@ -78,6 +80,7 @@ pub use config::{
 };
 pub use design::{InitialDesign, latin_hypercube};
 pub use events::{AskSource, Event, Observer};
+pub use learned_mean::LearnedMean;
 pub use trust_region::TrustRegion;
 
 /// Uniform draws tried before an ask gives up finding a point that is not a duplicate.
@@ -127,6 +130,8 @@ fn tied(a: f64, b: f64) -> bool {
 struct Scratch {
     query: Points,
     mean: Vec<f64>,
+    /// The learned prior mean at each point (unused without one).
+    prior: Vec<f64>,
     variance: Vec<f64>,
     std: Vec<f64>,
     score: Vec<f64>,
@@ -137,9 +142,12 @@ struct Scratch {
 impl Scratch {
     /// Writes the negated acquisition (DIRECT minimises) of every point of `points` (row-major) into
     /// `out`.
+    /// With a learned mean the GP models the residual, and the posterior mean is the prior's plus
+    /// the residual's.
     fn negated_acquisition<K: Kernel<Query = Points>>(
         &mut self,
         gp: &Gp<K>,
+        learned_mean: Option<&dyn LearnedMean>,
         acquisition: Acquisition,
         best: f64,
         points: &[f64],
@@ -156,6 +164,13 @@ impl Scratch {
             buffer.resize(m, 0.0);
         }
         gp.predict_into(&self.query, &mut self.mean, &mut self.variance)?;
+        if let Some(learned) = learned_mean {
+            self.prior.resize(m, 0.0);
+            learned.prior_means(points, None, &mut self.prior)?;
+            for (mean, prior) in self.mean.iter_mut().zip(&self.prior) {
+                *mean += prior;
+            }
+        }
         for (s, v) in self.std.iter_mut().zip(&self.variance) {
             *s = v.sqrt();
         }
@@ -220,6 +235,8 @@ pub struct BayesOpt<K: Kernel<Query = Points>> {
     retired_repairs: RepairStats,
     scratch: Scratch,
     observers: Vec<Box<dyn Observer + Send>>,
+    /// The learned prior mean whose residual the GP models ([`BayesOpt::with_learned_mean`]).
+    learned_mean: Option<Box<dyn LearnedMean>>,
 }
 
 impl<K: Kernel<Query = Points>> std::fmt::Debug for BayesOpt<K> {
@@ -329,13 +346,77 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             scratch: Scratch {
                 query,
                 mean: Vec::new(),
+                prior: Vec::new(),
                 variance: Vec::new(),
                 std: Vec::new(),
                 score: Vec::new(),
                 tied: Vec::new(),
             },
             observers: Vec::new(),
+            learned_mean: None,
         })
+    }
+
+    /// The optimiser with a learned prior mean (see [`LearnedMean`]): its GP models the residual of
+    /// the returns, and evaluations are told with their episodes ([`BayesOpt::tell_with_episodes`]).
+    ///
+    /// # Errors
+    /// [`Error::InvalidParameter`] once observations were told (their targets were the returns).
+    pub fn with_learned_mean(mut self, learned_mean: Box<dyn LearnedMean>) -> Result<Self> {
+        if !self.values.is_empty() {
+            return Err(Error::InvalidParameter {
+                name: "learned mean",
+                value: self.values.len() as f64,
+                reason: "must be set before the first observation",
+            });
+        }
+        self.learned_mean = Some(learned_mean);
+        Ok(self)
+    }
+
+    /// Whether the GP models the residual of a learned mean.
+    pub fn has_learned_mean(&self) -> bool {
+        self.learned_mean.is_some()
+    }
+
+    /// The best return told so far (the incumbent of the acquisition), −∞ before any.
+    fn incumbent(&self) -> f64 {
+        self.best.map_or(f64::NEG_INFINITY, |b| self.values[b])
+    }
+
+    /// Puts back the targets [`BayesOpt::retarget_to_learned_mean`] replaced.
+    fn undo_retarget(&mut self, previous: Option<Vec<f64>>) {
+        if let (Some(previous), Some(gp)) = (previous, &mut self.gp) {
+            // The previous targets were the GP's own, of the same length and finite.
+            let restored = gp.retarget(&previous);
+            debug_assert!(restored.is_ok());
+        }
+    }
+
+    /// With a learned mean, sets the GP's targets to the residuals of the current model (each
+    /// evaluated θ's without its own episodes); returns the previous targets, to undo it.
+    fn retarget_to_learned_mean(&mut self) -> Result<Option<Vec<f64>>> {
+        let (Some(learned), Some(gp)) = (&self.learned_mean, &mut self.gp) else {
+            return Ok(None);
+        };
+        let dim = self.config.dim();
+        let mut residual = vec![0.0; self.values.len()];
+        let mut prior = [0.0];
+        for (i, (r, value)) in residual.iter_mut().zip(&self.values).enumerate() {
+            learned.prior_means(&self.thetas[i * dim..(i + 1) * dim], Some(i), &mut prior)?;
+            *r = value - prior[0];
+        }
+        if gp
+            .targets()
+            .iter()
+            .zip(&residual)
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+        {
+            return Ok(None);
+        }
+        let previous = gp.targets().to_vec();
+        gp.retarget(&residual)?;
+        Ok(Some(previous))
     }
 
     /// Registers an observer; observers are called in the order they were added.
@@ -404,8 +485,16 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         let model_based = self.values.len() >= self.config.initial_points();
         let (theta, source, acquisition_value, direct_evaluations) = match model_based {
             true if self.gp.is_some() => {
-                // A failed or interrupted ask leaves the optimiser as it was: a refit is undone.
-                let refit = self.refit_if_due(rng)?;
+                // A failed or interrupted ask leaves the optimiser as it was: a refit is undone, and
+                // so are the residual targets of a learned mean.
+                let retargeted = self.retarget_to_learned_mean()?;
+                let refit = match self.refit_if_due(rng) {
+                    Ok(refit) => refit,
+                    Err(e) => {
+                        self.undo_retarget(retargeted);
+                        return Err(e);
+                    }
+                };
                 let found = self
                     .maximise_acquisition()
                     .and_then(|(outcome, evaluations)| {
@@ -439,9 +528,13 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                         self.warm_refits = refit.previous_warm_refits;
                         self.curvature = refit.previous_curvature;
                         self.retired_repairs = refit.previous_retired_repairs;
+                        self.undo_retarget(retargeted);
                         return Err(e);
                     }
-                    (Err(e), None) => return Err(e),
+                    (Err(e), None) => {
+                        self.undo_retarget(retargeted);
+                        return Err(e);
+                    }
                 }
             }
             _ => (self.initial_point(rng)?, AskSource::Initial, None, 0),
@@ -489,10 +582,12 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             );
         }
         let mut negated = vec![0.0; TIE_DRAWS];
+        let best = self.incumbent();
         self.scratch.negated_acquisition(
             gp,
+            self.learned_mean.as_deref(),
             self.config.acquisition,
-            gp.best_target(),
+            best,
             &draws,
             &mut negated,
         )?;
@@ -586,10 +681,12 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             });
         };
         let mut out = [0.0];
+        let best = self.incumbent();
         self.scratch.negated_acquisition(
             gp,
+            self.learned_mean.as_deref(),
             self.config.acquisition,
-            gp.best_target(),
+            best,
             theta,
             &mut out,
         )?;
@@ -733,7 +830,8 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                 what: "observations",
             });
         };
-        let best = gp.best_target();
+        let best = self.incumbent();
+        let learned_mean = self.learned_mean.as_deref();
         let acquisition = self.config.acquisition;
         let region = self.search_box();
         let scratch = &mut self.scratch;
@@ -750,7 +848,14 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             &region,
             |batch: &Batch<'_>, out: &mut [f64]| {
                 if failure.is_none() {
-                    match scratch.negated_acquisition(gp, acquisition, best, batch.as_flat(), out) {
+                    match scratch.negated_acquisition(
+                        gp,
+                        learned_mean,
+                        acquisition,
+                        best,
+                        batch.as_flat(),
+                        out,
+                    ) {
                         Ok(()) => {
                             for (o, x) in out.iter_mut().zip(batch.iter()) {
                                 if config.duplicate_in(thetas, x).is_some()
@@ -842,14 +947,67 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         item: <K::Data as Dataset>::Item<'_>,
         value: f64,
     ) -> Result<()> {
+        if self.learned_mean.is_some() {
+            return Err(Error::InvalidParameter {
+                name: "episodes",
+                value: 0.0,
+                reason: "a learned mean needs the evaluation's episodes: use tell_with_episodes",
+            });
+        }
+        self.tell_target(theta, item, value, value)
+    }
+
+    /// [`BayesOpt::tell`] for an optimiser with a learned mean ([`BayesOpt::with_learned_mean`]):
+    /// the episodes of the evaluation go to the learned mean first, and the GP models the return's
+    /// residual from the learned mean without them. Without a learned mean the episodes are ignored.
+    ///
+    /// # Errors
+    /// As [`BayesOpt::tell`], and the learned mean's for the episodes. On error nothing changes.
+    pub fn tell_with_episodes(
+        &mut self,
+        theta: &[f64],
+        item: <K::Data as Dataset>::Item<'_>,
+        value: f64,
+        episodes: &[StoredEpisode<'_>],
+    ) -> Result<()> {
+        let index = self.values.len();
+        if self.learned_mean.is_none() {
+            return self.tell_target(theta, item, value, value);
+        }
+        self.check_tell(theta, value)?;
+        let mut prior = [0.0];
+        if let Some(learned) = &mut self.learned_mean {
+            learned.tell(index, episodes)?;
+            if let Err(e) = learned.prior_means(theta, Some(index), &mut prior) {
+                learned.forget_last();
+                return Err(e);
+            }
+        }
+        let told = self.tell_target(theta, item, value, value - prior[0]);
+        if told.is_err()
+            && let Some(learned) = &mut self.learned_mean
+        {
+            learned.forget_last();
+        }
+        told
+    }
+
+    /// Tells `value` for θ, with `target` the GP's (the value, or its residual from a learned mean).
+    fn tell_target(
+        &mut self,
+        theta: &[f64],
+        item: <K::Data as Dataset>::Item<'_>,
+        value: f64,
+        target: f64,
+    ) -> Result<()> {
         let index = self.values.len();
         self.check_tell(theta, value)?;
         match &mut self.gp {
-            Some(gp) => gp.append(item, value)?,
+            Some(gp) => gp.append(item, target)?,
             None => {
                 let mut data = self.empty.clone();
                 data.push(item)?;
-                self.gp = Some(self.gp_config.fit(data, &[value])?);
+                self.gp = Some(self.gp_config.fit(data, &[target])?);
             }
         }
         self.thetas.extend_from_slice(theta);
@@ -994,6 +1152,11 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
                 .map(<[f64]>::to_vec)
                 .collect(),
             initial_design_used: self.design_used,
+            residual_targets: self
+                .learned_mean
+                .as_ref()
+                .and(self.gp.as_ref())
+                .map(|gp| gp.targets().to_vec()),
         }
     }
 
@@ -1041,7 +1204,25 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
             self.empty.clone(),
         )?;
         restored.restore_into_fresh(state, &config, observations)?;
+        // The learned mean's own data are its owner's to restore; the GP's residual targets are
+        // the checkpoint's, so that the weights are the original's bit for bit.
+        match (
+            &mut restored.gp,
+            &state.residual_targets,
+            &self.learned_mean,
+        ) {
+            (Some(gp), Some(targets), Some(_)) => gp
+                .retarget(targets)
+                .map_err(|e| invalid(format!("residual targets: {e}")))?,
+            (None, None, _) | (Some(_), None, None) => {}
+            (None, Some(_), _) | (Some(_), Some(_), None) | (Some(_), None, Some(_)) => {
+                return Err(invalid(
+                    "the residual targets of a learned mean need one, and one needs them".into(),
+                ));
+            }
+        }
         restored.observers = std::mem::take(&mut self.observers);
+        restored.learned_mean = self.learned_mean.take();
         *self = restored;
         Ok(())
     }
@@ -1337,6 +1518,10 @@ pub struct ModelState {
     /// How many of its points were handed out or skipped.
     #[serde(default)]
     pub initial_design_used: usize,
+    /// The GP's targets of an optimiser with a learned mean: the residuals of the returns, as the
+    /// last ask or tell left them ([`LearnedMean`]); absent without one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub residual_targets: Option<Vec<f64>>,
 }
 
 /// Whether some free hyper-parameter of `after` lies more than a factor `factor` from its value in

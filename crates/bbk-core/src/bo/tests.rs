@@ -10,6 +10,7 @@ use crate::direct::DirectVariant;
 use crate::direct::test_functions::{self, TestFunction};
 use crate::gp::FitOptions;
 use crate::kernel::{Matern52, SquaredExponential};
+use crate::model::StoredEpisode;
 
 fn matern(dim: usize) -> GpConfig<Matern52> {
     GpConfig::new(Matern52::new(&vec![0.3; dim]).expect("valid"))
@@ -1736,4 +1737,213 @@ fn every_refit_takes_the_median_alpha_from_the_data() {
         alpha(&bo)
     );
     assert!(bo.gp().expect("fitted").config().kernel().hyperparameters()[0].fixed);
+}
+
+/// A learned mean given in closed form: `shape(θ)`, the same with or without any evaluation.
+#[derive(Debug)]
+struct KnownMean {
+    shape: fn(&[f64]) -> f64,
+    told: usize,
+}
+
+impl LearnedMean for KnownMean {
+    fn tell(&mut self, index: usize, _: &[StoredEpisode<'_>]) -> Result<()> {
+        assert_eq!(index, self.told, "evaluations are told in order");
+        self.told += 1;
+        Ok(())
+    }
+    fn forget_last(&mut self) {
+        self.told -= 1;
+    }
+    fn prior_means(&self, thetas: &[f64], _: Option<usize>, out: &mut [f64]) -> Result<()> {
+        let dim = thetas.len() / out.len();
+        for (o, theta) in out.iter_mut().zip(thetas.chunks_exact(dim)) {
+            *o = (self.shape)(theta);
+        }
+        Ok(())
+    }
+}
+
+/// A learned mean that depends on the data: the mean of the other evaluations' values (which the
+/// test tells it through the episodes' single reward), so every tell changes every residual.
+#[derive(Debug, Default)]
+struct MeanOfOthers {
+    values: Vec<f64>,
+}
+
+impl LearnedMean for MeanOfOthers {
+    fn tell(&mut self, index: usize, episodes: &[StoredEpisode<'_>]) -> Result<()> {
+        assert_eq!(index, self.values.len());
+        self.values.push(episodes[0].rewards[0]);
+        Ok(())
+    }
+    fn forget_last(&mut self) {
+        self.values.pop();
+    }
+    fn prior_means(&self, _: &[f64], exclude: Option<usize>, out: &mut [f64]) -> Result<()> {
+        let others: Vec<f64> = (self.values.iter().enumerate())
+            .filter(|(i, _)| Some(*i) != exclude)
+            .map(|(_, v)| *v)
+            .collect();
+        let mean = if others.is_empty() {
+            0.0
+        } else {
+            others.iter().sum::<f64>() / others.len() as f64
+        };
+        out.fill(mean);
+        Ok(())
+    }
+}
+
+/// `tell_with_episodes` for the tests' learned means, which read one reward: the value.
+fn tell_value<K: Kernel<Data = Points, Query = Points>>(
+    bo: &mut BayesOpt<K>,
+    theta: &[f64],
+    value: f64,
+) -> Result<()> {
+    let (observation, action, reward) = ([0.0], [0], [value]);
+    let episode = StoredEpisode {
+        observations: &observation,
+        actions: &action,
+        rewards: &reward,
+        terminated: true,
+    };
+    bo.tell_with_episodes(theta, theta, value, &[episode])
+}
+
+fn narrow_bowl(theta: &[f64]) -> f64 {
+    -((theta[0] - 0.83).powi(2) + (theta[1] - 0.17).powi(2))
+}
+
+#[test]
+fn an_exact_learned_mean_sends_the_first_model_based_ask_to_the_optimum() {
+    // With the objective itself as the prior the GP's residuals are all 0, so the posterior mean is
+    // the objective and EI peaks at its maximum, (0.83, 0.17), up to the residual's small variance;
+    // the plain GP, after the same three design points, cannot know where the bowl is.
+    let config = BayesOptConfig::new(vec![(0.0, 1.0); 2])
+        .and_then(|c| c.with_initial_points(3))
+        .and_then(|c| c.with_inner_budget(2000))
+        .and_then(|c| c.with_inner_volume_tolerance(0.0))
+        .expect("valid");
+    let first_model_based = |learned: bool| {
+        let mut bo = BayesOpt::for_points(config.clone(), matern(2)).expect("valid");
+        if learned {
+            bo = bo
+                .with_learned_mean(Box::new(KnownMean {
+                    shape: narrow_bowl,
+                    told: 0,
+                }))
+                .expect("fresh");
+        }
+        let mut rng = Pcg64::seed_from_u64(3);
+        for _ in 0..3 {
+            let theta = bo.ask(&mut rng).expect("ask");
+            tell_value(&mut bo, &theta, narrow_bowl(&theta)).expect("tell");
+        }
+        assert_eq!(bo.has_learned_mean(), learned);
+        bo.ask(&mut rng).expect("ask")
+    };
+    let with = first_model_based(true);
+    let distance = |t: &[f64]| ((t[0] - 0.83).powi(2) + (t[1] - 0.17).powi(2)).sqrt();
+    assert!(distance(&with) < 0.02, "{with:?}");
+    let without = first_model_based(false);
+    assert!(distance(&without) > 0.1, "{without:?}");
+}
+
+#[test]
+fn a_learned_mean_needs_the_episodes_and_a_failed_tell_leaves_it_unchanged() {
+    let config = BayesOptConfig::new(vec![(0.0, 1.0)])
+        .expect("valid")
+        .with_foreign_points(true);
+    let mut bo = BayesOpt::for_points(config, matern(1))
+        .expect("valid")
+        .with_learned_mean(Box::<MeanOfOthers>::default())
+        .expect("fresh");
+    assert!(matches!(
+        bo.tell_point(&[0.2], 1.0),
+        Err(Error::InvalidParameter {
+            name: "episodes",
+            ..
+        })
+    ));
+    tell_value(&mut bo, &[0.2], 1.0).expect("tell");
+    // Outside the box: refused before the learned mean sees it, and the next tell is index 1.
+    assert!(tell_value(&mut bo, &[1.5], 2.0).is_err());
+    tell_value(&mut bo, &[0.6], 3.0).expect("tell");
+    assert_eq!(bo.len(), 2);
+    // Once observations exist a learned mean cannot be added.
+    assert!(
+        bo.with_learned_mean(Box::<MeanOfOthers>::default())
+            .is_err()
+    );
+}
+
+#[test]
+fn a_learned_mean_retargets_the_gp_at_every_ask_and_restores_bit_for_bit() {
+    let config = BayesOptConfig::new(vec![(0.0, 1.0), (-1.0, 1.0)])
+        .and_then(|c| c.with_initial_points(2))
+        .and_then(|c| c.with_inner_budget(150))
+        .expect("valid");
+    let fresh = || {
+        BayesOpt::for_points(config.clone(), matern(2))
+            .and_then(|bo| bo.with_learned_mean(Box::<MeanOfOthers>::default()))
+            .expect("valid")
+    };
+    let objective = |t: &[f64]| (3.0 * t[0]).sin() + t[1];
+    let mut bo = fresh();
+    let mut rng = Pcg64::seed_from_u64(9);
+    for _ in 0..7 {
+        let theta = bo.ask(&mut rng).expect("ask");
+        tell_value(&mut bo, &theta, objective(&theta)).expect("tell");
+    }
+    let pending = bo.ask(&mut rng).expect("ask");
+    // The ask left the residuals of the model with all seven: each value minus the others' mean.
+    let values = bo.values().to_vec();
+    let sum: f64 = values.iter().sum();
+    let gp = bo.gp().expect("fitted");
+    for (i, (&target, &value)) in gp.targets().iter().zip(&values).enumerate() {
+        let expected = value - (sum - value) / 6.0;
+        assert!(
+            (target - expected).abs() < 1e-12,
+            "{i}: {target} vs {expected}"
+        );
+    }
+    let state = bo.model_state();
+    assert!(state.residual_targets.is_some());
+    // Restored: the learned mean gets its data back from its owner, the GP its residual targets.
+    let mut restored = BayesOpt::for_points(config.clone(), matern(2))
+        .and_then(|b| {
+            b.with_learned_mean(Box::new(MeanOfOthers {
+                values: values.clone(),
+            }))
+        })
+        .expect("valid");
+    let history: Vec<(Vec<f64>, f64)> = bo.history().map(|(t, v)| (t.to_vec(), v)).collect();
+    restored
+        .restore(&state, history.iter().map(|(t, v)| (&t[..], &t[..], *v)))
+        .expect("restores");
+    assert_eq!(model_fingerprint(&restored), model_fingerprint(&bo));
+    let mut copy = rng.clone();
+    let mut theta = pending;
+    for _ in 0..3 {
+        let value = objective(&theta);
+        tell_value(&mut bo, &theta, value).expect("tell");
+        tell_value(&mut restored, &theta, value).expect("tell");
+        theta = bo.ask(&mut rng).expect("ask");
+        assert_eq!(bits(&restored.ask(&mut copy).expect("ask")), bits(&theta));
+        assert_eq!(model_fingerprint(&restored), model_fingerprint(&bo));
+    }
+    // A state with residual targets needs a learned mean, and one without them does not fit one.
+    let plain = || BayesOpt::for_points(config.clone(), matern(2)).expect("valid");
+    let items = || history.iter().map(|(t, v)| (&t[..], &t[..], *v));
+    assert!(matches!(
+        plain().restore(&state, items()),
+        Err(Error::InvalidCheckpoint { .. })
+    ));
+    let mut without = state.clone();
+    without.residual_targets = None;
+    assert!(matches!(
+        fresh().restore(&without, items()),
+        Err(Error::InvalidCheckpoint { .. })
+    ));
 }

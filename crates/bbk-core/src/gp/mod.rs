@@ -35,7 +35,7 @@ mod lbfgs;
 use faer::Mat;
 use faer::reborrow::ReborrowMut;
 
-use crate::error::{Error, Result, ensure_finite, ensure_positive};
+use crate::error::{Error, Result, ensure_finite, ensure_len, ensure_positive};
 use crate::kernel::{Dataset, HyperParameter, Kernel};
 use crate::linalg::{Cholesky, EigenvalueClip, JitterLadder, Repair};
 
@@ -572,6 +572,24 @@ impl<K: Kernel> Gp<K> {
             }
         }
         self.targets.push(y);
+        self.update_weights();
+        Ok(())
+    }
+
+    /// Replaces the targets (one per observation, in order) and recomputes the weights and the
+    /// likelihood with the same factor: O(n²). A learned prior mean changes the residuals the GP
+    /// models after every evaluation ([`crate::bo::LearnedMean`]).
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] for another number of targets, [`Error::NonFinite`] for a NaN or
+    /// infinite one; the GP is unchanged on error.
+    pub fn retarget(&mut self, targets: &[f64]) -> Result<()> {
+        ensure_len("targets (one per observation)", self.len(), targets.len())?;
+        for (index, &value) in targets.iter().enumerate() {
+            ensure_target(index, value)?;
+        }
+        self.targets.clear();
+        self.targets.extend_from_slice(targets);
         self.update_weights();
         Ok(())
     }

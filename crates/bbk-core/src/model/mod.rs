@@ -237,6 +237,8 @@ pub struct StepModel {
     /// The first observation of every stored episode, row-major.
     starts: Vec<f64>,
     longest_episode: usize,
+    /// The groups that hold at least one sample, ascending.
+    groups_with_samples: Vec<u32>,
 }
 
 /// Buffers of one rollout, reused across rollouts ([`StepModel::scratch`]).
@@ -268,6 +270,27 @@ impl StepModel {
         neighbours: usize,
         episodes: &[StoredEpisode<'_>],
     ) -> Result<Self> {
+        let groups: Vec<usize> = (0..episodes.len()).collect();
+        Self::with_groups(observation_dim, actions, neighbours, episodes, &groups)
+    }
+
+    /// [`StepModel::new`] with the group of each episode given (the evaluation it belongs to, when
+    /// an evaluation runs several episodes), which [`StepModel::predicted_return`] leaves out whole.
+    ///
+    /// # Errors
+    /// As [`StepModel::new`]; [`Error::DimensionMismatch`] for a group count other than the episodes'.
+    pub fn with_groups(
+        observation_dim: usize,
+        actions: usize,
+        neighbours: usize,
+        episodes: &[StoredEpisode<'_>],
+        groups: &[usize],
+    ) -> Result<Self> {
+        ensure_len(
+            "model groups (one per episode)",
+            episodes.len(),
+            groups.len(),
+        )?;
         if !(1..=MAX_NEIGHBOURS).contains(&neighbours) {
             return Err(Error::InvalidParameter {
                 name: "model neighbours",
@@ -331,7 +354,8 @@ impl StepModel {
             .collect();
         let mut by_action: Vec<Samples> = (0..actions).map(|_| Samples::default()).collect();
         let mut every = Samples::default();
-        for (group, episode) in episodes.iter().enumerate() {
+        let mut groups_with_samples = Vec::new();
+        for (&group, episode) in groups.iter().zip(episodes) {
             let group = group as u32;
             let steps = episode.actions.len();
             for t in 0..steps {
@@ -356,8 +380,11 @@ impl StepModel {
                     samples.reward.push(episode.rewards[t]);
                     samples.ended.push(ended);
                 }
+                groups_with_samples.push(group);
             }
         }
+        groups_with_samples.sort_unstable();
+        groups_with_samples.dedup();
         let any_action = ActionSamples::new(d, &every).ok_or(Error::Empty {
             what: "model samples (a stored step with a stored successor, or one that ended its episode)",
         })?;
@@ -372,7 +399,16 @@ impl StepModel {
                 .flat_map(|e| e.observations[..d].iter().copied())
                 .collect(),
             longest_episode: episodes.iter().map(|e| e.actions.len()).max().unwrap_or(0),
+            groups_with_samples,
         })
+    }
+
+    /// Whether some sample lies outside group `exclude` (any sample at all for `None`).
+    pub fn has_samples_outside(&self, exclude: Option<usize>) -> bool {
+        match exclude {
+            None => true,
+            Some(g) => self.groups_with_samples.iter().any(|&h| h as usize != g),
+        }
     }
 
     /// Components of an observation.
@@ -574,6 +610,178 @@ impl StepModel {
             "policy actions (the model's)",
             self.by_action.len(),
             policy.num_actions(),
+        )
+    }
+}
+
+/// An episode as [`ModelMean`] keeps it.
+#[derive(Debug, Clone, PartialEq)]
+struct OwnedEpisode {
+    observations: Vec<f64>,
+    actions: Vec<usize>,
+    rewards: Vec<f64>,
+    terminated: bool,
+}
+
+impl OwnedEpisode {
+    fn view(&self) -> StoredEpisode<'_> {
+        StoredEpisode {
+            observations: &self.observations,
+            actions: &self.actions,
+            rewards: &self.rewards,
+            terminated: self.terminated,
+        }
+    }
+}
+
+/// Start states a [`ModelMean`] rolls out from: the first observations of this many stored episodes
+/// (the first ones, the initial design's, so that they stay the same between asks).
+pub const MODEL_MEAN_STARTS: usize = 3;
+
+/// Neighbours a [`ModelMean`]'s step model averages over.
+pub const MODEL_MEAN_NEIGHBOURS: usize = 5;
+
+/// The model-based prior mean of stage F (docs/method_selection.md) as a
+/// [`LearnedMean`](crate::bo::LearnedMean): a [`StepModel`] of every evaluation's episodes
+/// ([`MODEL_MEAN_NEIGHBOURS`] neighbours), the policy rolled out in it from the first
+/// [`MODEL_MEAN_STARTS`] stored episodes' starts for at most the longest stored episode's length, the
+/// mean of those returns. Without a sample outside the left-out evaluation (the first one's own
+/// residual) the prior is 0: the GP then models the return itself.
+#[derive(Debug, Clone)]
+pub struct ModelMean {
+    policy: Policy,
+    features: FeatureMap,
+    neighbours: usize,
+    /// The episodes of each evaluation, in the order told.
+    evaluations: Vec<Vec<OwnedEpisode>>,
+    model: Option<StepModel>,
+}
+
+impl ModelMean {
+    /// The prior mean for `policy`, whose features at an observation are `features`.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] when the feature map does not make the policy's features.
+    pub fn new(policy: Policy, features: FeatureMap) -> Result<Self> {
+        ensure_len(
+            "feature map's features (the policy's)",
+            policy.feature_dim(),
+            features.feature_dim(),
+        )?;
+        Ok(Self {
+            policy,
+            features,
+            neighbours: MODEL_MEAN_NEIGHBOURS,
+            evaluations: Vec::new(),
+            model: None,
+        })
+    }
+
+    /// Evaluations told.
+    pub fn len(&self) -> usize {
+        self.evaluations.len()
+    }
+
+    /// Whether none was told.
+    pub fn is_empty(&self) -> bool {
+        self.evaluations.is_empty()
+    }
+
+    fn rebuild(&self) -> Result<Option<StepModel>> {
+        let mut episodes = Vec::new();
+        let mut groups = Vec::new();
+        for (g, evaluation) in self.evaluations.iter().enumerate() {
+            for episode in evaluation {
+                episodes.push(episode.view());
+                groups.push(g);
+            }
+        }
+        if episodes.is_empty() {
+            return Ok(None);
+        }
+        match StepModel::with_groups(
+            self.features.observation_dim(),
+            self.policy.num_actions(),
+            self.neighbours,
+            &episodes,
+            &groups,
+        ) {
+            Ok(model) => Ok(Some(model)),
+            // No step is a sample yet (one-step episodes cut by the time limit): no model.
+            Err(Error::Empty { what }) if what.starts_with("model samples") => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+}
+
+impl crate::bo::LearnedMean for ModelMean {
+    fn tell(&mut self, index: usize, episodes: &[StoredEpisode<'_>]) -> Result<()> {
+        ensure_len(
+            "model evaluation index (the evaluations told)",
+            self.len(),
+            index,
+        )?;
+        if episodes.is_empty() {
+            return Err(Error::Empty {
+                what: "episodes of the evaluation (the model needs its steps)",
+            });
+        }
+        self.evaluations.push(
+            episodes
+                .iter()
+                .map(|e| OwnedEpisode {
+                    observations: e.observations.to_vec(),
+                    actions: e.actions.to_vec(),
+                    rewards: e.rewards.to_vec(),
+                    terminated: e.terminated,
+                })
+                .collect(),
+        );
+        match self.rebuild() {
+            Ok(model) => {
+                self.model = model;
+                Ok(())
+            }
+            Err(e) => {
+                self.evaluations.pop();
+                Err(e)
+            }
+        }
+    }
+
+    fn forget_last(&mut self) {
+        self.evaluations.pop();
+        // The model without the last evaluation was built before from the same episodes.
+        self.model = self.rebuild().unwrap_or(None);
+    }
+
+    fn prior_means(&self, thetas: &[f64], exclude: Option<usize>, out: &mut [f64]) -> Result<()> {
+        let p = self.policy.num_parameters();
+        ensure_len(
+            "prior-mean thetas (points × parameters)",
+            out.len() * p,
+            thetas.len(),
+        )?;
+        let Some(model) = self
+            .model
+            .as_ref()
+            .filter(|m| m.has_samples_outside(exclude))
+        else {
+            out.fill(0.0);
+            return Ok(());
+        };
+        let starts: Vec<f64> = (0..model.episodes().min(MODEL_MEAN_STARTS))
+            .map(|e| model.start(e))
+            .collect::<Result<Vec<_>>>()?
+            .concat();
+        model.predicted_returns(
+            &self.policy,
+            thetas,
+            &self.features,
+            &starts,
+            model.longest_episode(),
+            exclude,
+            out,
         )
     }
 }

@@ -348,3 +348,61 @@ fn batched_predictions_are_the_single_ones_averaged_at_any_thread_count() {
             .is_err()
     );
 }
+
+#[test]
+fn the_model_mean_leaves_an_evaluation_out_and_is_zero_without_other_data() {
+    use crate::bo::LearnedMean;
+    let (policy, theta, map) = threshold_policy(2.0);
+    let data = random_episodes(60, 30, 4);
+    let mut mean = ModelMean::new(policy, map.clone()).expect("shapes");
+    let view = stored(&data);
+    // Evaluation 0 holds episodes 0..30, evaluation 1 the other 30.
+    mean.tell(0, &view[..30]).expect("tell");
+    let mut out = [0.0];
+    mean.prior_means(&theta, Some(0), &mut out).expect("prior");
+    assert_eq!(
+        out[0].to_bits(),
+        0f64.to_bits(),
+        "no data outside evaluation 0"
+    );
+    assert!(
+        mean.tell(2, &view[30..]).is_err(),
+        "evaluations are told in order"
+    );
+    mean.tell(1, &view[30..]).expect("tell");
+    // Leaving evaluation 0 out is the model of evaluation 1's episodes alone, rolled out from the
+    // first three stored starts (evaluation 0's) for the longest stored episode's length.
+    let only_one = StepModel::new(1, 2, MODEL_MEAN_NEIGHBOURS, &view[30..]).expect("model");
+    let all = StepModel::new(1, 2, MODEL_MEAN_NEIGHBOURS, &view).expect("model");
+    let starts: Vec<f64> = (0..3).map(|e| all.start(e).expect("start")[0]).collect();
+    let mut expected = [0.0];
+    only_one
+        .predicted_returns(
+            &policy,
+            &theta,
+            &map,
+            &starts,
+            all.longest_episode(),
+            None,
+            &mut expected,
+        )
+        .expect("rollouts");
+    mean.prior_means(&theta, Some(0), &mut out).expect("prior");
+    assert_eq!(out[0].to_bits(), expected[0].to_bits());
+    // Without exclusion every episode counts.
+    all.predicted_returns(
+        &policy,
+        &theta,
+        &map,
+        &starts,
+        all.longest_episode(),
+        None,
+        &mut expected,
+    )
+    .expect("rollouts");
+    mean.prior_means(&theta, None, &mut out).expect("prior");
+    assert_eq!(out[0].to_bits(), expected[0].to_bits());
+    mean.forget_last();
+    assert_eq!(mean.len(), 1);
+    assert!(ModelMean::new(Policy::logistic(3).expect("shape"), map).is_err());
+}
