@@ -66,7 +66,7 @@ use crate::direct::{self, Batch};
 use crate::error::{Error, Result, ensure_finite, ensure_len};
 use crate::gp::{Curvature, Gp, GpConfig, MAX_TARGET_MAGNITUDE, RepairStats};
 use crate::kernel::{ClippedEstimates, Dataset, Kernel, Points};
-use crate::model::StoredEpisode;
+use crate::model::EvaluationSteps;
 
 mod config;
 mod design;
@@ -358,7 +358,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     }
 
     /// The optimiser with a learned prior mean (see [`LearnedMean`]): its GP models the residual of
-    /// the returns, and evaluations are told with their episodes ([`BayesOpt::tell_with_episodes`]).
+    /// the returns, and evaluations are told with their episodes ([`BayesOpt::tell_with_steps`]).
     ///
     /// # Errors
     /// [`Error::InvalidParameter`] once observations were told (their targets were the returns).
@@ -377,6 +377,35 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     /// Whether the GP models the residual of a learned mean.
     pub fn has_learned_mean(&self) -> bool {
         self.learned_mean.is_some()
+    }
+
+    /// Posterior mean and variance of the *return* at each θ of `thetas` (row-major): the GP's, plus
+    /// the learned prior mean where the GP models its residual.
+    ///
+    /// # Errors
+    /// [`Error::Empty`] before the first observation; the errors of the prediction and of the learned
+    /// mean.
+    pub fn posterior(&self, thetas: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
+        let Some(gp) = &self.gp else {
+            return Err(Error::Empty {
+                what: "observations",
+            });
+        };
+        let query = Points::from_flat(self.config.dim(), thetas.to_vec())?;
+        let mut prediction = gp.predict(&query)?;
+        if let Some(learned) = &self.learned_mean {
+            let mut prior = vec![0.0; prediction.mean.len()];
+            learned.prior_means(thetas, None, &mut prior)?;
+            for (mean, prior) in prediction.mean.iter_mut().zip(prior) {
+                *mean += prior;
+            }
+        }
+        Ok((prediction.mean, prediction.variance))
+    }
+
+    /// The learned mean, for its owner to give it the episodes of a restored optimiser.
+    pub fn learned_mean_mut(&mut self) -> Option<&mut (dyn LearnedMean + 'static)> {
+        self.learned_mean.as_deref_mut()
     }
 
     /// The best return told so far (the incumbent of the acquisition), −∞ before any.
@@ -949,26 +978,27 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
     ) -> Result<()> {
         if self.learned_mean.is_some() {
             return Err(Error::InvalidParameter {
-                name: "episodes",
+                name: "steps",
                 value: 0.0,
-                reason: "a learned mean needs the evaluation's episodes: use tell_with_episodes",
+                reason: "a learned mean needs the steps of the evaluation's episodes: use tell_with_steps",
             });
         }
         self.tell_target(theta, item, value, value)
     }
 
     /// [`BayesOpt::tell`] for an optimiser with a learned mean ([`BayesOpt::with_learned_mean`]):
-    /// the episodes of the evaluation go to the learned mean first, and the GP models the return's
-    /// residual from the learned mean without them. Without a learned mean the episodes are ignored.
+    /// the steps of the evaluation's episodes go to the learned mean first, and the GP models the
+    /// return's residual from the learned mean without them. Without a learned mean the steps are
+    /// ignored.
     ///
     /// # Errors
     /// As [`BayesOpt::tell`], and the learned mean's for the episodes. On error nothing changes.
-    pub fn tell_with_episodes(
+    pub fn tell_with_steps(
         &mut self,
         theta: &[f64],
         item: <K::Data as Dataset>::Item<'_>,
         value: f64,
-        episodes: &[StoredEpisode<'_>],
+        steps: &EvaluationSteps<'_>,
     ) -> Result<()> {
         let index = self.values.len();
         if self.learned_mean.is_none() {
@@ -977,7 +1007,7 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         self.check_tell(theta, value)?;
         let mut prior = [0.0];
         if let Some(learned) = &mut self.learned_mean {
-            learned.tell(index, episodes)?;
+            learned.tell(index, steps)?;
             if let Err(e) = learned.prior_means(theta, Some(index), &mut prior) {
                 learned.forget_last();
                 return Err(e);

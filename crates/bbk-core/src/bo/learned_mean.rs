@@ -10,15 +10,18 @@
 //! those residuals, since each new evaluation changes the model.
 
 use crate::error::Result;
-use crate::model::StoredEpisode;
+use crate::model::EvaluationSteps;
 
 /// A prior mean of the return learned from the evaluations' episodes.
 pub trait LearnedMean: Send + std::fmt::Debug {
-    /// Adds the episodes of evaluation `index` (evaluations are numbered from 0 in the order told).
+    /// Adds the steps of evaluation `index` (evaluations are numbered from 0 in the order told).
     ///
     /// # Errors
-    /// Invalid episodes (typed errors naming the problem); nothing changes on error.
-    fn tell(&mut self, index: usize, episodes: &[StoredEpisode<'_>]) -> Result<()>;
+    /// Invalid steps (typed errors naming the problem); nothing changes on error.
+    fn tell(&mut self, index: usize, steps: &EvaluationSteps<'_>) -> Result<()>;
+
+    /// The steps told for evaluation `index` (a checkpoint stores them).
+    fn steps(&self, index: usize) -> Option<EvaluationSteps<'_>>;
 
     /// Removes the last evaluation told again (the optimiser's tell failed after [`LearnedMean::tell`]).
     fn forget_last(&mut self);

@@ -10,7 +10,7 @@ use crate::direct::DirectVariant;
 use crate::direct::test_functions::{self, TestFunction};
 use crate::gp::FitOptions;
 use crate::kernel::{Matern52, SquaredExponential};
-use crate::model::StoredEpisode;
+use crate::model::EvaluationSteps;
 
 fn matern(dim: usize) -> GpConfig<Matern52> {
     GpConfig::new(Matern52::new(&vec![0.3; dim]).expect("valid"))
@@ -1747,10 +1747,13 @@ struct KnownMean {
 }
 
 impl LearnedMean for KnownMean {
-    fn tell(&mut self, index: usize, _: &[StoredEpisode<'_>]) -> Result<()> {
+    fn tell(&mut self, index: usize, _: &EvaluationSteps<'_>) -> Result<()> {
         assert_eq!(index, self.told, "evaluations are told in order");
         self.told += 1;
         Ok(())
+    }
+    fn steps(&self, _: usize) -> Option<EvaluationSteps<'_>> {
+        None
     }
     fn forget_last(&mut self) {
         self.told -= 1;
@@ -1772,10 +1775,13 @@ struct MeanOfOthers {
 }
 
 impl LearnedMean for MeanOfOthers {
-    fn tell(&mut self, index: usize, episodes: &[StoredEpisode<'_>]) -> Result<()> {
+    fn tell(&mut self, index: usize, steps: &EvaluationSteps<'_>) -> Result<()> {
         assert_eq!(index, self.values.len());
-        self.values.push(episodes[0].rewards[0]);
+        self.values.push(steps.rewards[0]);
         Ok(())
+    }
+    fn steps(&self, _: usize) -> Option<EvaluationSteps<'_>> {
+        None
     }
     fn forget_last(&mut self) {
         self.values.pop();
@@ -1795,20 +1801,22 @@ impl LearnedMean for MeanOfOthers {
     }
 }
 
-/// `tell_with_episodes` for the tests' learned means, which read one reward: the value.
+/// `tell_with_steps` for the tests' learned means, which read one reward: the value.
 fn tell_value<K: Kernel<Data = Points, Query = Points>>(
     bo: &mut BayesOpt<K>,
     theta: &[f64],
     value: f64,
 ) -> Result<()> {
     let (observation, action, reward) = ([0.0], [0], [value]);
-    let episode = StoredEpisode {
+    let steps = EvaluationSteps {
+        observation_dim: 1,
         observations: &observation,
         actions: &action,
         rewards: &reward,
-        terminated: true,
+        lengths: &[1],
+        terminated: &[true],
     };
-    bo.tell_with_episodes(theta, theta, value, &[episode])
+    bo.tell_with_steps(theta, theta, value, &steps)
 }
 
 fn narrow_bowl(theta: &[f64]) -> f64 {
@@ -1851,7 +1859,7 @@ fn an_exact_learned_mean_sends_the_first_model_based_ask_to_the_optimum() {
 }
 
 #[test]
-fn a_learned_mean_needs_the_episodes_and_a_failed_tell_leaves_it_unchanged() {
+fn a_learned_mean_needs_the_steps_and_a_failed_tell_leaves_it_unchanged() {
     let config = BayesOptConfig::new(vec![(0.0, 1.0)])
         .expect("valid")
         .with_foreign_points(true);
@@ -1861,10 +1869,7 @@ fn a_learned_mean_needs_the_episodes_and_a_failed_tell_leaves_it_unchanged() {
         .expect("fresh");
     assert!(matches!(
         bo.tell_point(&[0.2], 1.0),
-        Err(Error::InvalidParameter {
-            name: "episodes",
-            ..
-        })
+        Err(Error::InvalidParameter { name: "steps", .. })
     ));
     tell_value(&mut bo, &[0.2], 1.0).expect("tell");
     // Outside the box: refused before the learned mean sees it, and the next tell is index 1.

@@ -193,6 +193,128 @@ pub struct StoredEpisode<'a> {
     pub terminated: bool,
 }
 
+/// The steps of one evaluation's episodes as a learned model needs them: the observation of every
+/// step (row-major, `observation_dim` columns), its discrete action and its reward, and per episode
+/// its length and whether the task ended it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvaluationSteps<'a> {
+    /// Components of an observation.
+    pub observation_dim: usize,
+    /// `steps × observation_dim` values.
+    pub observations: &'a [f64],
+    /// The action of every step.
+    pub actions: &'a [usize],
+    /// The reward of every step.
+    pub rewards: &'a [f64],
+    /// Steps of each episode (they add up to the steps).
+    pub lengths: &'a [usize],
+    /// Whether the task ended each episode.
+    pub terminated: &'a [bool],
+}
+
+impl<'a> EvaluationSteps<'a> {
+    /// The episodes, checked for consistent lengths.
+    ///
+    /// # Errors
+    /// [`Error::Empty`] for no episode or no observation component; [`Error::DimensionMismatch`] when
+    /// the lengths do not add up to the steps, or the observations, rewards or termination flags
+    /// disagree with them.
+    pub fn episodes(&self) -> Result<Vec<StoredEpisode<'a>>> {
+        if self.lengths.is_empty() {
+            return Err(Error::Empty {
+                what: "episodes of the evaluation's steps",
+            });
+        }
+        if self.observation_dim == 0 {
+            return Err(Error::Empty {
+                what: "observation of the evaluation's steps",
+            });
+        }
+        let steps: usize = self.lengths.iter().sum();
+        ensure_len(
+            "evaluation's actions (the episodes' steps)",
+            steps,
+            self.actions.len(),
+        )?;
+        ensure_len(
+            "evaluation's rewards (one per step)",
+            steps,
+            self.rewards.len(),
+        )?;
+        ensure_len(
+            "evaluation's observations (steps × observation components)",
+            steps * self.observation_dim,
+            self.observations.len(),
+        )?;
+        ensure_len(
+            "evaluation's termination flags (one per episode)",
+            self.lengths.len(),
+            self.terminated.len(),
+        )?;
+        let d = self.observation_dim;
+        let mut start = 0;
+        Ok(self
+            .lengths
+            .iter()
+            .zip(self.terminated)
+            .map(|(&length, &terminated)| {
+                let steps = start..start + length;
+                start += length;
+                StoredEpisode {
+                    observations: &self.observations[steps.start * d..steps.end * d],
+                    actions: &self.actions[steps.clone()],
+                    rewards: &self.rewards[steps],
+                    terminated,
+                }
+            })
+            .collect())
+    }
+
+    /// An owned copy.
+    pub fn to_owned_steps(&self) -> OwnedEvaluationSteps {
+        OwnedEvaluationSteps {
+            observation_dim: self.observation_dim,
+            observations: self.observations.to_vec(),
+            actions: self.actions.to_vec(),
+            rewards: self.rewards.to_vec(),
+            lengths: self.lengths.to_vec(),
+            terminated: self.terminated.to_vec(),
+        }
+    }
+}
+
+/// [`EvaluationSteps`] that own their data (a checkpoint holds these).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct OwnedEvaluationSteps {
+    /// See [`EvaluationSteps::observation_dim`].
+    pub observation_dim: usize,
+    /// See [`EvaluationSteps::observations`].
+    pub observations: Vec<f64>,
+    /// See [`EvaluationSteps::actions`].
+    pub actions: Vec<usize>,
+    /// See [`EvaluationSteps::rewards`].
+    pub rewards: Vec<f64>,
+    /// See [`EvaluationSteps::lengths`].
+    pub lengths: Vec<usize>,
+    /// See [`EvaluationSteps::terminated`].
+    pub terminated: Vec<bool>,
+}
+
+impl OwnedEvaluationSteps {
+    /// A view.
+    pub fn view(&self) -> EvaluationSteps<'_> {
+        EvaluationSteps {
+            observation_dim: self.observation_dim,
+            observations: &self.observations,
+            actions: &self.actions,
+            rewards: &self.rewards,
+            lengths: &self.lengths,
+            terminated: &self.terminated,
+        }
+    }
+}
+
 /// The samples of one action: the scaled observations in a k-d tree, and per sample the change of
 /// the observation, the reward and whether the step ended its episode.
 #[derive(Debug, Clone)]
@@ -614,26 +736,6 @@ impl StepModel {
     }
 }
 
-/// An episode as [`ModelMean`] keeps it.
-#[derive(Debug, Clone, PartialEq)]
-struct OwnedEpisode {
-    observations: Vec<f64>,
-    actions: Vec<usize>,
-    rewards: Vec<f64>,
-    terminated: bool,
-}
-
-impl OwnedEpisode {
-    fn view(&self) -> StoredEpisode<'_> {
-        StoredEpisode {
-            observations: &self.observations,
-            actions: &self.actions,
-            rewards: &self.rewards,
-            terminated: self.terminated,
-        }
-    }
-}
-
 /// Start states a [`ModelMean`] rolls out from: the first observations of this many stored episodes
 /// (the first ones, the initial design's, so that they stay the same between asks).
 pub const MODEL_MEAN_STARTS: usize = 3;
@@ -652,8 +754,8 @@ pub struct ModelMean {
     policy: Policy,
     features: FeatureMap,
     neighbours: usize,
-    /// The episodes of each evaluation, in the order told.
-    evaluations: Vec<Vec<OwnedEpisode>>,
+    /// The steps of each evaluation, in the order told.
+    evaluations: Vec<OwnedEvaluationSteps>,
     model: Option<StepModel>,
 }
 
@@ -691,8 +793,8 @@ impl ModelMean {
         let mut episodes = Vec::new();
         let mut groups = Vec::new();
         for (g, evaluation) in self.evaluations.iter().enumerate() {
-            for episode in evaluation {
-                episodes.push(episode.view());
+            for episode in evaluation.view().episodes()? {
+                episodes.push(episode);
                 groups.push(g);
             }
         }
@@ -715,28 +817,19 @@ impl ModelMean {
 }
 
 impl crate::bo::LearnedMean for ModelMean {
-    fn tell(&mut self, index: usize, episodes: &[StoredEpisode<'_>]) -> Result<()> {
+    fn tell(&mut self, index: usize, steps: &EvaluationSteps<'_>) -> Result<()> {
         ensure_len(
             "model evaluation index (the evaluations told)",
             self.len(),
             index,
         )?;
-        if episodes.is_empty() {
-            return Err(Error::Empty {
-                what: "episodes of the evaluation (the model needs its steps)",
-            });
-        }
-        self.evaluations.push(
-            episodes
-                .iter()
-                .map(|e| OwnedEpisode {
-                    observations: e.observations.to_vec(),
-                    actions: e.actions.to_vec(),
-                    rewards: e.rewards.to_vec(),
-                    terminated: e.terminated,
-                })
-                .collect(),
-        );
+        ensure_len(
+            "evaluation's observation components (the feature map's)",
+            self.features.observation_dim(),
+            steps.observation_dim,
+        )?;
+        steps.episodes()?;
+        self.evaluations.push(steps.to_owned_steps());
         match self.rebuild() {
             Ok(model) => {
                 self.model = model;
@@ -747,6 +840,10 @@ impl crate::bo::LearnedMean for ModelMean {
                 Err(e)
             }
         }
+    }
+
+    fn steps(&self, index: usize) -> Option<EvaluationSteps<'_>> {
+        self.evaluations.get(index).map(OwnedEvaluationSteps::view)
     }
 
     fn forget_last(&mut self) {

@@ -357,7 +357,26 @@ fn the_model_mean_leaves_an_evaluation_out_and_is_zero_without_other_data() {
     let mut mean = ModelMean::new(policy, map.clone()).expect("shapes");
     let view = stored(&data);
     // Evaluation 0 holds episodes 0..30, evaluation 1 the other 30.
-    mean.tell(0, &view[..30]).expect("tell");
+    let steps = |episodes: &[Episode]| {
+        let mut owned = OwnedEvaluationSteps {
+            observation_dim: 1,
+            observations: Vec::new(),
+            actions: Vec::new(),
+            rewards: Vec::new(),
+            lengths: Vec::new(),
+            terminated: Vec::new(),
+        };
+        for (o, a, r, t) in episodes {
+            owned.observations.extend_from_slice(o);
+            owned.actions.extend_from_slice(a);
+            owned.rewards.extend_from_slice(r);
+            owned.lengths.push(a.len());
+            owned.terminated.push(*t);
+        }
+        owned
+    };
+    let (first, second) = (steps(&data[..30]), steps(&data[30..]));
+    mean.tell(0, &first.view()).expect("tell");
     let mut out = [0.0];
     mean.prior_means(&theta, Some(0), &mut out).expect("prior");
     assert_eq!(
@@ -366,10 +385,11 @@ fn the_model_mean_leaves_an_evaluation_out_and_is_zero_without_other_data() {
         "no data outside evaluation 0"
     );
     assert!(
-        mean.tell(2, &view[30..]).is_err(),
+        mean.tell(2, &second.view()).is_err(),
         "evaluations are told in order"
     );
-    mean.tell(1, &view[30..]).expect("tell");
+    mean.tell(1, &second.view()).expect("tell");
+    assert_eq!(mean.steps(1), Some(second.view()));
     // Leaving evaluation 0 out is the model of evaluation 1's episodes alone, rolled out from the
     // first three stored starts (evaluation 0's) for the longest stored episode's length.
     let only_one = StepModel::new(1, 2, MODEL_MEAN_NEIGHBOURS, &view[30..]).expect("model");

@@ -301,14 +301,7 @@ where
     }
 
     fn predict(&self, thetas: &[f64]) -> Result<(Vec<f64>, Vec<f64>)> {
-        let Some(gp) = self.gp() else {
-            return Err(Error::Empty {
-                what: "observations",
-            });
-        };
-        let query = Points::from_flat(self.config().dim(), thetas.to_vec())?;
-        let prediction = gp.predict(&query)?;
-        Ok((prediction.mean, prediction.variance))
+        self.posterior(thetas)
     }
 
     fn model_state(&self) -> ModelState {
