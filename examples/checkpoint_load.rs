@@ -62,6 +62,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     actions: (&actions).into(),
                     lengths: &[steps],
                 }),
+                model_steps: None,
             })?;
         }
         let path = dir.join(format!("n{n}.json"));

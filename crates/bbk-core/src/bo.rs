@@ -403,6 +403,11 @@ impl<K: Kernel<Query = Points>> BayesOpt<K> {
         Ok((prediction.mean, prediction.variance))
     }
 
+    /// The learned mean, if the GP models its residual.
+    pub fn learned_mean(&self) -> Option<&(dyn LearnedMean + 'static)> {
+        self.learned_mean.as_deref()
+    }
+
     /// The learned mean, for its owner to give it the episodes of a restored optimiser.
     pub fn learned_mean_mut(&mut self) -> Option<&mut (dyn LearnedMean + 'static)> {
         self.learned_mean.as_deref_mut()

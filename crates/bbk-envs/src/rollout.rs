@@ -29,6 +29,10 @@ pub struct Trajectory {
     rewards: Vec<f64>,
     terminated: bool,
     truncated: bool,
+    /// Also record the observation of every step ([`Trajectory::record_observations`]).
+    recording_observations: bool,
+    observation_dim: usize,
+    observations: Vec<f64>,
 }
 
 impl Trajectory {
@@ -41,7 +45,27 @@ impl Trajectory {
             rewards: Vec::with_capacity(steps),
             terminated: false,
             truncated: false,
+            recording_observations: false,
+            observation_dim: 0,
+            observations: Vec::new(),
         }
+    }
+
+    /// Whether later rollouts also record the observation of every step (a learned model of the
+    /// environment needs them; the behaviour kernel does not).
+    pub fn record_observations(&mut self, on: bool) {
+        self.recording_observations = on;
+    }
+
+    /// The observation of every step in which the action was chosen, row-major
+    /// (`len() × observation_dim()`), as f64; empty unless [`Trajectory::record_observations`].
+    pub fn observations(&self) -> &[f64] {
+        &self.observations
+    }
+
+    /// Components of a recorded observation (0 when none are recorded).
+    pub fn observation_dim(&self) -> usize {
+        self.observation_dim
     }
 
     fn reset(&mut self, feature_dim: usize, steps: usize) {
@@ -54,6 +78,8 @@ impl Trajectory {
         self.rewards.reserve(steps);
         self.terminated = false;
         self.truncated = false;
+        self.observations.clear();
+        self.observation_dim = 0;
     }
 
     /// Number of steps.
@@ -179,6 +205,13 @@ pub fn rollout_into(
             None => policy.act_deterministic(theta, &features)?,
             Some(rng) => policy.sample(theta, &features, rng)?,
         };
+        if trajectory.recording_observations {
+            let observation = env.observation();
+            trajectory.observation_dim = observation.len();
+            trajectory
+                .observations
+                .extend(observation.iter().map(|&o| f64::from(o)));
+        }
         let step = env.step(action.into())?;
         trajectory.features.extend_from_slice(&features);
         trajectory.actions.push(action);

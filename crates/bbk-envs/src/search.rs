@@ -135,6 +135,8 @@ impl EpisodeEvaluator for DomainEvaluator {
         reset_seed: u64,
         steps: Option<&mut StepLog>,
     ) -> Result<Episode, EvaluationError> {
+        let model_steps = steps.as_ref().is_some_and(|log| log.wants_model_steps());
+        self.trajectory.record_observations(model_steps);
         rollout_into(
             self.env.as_mut(),
             &self.policy,
@@ -147,6 +149,12 @@ impl EpisodeEvaluator for DomainEvaluator {
         let t = &self.trajectory;
         if let Some(log) = steps {
             log.extend_discrete(t.features(), t.actions());
+            if model_steps && t.observation_dim() > 0 {
+                let d = t.observation_dim();
+                for (observation, &reward) in t.observations().chunks_exact(d).zip(t.rewards()) {
+                    log.push_model_step(observation, reward);
+                }
+            }
         }
         Ok(Episode {
             episode_return: t.episode_return(),
@@ -188,6 +196,18 @@ impl DomainSearch {
             spec,
             budget: Budget::episodes(DEFAULT_EPISODES),
         })
+    }
+
+    /// Adds the model-based prior mean of stage F (docs/method_selection.md) with the environment's
+    /// own feature map ([`crate::domains::PolicyDomain::feature_map`]): the GP then models the
+    /// residual of the returns a k-nearest-neighbour model of the evaluated steps predicts.
+    ///
+    /// # Errors
+    /// [`SearchError::UnknownDomain`] for an environment that is not registered.
+    pub fn with_model_mean(mut self) -> Result<Self, SearchError> {
+        let features = search_domain(&self.env)?.feature_map();
+        self.spec.model_mean = Some(bbk_core::session::ModelMeanSpec { features });
+        Ok(self)
     }
 
     /// Checks the specification and the budget.

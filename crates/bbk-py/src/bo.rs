@@ -311,6 +311,7 @@ impl PyBayesOpt {
             theta: &theta,
             value,
             trajectories,
+            model_steps: None,
         };
         py.detach(|| self.lock().tell(&observation))
             .map_err(errors::core)

@@ -59,7 +59,8 @@ use crate::policy::Policy;
 use neighbours::{KdTree, MAX_NEIGHBOURS, Neighbours};
 
 /// Where one policy feature comes from: an observation component, centred and scaled, or the bias.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum FeatureSource {
     /// `(observation[index] − centre) / scale`.
     Observation {
@@ -93,10 +94,35 @@ pub enum FeatureSource {
 /// assert_eq!(features, [1.0, 1.0, 1.0]);
 /// # Ok::<(), bbk_core::Error>(())
 /// ```
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "FeatureMapFields", into = "FeatureMapFields")]
 pub struct FeatureMap {
     observation_dim: usize,
     sources: Vec<FeatureSource>,
+}
+
+/// [`FeatureMap`]'s serialised form, checked by [`FeatureMap::new`] when read.
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+struct FeatureMapFields {
+    observation_dim: usize,
+    sources: Vec<FeatureSource>,
+}
+
+impl TryFrom<FeatureMapFields> for FeatureMap {
+    type Error = Error;
+    fn try_from(fields: FeatureMapFields) -> Result<Self> {
+        Self::new(fields.observation_dim, fields.sources)
+    }
+}
+
+impl From<FeatureMap> for FeatureMapFields {
+    fn from(map: FeatureMap) -> Self {
+        Self {
+            observation_dim: map.observation_dim,
+            sources: map.sources,
+        }
+    }
 }
 
 impl FeatureMap {

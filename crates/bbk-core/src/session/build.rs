@@ -3,7 +3,7 @@
 //! To add a kernel, add a [`KernelSpec`] variant and one arm here; the session, the checkpoints and
 //! every front end then work with it unchanged.
 
-use crate::bo::{BayesOpt, BayesOptConfig, HyperPolicy};
+use crate::bo::{BayesOpt, BayesOptConfig, HyperPolicy, LearnedMean};
 use crate::error::Result;
 use crate::gp::{FitOptions, GpConfig};
 use crate::kernel::{
@@ -11,6 +11,7 @@ use crate::kernel::{
     Points, SquaredExponential,
 };
 use crate::linalg::JitterLadder;
+use crate::model::ModelMean;
 
 use super::optimizer::{ObservationData, Optimizer};
 use super::spec::{KernelSpec, RefitPolicy, Scale, Scales, SearchSpec};
@@ -50,17 +51,30 @@ impl SearchSpec {
                     kernel,
                     jitter,
                     BehaviorData::new(policy, *estimator),
+                    self.learned_mean()?,
                 )
             }
             KernelSpec::Se { rho } => {
                 let mut kernel = SquaredExponential::new(&rho.values(dim)?)?;
                 fix_all(&mut kernel, !rho.is_fitted())?;
-                optimizer(config, kernel, jitter, Points::new(dim)?)
+                optimizer(
+                    config,
+                    kernel,
+                    jitter,
+                    Points::new(dim)?,
+                    self.learned_mean()?,
+                )
             }
             KernelSpec::Matern { length_scales } => {
                 let mut kernel = Matern52::new(&length_scales.values(dim)?)?;
                 fix_all(&mut kernel, !length_scales.is_fitted())?;
-                optimizer(config, kernel, jitter, Points::new(dim)?)
+                optimizer(
+                    config,
+                    kernel,
+                    jitter,
+                    Points::new(dim)?,
+                    self.learned_mean()?,
+                )
             }
             KernelSpec::BehaviorTimesSe {
                 alpha,
@@ -115,7 +129,28 @@ impl SearchSpec {
             };
             kernel.set_fixed_by_name(&h.name, !fitted)?;
         }
-        optimizer(config, kernel, jitter, self.behavior_data(estimator)?)
+        optimizer(
+            config,
+            kernel,
+            jitter,
+            self.behavior_data(estimator)?,
+            self.learned_mean()?,
+        )
+    }
+
+    /// The model-based prior mean the specification asks for (`validate` checked its shapes).
+    fn learned_mean(&self) -> Result<Option<Box<dyn LearnedMean>>> {
+        let Some(model_mean) = &self.model_mean else {
+            return Ok(None);
+        };
+        let policy = self
+            .policy
+            .ok_or(crate::Error::Empty { what: "policy" })?
+            .policy()?;
+        Ok(Some(Box::new(ModelMean::new(
+            policy,
+            model_mean.features.clone(),
+        )?)))
     }
 
     /// The empty training data of the behaviour kernels (`validate` checked that there is a policy).
@@ -172,11 +207,16 @@ fn optimizer<K>(
     kernel: K,
     jitter: JitterLadder,
     data: K::Data,
+    learned_mean: Option<Box<dyn LearnedMean>>,
 ) -> Result<Box<dyn Optimizer>>
 where
     K: Kernel<Query = Points> + 'static,
     K::Data: ObservationData,
 {
     let gp = GpConfig::new(kernel).with_jitter(jitter);
-    Ok(Box::new(BayesOpt::new(config, gp, data)?))
+    let optimizer = BayesOpt::new(config, gp, data)?;
+    Ok(Box::new(match learned_mean {
+        Some(learned) => optimizer.with_learned_mean(learned)?,
+        None => optimizer,
+    }))
 }

@@ -15,6 +15,7 @@ use super::optimizer::{Observation, Trajectories};
 use crate::error::{Error, Result};
 use crate::gp::RepairStats;
 use crate::kernel::ClippedEstimates;
+use crate::model::EvaluationSteps;
 use crate::policy::ActionRows;
 use crate::random::episode_seed;
 
@@ -117,6 +118,14 @@ pub struct StepLog {
     continuous_dim: usize,
     /// A continuous action of another dimension than the first was logged.
     mixed_dims: bool,
+    /// The search also needs each step's observation and reward ([`StepLog::wants_model_steps`]).
+    model_steps: bool,
+    observations: Vec<f64>,
+    rewards: Vec<f64>,
+    /// Components of the first observation logged (0 before it).
+    observation_dim: usize,
+    /// An observation of another dimension than the first was logged.
+    mixed_observations: bool,
 }
 
 impl StepLog {
@@ -187,7 +196,7 @@ impl StepLog {
         })
     }
 
-    /// Forgets every step.
+    /// Forgets every step (and keeps whether model steps are wanted).
     pub fn clear(&mut self) {
         self.features.clear();
         self.discrete.clear();
@@ -195,6 +204,57 @@ impl StepLog {
         self.continuous_steps = 0;
         self.continuous_dim = 0;
         self.mixed_dims = false;
+        self.observations.clear();
+        self.rewards.clear();
+        self.observation_dim = 0;
+        self.mixed_observations = false;
+    }
+
+    /// Whether the search also needs each step's observation and reward, which an evaluator then
+    /// logs with [`StepLog::push_model_step`] (a learned model of the environment learns from them).
+    pub fn wants_model_steps(&self) -> bool {
+        self.model_steps
+    }
+
+    /// Sets [`StepLog::wants_model_steps`] (the session does, from its optimiser).
+    pub fn set_wants_model_steps(&mut self, wanted: bool) {
+        self.model_steps = wanted;
+    }
+
+    /// Logs the observation in which the step's action was chosen and the step's reward.
+    pub fn push_model_step(&mut self, observation: &[f64], reward: f64) {
+        if self.rewards.is_empty() {
+            self.observation_dim = observation.len();
+        } else if observation.len() != self.observation_dim {
+            self.mixed_observations = true;
+        }
+        self.observations.extend_from_slice(observation);
+        self.rewards.push(reward);
+    }
+
+    /// Steps logged with [`StepLog::push_model_step`].
+    pub fn model_step_count(&self) -> usize {
+        self.rewards.len()
+    }
+
+    /// The logged observations (row-major), their dimension and the rewards.
+    ///
+    /// Errors: [`Error::DimensionMismatch`] when observations of different dimensions were logged;
+    /// [`Error::Empty`] for observations with no component.
+    pub fn model_steps(&self) -> Result<(&[f64], usize, &[f64])> {
+        if self.mixed_observations {
+            return Err(Error::DimensionMismatch {
+                what: "logged observations (every observation needs the first one's dimension)",
+                expected: self.observation_dim * self.rewards.len(),
+                got: self.observations.len(),
+            });
+        }
+        if self.observation_dim == 0 && !self.rewards.is_empty() {
+            return Err(Error::Empty {
+                what: "logged observation",
+            });
+        }
+        Ok((&self.observations, self.observation_dim, &self.rewards))
     }
 }
 
@@ -347,6 +407,7 @@ pub enum RunError {
 struct Batch {
     steps: StepLog,
     lengths: Vec<usize>,
+    terminated: Vec<bool>,
     episodes: Vec<Episode>,
 }
 
@@ -388,8 +449,11 @@ impl Session {
         let start = Instant::now();
         let seconds_before = run.seconds;
         let per_theta = budget.episodes_per_theta;
-        let needs_steps = self.optimizer.needs_trajectories();
+        let needs_model_steps = self.optimizer.needs_model_steps();
+        let needs_trajectories = self.optimizer.needs_trajectories();
+        let needs_steps = needs_trajectories || needs_model_steps;
         let mut batch = Batch::default();
+        batch.steps.set_wants_model_steps(needs_model_steps);
         let mut consecutive_failures = 0;
         let mut stopped = false;
         while self.run_records().len() < budget.episodes && !stopped {
@@ -398,6 +462,7 @@ impl Session {
             let theta = self.ask()?;
             batch.steps.clear();
             batch.lengths.clear();
+            batch.terminated.clear();
             batch.episodes.clear();
             let mut failure = None;
             for e in 0..per_theta {
@@ -413,7 +478,17 @@ impl Session {
                                 got: batch.steps.steps() - before,
                             }));
                         }
+                        if needs_model_steps
+                            && batch.steps.model_step_count() != batch.steps.steps()
+                        {
+                            return Err(RunError::Core(Error::DimensionMismatch {
+                                what: "observations and rewards logged by the evaluator vs its steps",
+                                expected: batch.steps.steps(),
+                                got: batch.steps.model_step_count(),
+                            }));
+                        }
                         batch.lengths.push(episode.length);
+                        batch.terminated.push(episode.terminated);
                         batch.episodes.push(episode);
                     }
                     Err(EvaluationError::Failed(reason)) => {
@@ -442,7 +517,7 @@ impl Session {
             consecutive_failures = 0;
             let value =
                 batch.episodes.iter().map(|e| e.episode_return).sum::<f64>() / per_theta as f64;
-            let trajectories = match needs_steps {
+            let trajectories = match needs_trajectories {
                 true => Some(Trajectories {
                     features: batch.steps.features(),
                     actions: batch.steps.actions()?,
@@ -450,10 +525,31 @@ impl Session {
                 }),
                 false => None,
             };
+            let model_steps = match needs_model_steps {
+                true => {
+                    let (observations, observation_dim, rewards) = batch.steps.model_steps()?;
+                    let ActionRows::Discrete(actions) = batch.steps.actions()? else {
+                        return Err(RunError::Core(Error::WrongActionKind {
+                            expected: "discrete (the learned model is per discrete action)",
+                            got: "continuous",
+                        }));
+                    };
+                    Some(EvaluationSteps {
+                        observation_dim,
+                        observations,
+                        actions,
+                        rewards,
+                        lengths: &batch.lengths,
+                        terminated: &batch.terminated,
+                    })
+                }
+                false => None,
+            };
             self.tell(&Observation {
                 theta: &theta,
                 value,
                 trajectories,
+                model_steps,
             })?;
             let best_return =
                 best_of(self.run_records(), per_theta).map_or(value, |(best, _)| best.max(value));

@@ -69,8 +69,9 @@ pub use optimizer::{
 pub use spec::{
     DEFAULT_ALPHA, DEFAULT_ALPHA_SCALE, DEFAULT_DIRECT_BUDGET, DEFAULT_DIRECT_VOLUME_TOLERANCE,
     DEFAULT_ESTIMATOR, DEFAULT_INITIAL_DESIGN, DEFAULT_MAX_JITTER, DEFAULT_SCALE, ESTIMATOR_NAMES,
-    InitialDesign, InnerOptimizer, KernelKind, KernelSettings, KernelSpec, PolicySpec, Preset,
-    RefitPolicy, Scale, Scales, SearchSpec, TrustRegion, estimator_from_name, estimator_name,
+    InitialDesign, InnerOptimizer, KernelKind, KernelSettings, KernelSpec, ModelMeanSpec,
+    PolicySpec, Preset, RefitPolicy, Scale, Scales, SearchSpec, TrustRegion, estimator_from_name,
+    estimator_name,
 };
 
 use crate::error::{Error, Result};
@@ -174,6 +175,7 @@ impl Session {
                         actions: t.actions.to_owned_rows(),
                         lengths: t.lengths.to_vec(),
                     }),
+                    model_steps: o.model_steps.map(|s| s.to_owned_steps()),
                 })
             })
             .collect::<Result<Vec<_>>>()?;

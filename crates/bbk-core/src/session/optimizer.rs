@@ -8,10 +8,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::bo::{BayesOpt, ModelState, Observer};
+use crate::bo::{BayesOpt, LearnedMean, ModelState, Observer};
 use crate::error::{Error, Result};
 use crate::gp::RepairStats;
 use crate::kernel::{BehaviorData, ClippedEstimates, Dataset, EvaluatedPolicy, Kernel, Points};
+use crate::model::{EvaluationSteps, OwnedEvaluationSteps};
 use crate::policy::{ActionElement, ActionRows, Actions, TrajectoryPolicy};
 use crate::random::Pcg64;
 
@@ -37,6 +38,9 @@ pub struct Observation<'a> {
     pub value: f64,
     /// The trajectories; required when [`Optimizer::needs_trajectories`].
     pub trajectories: Option<Trajectories<'a>>,
+    /// The observations and rewards of every step, for a learned model of the environment; required
+    /// when [`Optimizer::needs_model_steps`].
+    pub model_steps: Option<EvaluationSteps<'a>>,
 }
 
 /// [`Trajectories`] that own their data (a checkpoint holds these).
@@ -70,6 +74,10 @@ pub struct StoredObservation {
     pub value: f64,
     /// See [`Observation::trajectories`].
     pub trajectories: Option<OwnedTrajectories>,
+    /// See [`Observation::model_steps`]; absent without a learned model (and from checkpoints
+    /// written before there was one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_steps: Option<OwnedEvaluationSteps>,
 }
 
 impl StoredObservation {
@@ -79,6 +87,7 @@ impl StoredObservation {
             theta: &self.theta,
             value: self.value,
             trajectories: self.trajectories.as_ref().map(OwnedTrajectories::view),
+            model_steps: self.model_steps.as_ref().map(OwnedEvaluationSteps::view),
         }
     }
 }
@@ -197,6 +206,10 @@ pub trait Optimizer: Send + std::fmt::Debug {
     /// Whether observations must carry trajectories.
     fn needs_trajectories(&self) -> bool;
 
+    /// Whether observations must carry the observations and rewards of their steps (the GP models
+    /// the residual of a learned model's prior mean, [`BayesOpt::with_learned_mean`]).
+    fn needs_model_steps(&self) -> bool;
+
     /// The GP's current hyper-parameters by name (the kernel's, then `signal_variance` and
     /// `noise_variance`), as values (not logs).
     fn hyperparameters(&self) -> Vec<(String, f64)>;
@@ -238,7 +251,15 @@ where
 
     fn tell(&mut self, observation: &Observation<'_>) -> Result<()> {
         let item = <K::Data as ObservationData>::item(observation)?;
-        BayesOpt::tell(self, observation.theta, item, observation.value)
+        if !self.has_learned_mean() {
+            return BayesOpt::tell(self, observation.theta, item, observation.value);
+        }
+        let steps = observation.model_steps.ok_or(Error::InvalidParameter {
+            name: "model steps",
+            value: f64::NAN,
+            reason: "the model-based prior mean learns from the steps: pass the observation and the reward of every step",
+        })?;
+        self.tell_with_steps(observation.theta, item, observation.value, &steps)
     }
 
     fn tell_failure(&mut self, theta: &[f64]) -> Result<()> {
@@ -254,10 +275,12 @@ where
         let trajectories = self
             .gp()
             .and_then(|gp| ObservationData::trajectories(gp.data(), i));
+        let model_steps = self.learned_mean().and_then(|learned| learned.steps(i));
         Some(Observation {
             theta,
             value,
             trajectories,
+            model_steps,
         })
     }
 
@@ -279,6 +302,10 @@ where
 
     fn needs_trajectories(&self) -> bool {
         <K::Data as ObservationData>::NEEDS_TRAJECTORIES
+    }
+
+    fn needs_model_steps(&self) -> bool {
+        self.has_learned_mean()
     }
 
     fn hyperparameters(&self) -> Vec<(String, f64)> {
@@ -309,6 +336,26 @@ where
     }
 
     fn restore(&mut self, state: &ModelState, observations: &[StoredObservation]) -> Result<()> {
+        if let Some(learned) = self.learned_mean_mut() {
+            if !learned_is_fresh(learned) {
+                return Err(Error::InvalidCheckpoint {
+                    reason: "restore needs a fresh optimiser".into(),
+                });
+            }
+            for (i, o) in observations.iter().enumerate() {
+                let steps = o
+                    .model_steps
+                    .as_ref()
+                    .ok_or_else(|| Error::InvalidCheckpoint {
+                        reason: format!("observation {i} has no model steps for the learned mean"),
+                    })?;
+                learned
+                    .tell(i, &steps.view())
+                    .map_err(|e| Error::InvalidCheckpoint {
+                        reason: format!("model steps of observation {i}: {e}"),
+                    })?;
+            }
+        }
         let items = observations
             .iter()
             .map(|o| {
@@ -322,4 +369,9 @@ where
     fn add_observer(&mut self, observer: Box<dyn Observer + Send>) {
         self.add_boxed_observer(observer);
     }
+}
+
+/// Whether a learned mean has been told nothing (its first evaluation has no steps).
+fn learned_is_fresh(learned: &dyn LearnedMean) -> bool {
+    learned.steps(0).is_none()
 }

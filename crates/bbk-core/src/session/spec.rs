@@ -930,6 +930,21 @@ pub struct SearchSpec {
     pub max_jitter: f64,
     /// The seed all of the optimiser's randomness flows from.
     pub seed: u64,
+    /// A model-based prior mean whose residual the GP models ([`ModelMeanSpec`]); `None` (the
+    /// default): the GP models the returns.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_mean: Option<ModelMeanSpec>,
+}
+
+/// The model-based prior mean of stage F of docs/method_selection.md ([`crate::model::ModelMean`]):
+/// a k-nearest-neighbour model of the evaluated episodes' steps, in which the policy is rolled out.
+/// Every observation told then carries its steps' observations and rewards
+/// ([`super::Observation::model_steps`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct ModelMeanSpec {
+    /// The policy's features as a function of the observation (the model simulates observations).
+    pub features: crate::model::FeatureMap,
 }
 
 impl SearchSpec {
@@ -948,6 +963,7 @@ impl SearchSpec {
             trust_region: None,
             max_jitter: DEFAULT_MAX_JITTER,
             seed: 0,
+            model_mean: None,
         }
     }
 
@@ -1013,6 +1029,20 @@ impl SearchSpec {
                 "parameter box vs policy parameters",
                 policy.policy()?.num_parameters(),
                 dim,
+            )?;
+        }
+        if let Some(model_mean) = &self.model_mean {
+            let Some(policy) = self.policy else {
+                return Err(Error::InvalidParameter {
+                    name: "model_mean",
+                    value: f64::NAN,
+                    reason: "the model-based prior mean rolls the policy out in its model: it needs the policy family",
+                });
+            };
+            crate::error::ensure_len(
+                "model mean's feature map vs the policy's features",
+                policy.policy()?.feature_dim(),
+                model_mean.features.feature_dim(),
             )?;
         }
         use crate::limits::{MAX_DIRECT_EVALUATIONS, MAX_EVALUATIONS, check_count};

@@ -1,6 +1,6 @@
 use super::*;
 use crate::kernel::Estimator;
-use crate::policy::Policy;
+use crate::policy::{ActionRows, Policy};
 use crate::random::Pcg64;
 
 /// A small stochastic chain: the state x ∈ [−1, 1] drifts by ±0.1 with the action; the return is the
@@ -42,13 +42,16 @@ impl EpisodeEvaluator for Chain {
                 .policy
                 .act_deterministic(theta, &features)
                 .map_err(|e| EvaluationError::Fatal(Box::new(e)))?;
-            if let Some(log) = steps.as_deref_mut() {
-                log.push_discrete(&features, action);
-            }
+            let observation = x;
             let noise = 0.05 * (rng.next_f64() - 0.5);
             x = (x + if action == 1 { 0.1 } else { -0.1 } + noise).clamp(-1.0, 1.0);
-            if x > 0.5 {
-                total += 1.0;
+            let reward = if x > 0.5 { 1.0 } else { 0.0 };
+            total += reward;
+            if let Some(log) = steps.as_deref_mut() {
+                log.push_discrete(&features, action);
+                if log.wants_model_steps() {
+                    log.push_model_step(&[observation], reward);
+                }
             }
         }
         Ok(Episode {
@@ -72,6 +75,25 @@ fn behavior_spec(seed: u64) -> SearchSpec {
     spec.inner.budget = 200;
     spec.initial_design = InitialDesign::Uniform { points: 2 };
     spec.seed = seed;
+    spec
+}
+
+/// `spec` with the model-based prior mean over the chain's observation [x] (features [x, 1]).
+fn with_model_mean(mut spec: SearchSpec) -> SearchSpec {
+    use crate::model::{FeatureMap, FeatureSource};
+    let features = FeatureMap::new(
+        1,
+        vec![
+            FeatureSource::Observation {
+                index: 0,
+                centre: 0.0,
+                scale: 1.0,
+            },
+            FeatureSource::Bias,
+        ],
+    )
+    .expect("map");
+    spec.model_mean = Some(ModelMeanSpec { features });
     spec
 }
 
@@ -155,6 +177,13 @@ fn a_resumed_run_is_the_uninterrupted_run_bit_for_bit() {
             },
             1,
         ),
+        (
+            // The model-based prior mean: its steps are in the checkpoint, and the GP's residual
+            // targets, so that the restored search continues bit for bit.
+            with_model_mean(behavior_spec(5)),
+            1,
+        ),
+        (with_model_mean(behavior_spec(6)), 2),
         (
             // Warm refits between full ones: the count since the last full set is state to restore.
             {
@@ -389,6 +418,7 @@ fn unasked_evaluations_seed_the_search_and_are_not_episode_records() {
                 actions: log.actions().expect("discrete actions"),
                 lengths: &[episode.length],
             }),
+            model_steps: None,
         })
         .expect("an unasked point may be told");
     session
@@ -406,7 +436,8 @@ fn unasked_evaluations_seed_the_search_and_are_not_episode_records() {
             .tell(&Observation {
                 theta: &theta,
                 value: 1.0,
-                trajectories: None
+                trajectories: None,
+                model_steps: None,
             })
             .is_err()
     );
@@ -600,6 +631,7 @@ fn actions_are_rows_of_either_kind_and_the_wrong_kind_is_an_error_not_a_panic() 
                 },
                 lengths: &[1],
             }),
+            model_steps: None,
         })
         .expect_err("continuous actions for a logistic policy");
     assert!(
@@ -687,4 +719,64 @@ fn presets_configure_the_behaviour_kernels_search_and_leave_the_vector_kernels_a
         Preset::from_name("fast"),
         Err(Error::UnknownName { what: "preset", .. })
     ));
+}
+
+#[test]
+fn the_model_mean_needs_the_steps_changes_the_search_and_round_trips() {
+    let spec = with_model_mean(behavior_spec(8));
+    let budget = Budget::episodes(8);
+    let mut with = Session::new(spec.clone()).expect("valid");
+    assert!(with.optimizer().needs_model_steps());
+    with.run(budget, &mut Chain::new(), &mut continue_all)
+        .expect("runs");
+    let mut without = Session::new(behavior_spec(8)).expect("valid");
+    assert!(!without.optimizer().needs_model_steps());
+    without
+        .run(budget, &mut Chain::new(), &mut continue_all)
+        .expect("runs");
+    let thetas = |s: &Session| {
+        s.records()
+            .iter()
+            .map(|r| r.theta.clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(thetas(&with)[..2], thetas(&without)[..2], "the same design");
+    assert_ne!(
+        thetas(&with),
+        thetas(&without),
+        "the prior changes the asks"
+    );
+    // The steps are in the checkpoint, one observation and reward per step.
+    let checkpoint = with.checkpoint().expect("checkpoint");
+    let steps = checkpoint.observations[0]
+        .model_steps
+        .as_ref()
+        .expect("model steps");
+    assert_eq!((steps.observations.len(), steps.rewards.len()), (20, 20));
+    let json = checkpoint.to_json().expect("json");
+    let spec_back: SearchSpec = Checkpoint::from_json(&json).expect("reads").spec;
+    assert_eq!(spec_back, spec);
+    // A tell without the steps is refused, naming them; a spec without a policy too.
+    let mut session = Session::new(spec.clone()).expect("valid");
+    let trajectories = Trajectories {
+        features: &[0.1, 1.0],
+        actions: ActionRows::Discrete(&[1]),
+        lengths: &[1],
+    };
+    let error = session
+        .tell(&Observation {
+            theta: &[0.5, 0.5],
+            value: 1.0,
+            trajectories: Some(trajectories),
+            model_steps: None,
+        })
+        .expect_err("no steps");
+    assert!(error.to_string().contains("model steps"), "{error}");
+    let mut no_policy = spec;
+    no_policy.kernel = KernelSpec::Se {
+        rho: Scales::Fixed(1.0),
+    };
+    no_policy.policy = None;
+    let error = no_policy.validate().expect_err("no policy");
+    assert!(error.to_string().contains("model_mean"), "{error}");
 }

@@ -107,6 +107,9 @@ impl BayesianOptimisation {
 
     fn search(&self, domain: &str, episodes: usize) -> Result<DomainSearch, SearchError> {
         let mut search = DomainSearch::new(domain, self.kernel.clone())?;
+        if self.changes.model_mean {
+            search = search.with_model_mean()?;
+        }
         search.budget.episodes = episodes;
         self.changes.apply(&mut search.spec);
         Ok(search)
@@ -130,6 +133,8 @@ pub struct SearchChanges {
     pub trust_region: Option<TrustRegion>,
     /// DIRECT's volume tolerance ([`InnerOptimizer::volume_tolerance`](bbk_core::session::InnerOptimizer::volume_tolerance)).
     pub direct_volume_tolerance: Option<f64>,
+    /// The model-based prior mean with the domain's feature map ([`DomainSearch::with_model_mean`]).
+    pub model_mean: bool,
 }
 
 impl SearchChanges {

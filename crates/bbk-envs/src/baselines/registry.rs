@@ -21,7 +21,8 @@
 //! `-median-alpha` (α = 1 / median divergence, [`Scale::InverseMedianDivergence`]), and
 //! `behavior-exact-kl-median-alpha` is the exact-KL estimator with that α. The stage-C candidates
 //! `behavior-exact-kl-median-alpha-design-6`, `-ucb` and `-trust-region` make the same three changes to
-//! it. `se-ard` is the
+//! it. Stage F's `behavior-model-mean` is the default with the model-based prior mean
+//! ([`DomainSearch::with_model_mean`](crate::search::DomainSearch::with_model_mean)). `se-ard` is the
 //! squared exponential at its strongest, as a user would run it: one precision per dimension, all of them
 //! and both variances fitted by marginal likelihood before every ask (`bbk-cli run --kernel se
 //! --fit-rho`), where `se` keeps the paper's fixed ρ = 1. A new method is one arm of [`method`] and one
@@ -130,6 +131,15 @@ pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
             },
             trust_region,
         ),
+        "behavior-model-mean" => changed(
+            name,
+            KernelKind::Behavior.spec(&Preset::Default.kernel_settings()),
+            SearchChanges {
+                preset: Some(Preset::Default),
+                model_mean: true,
+                ..SearchChanges::default()
+            },
+        ),
         "behavior-per-step-median-alpha" => {
             behavior_variant(name, Scale::InverseMedianDivergence, Estimator::PerStep)
         }
@@ -178,6 +188,7 @@ pub fn method_names() -> &'static [&'static str] {
         "behavior-exact-kl-median-alpha-trust-region",
         "behavior-rao-blackwell-kl-median-alpha-trust-region",
         "behavior-exact-kl-median-alpha-trust-region-vol-tol-0",
+        "behavior-model-mean",
         "se-ard",
     ]
 }
@@ -418,7 +429,7 @@ mod tests {
             s.trust_region = Some(TrustRegion::default());
             s.inner.volume_tolerance = 0.0;
         };
-        let expected = changed_search_returns("arm", exact_kl_median, whole_budget, 8, 4);
+        let expected = changed_search_returns("arm", exact_kl_median.clone(), whole_budget, 8, 4);
         assert_eq!(method_returns(name, "arm", 8, 4), expected, "{name}");
         assert_ne!(expected, default, "{name} changes the search");
         // Stage E's candidate won and is bbk's default since: `behavior` runs its search, and
@@ -432,6 +443,23 @@ mod tests {
             method_returns("behavior-exact-kl-median-alpha-trust-region", "arm", 8, 4),
             default
         );
+        // Stage F: the new default with the model-based prior mean, which changes the search.
+        let name = "behavior-model-mean";
+        let mut search = DomainSearch::new("arm", exact_kl_median)
+            .and_then(DomainSearch::with_model_mean)
+            .expect("known");
+        Preset::Default.apply(&mut search.spec);
+        search.budget.episodes = 8;
+        search.spec.seed = 4;
+        let mut model_based = Vec::new();
+        search
+            .run(&mut |r: &EpisodeRecord| {
+                model_based.push(r.episode_return.to_bits());
+                Flow::Continue
+            })
+            .expect("runs");
+        assert_eq!(method_returns(name, "arm", 8, 4), model_based, "{name}");
+        assert_ne!(model_based, expected, "{name} changes the search");
     }
 
     #[test]
