@@ -104,6 +104,11 @@ pub struct RunArgs {
     /// Maximise the acquisition over the whole box (no trust region).
     #[arg(long)]
     pub no_trust_region: bool,
+    /// Model the residual of a model-based prior mean (the JMLR 2014 version's): a
+    /// k-nearest-neighbour model of the evaluated steps predicts each candidate's return and the GP
+    /// learns what it misses (docs/method_selection.md, stage F).
+    #[arg(long)]
+    pub model_mean: bool,
     /// Seed of all randomness (optimiser and episode start states).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

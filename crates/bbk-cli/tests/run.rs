@@ -671,7 +671,7 @@ fn the_acquisition_trust_region_and_median_alpha_flags_reach_the_spec() {
         "inverse-median-divergence"
     );
     // Under the default preset the behaviour kernel's search has the trust region; the paper's does not.
-    let (default, _) = run(&[], "flags-default");
+    let (default, default_episodes) = run(&[], "flags-default");
     assert_eq!(default["spec"]["trust-region"]["initial-side"], 0.8);
     assert_eq!(
         default["spec"]["kernel"]["alpha"],
@@ -691,6 +691,16 @@ fn the_acquisition_trust_region_and_median_alpha_flags_reach_the_spec() {
     assert_eq!(
         scipy_tolerance["spec"]["trust-region"], default["spec"]["trust-region"],
         "only the tolerance changes"
+    );
+    // --model-mean puts the model-based prior mean, with the arm's own feature map, into the spec.
+    let (model_mean, model_episodes) = run(&["--model-mean"], "flags-model-mean");
+    let features = &model_mean["spec"]["model-mean"]["features"];
+    assert_eq!(features["observation-dim"], 5, "{features}");
+    assert_eq!(features["sources"].as_array().map(Vec::len), Some(2));
+    assert!(default["spec"].get("model-mean").is_none());
+    assert_ne!(
+        model_episodes, default_episodes,
+        "the prior changes the asks"
     );
     let (paper, _) = run(&["--preset", "paper"], "flags-paper");
     assert!(paper["spec"].get("trust-region").is_none());

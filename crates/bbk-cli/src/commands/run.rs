@@ -185,6 +185,9 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
         length_scales: scales(args.length_scale, args.fit_length_scale),
     });
     let mut search = DomainSearch::new(&args.env, kernel).map_err(usage)?;
+    if args.model_mean {
+        search = search.with_model_mean().map_err(usage)?;
+    }
     search.budget.episodes = args.episodes;
     search.budget.episodes_per_theta = args.episodes_per_theta;
     search.spec.seed = args.seed;
