@@ -51,8 +51,6 @@ mod neighbours;
 #[cfg(test)]
 mod tests;
 
-use rayon::prelude::*;
-
 use crate::error::{Error, Result, ensure_finite, ensure_len};
 use crate::policy::Policy;
 
@@ -398,6 +396,51 @@ pub struct RolloutScratch {
     found: Neighbours,
 }
 
+/// No child yet.
+const NO_NODE: u32 = u32::MAX;
+
+/// Nodes a [`RolloutTree`] holds before it starts again from its starts (about 100 MB for
+/// six-component observations; only speed depends on it).
+const MAX_TREE_NODES: usize = 1 << 21;
+
+/// The simulated states of rollouts from a few starts, by the actions taken so far: every policy
+/// that takes the same actions from a start reaches the same simulated state (the model is
+/// deterministic), so the rollouts of the 2000 candidates of an ask, which mostly act alike for their
+/// first steps, simulate each distinct prefix once. Built by [`StepModel::rollout_tree`] for one
+/// model, horizon and left-out group.
+#[derive(Debug, Clone)]
+pub struct RolloutTree {
+    actions: usize,
+    horizon: usize,
+    exclude: Option<u32>,
+    roots: usize,
+    /// Per node: its simulated observation (row-major), the return so far, whether the episode has
+    /// ended, the steps taken, and its child under each action.
+    observation: Vec<f64>,
+    total: Vec<f64>,
+    ended: Vec<bool>,
+    depth: Vec<u32>,
+    child: Vec<u32>,
+}
+
+impl RolloutTree {
+    /// Simulated states held (the starts included).
+    pub fn nodes(&self) -> usize {
+        self.total.len()
+    }
+
+    /// Forgets every simulated step (keeps the starts).
+    fn clear(&mut self) {
+        let d = self.observation.len() / self.total.len();
+        self.observation.truncate(self.roots * d);
+        self.total.truncate(self.roots);
+        self.ended.truncate(self.roots);
+        self.depth.truncate(self.roots);
+        self.child.truncate(self.roots * self.actions);
+        self.child.fill(NO_NODE);
+    }
+}
+
 impl StepModel {
     /// The model of `episodes`, over observations of `observation_dim` components and `actions`
     /// discrete actions, predicting each step from its `neighbours` nearest samples.
@@ -622,7 +665,6 @@ impl StepModel {
         self.check_rollout(policy, features, start)?;
         ensure_finite("model rollout's start", start)?;
         let exclude = exclude.map(|e| e as u32);
-        let k = self.neighbours;
         let RolloutScratch {
             observation,
             scaled,
@@ -637,57 +679,188 @@ impl StepModel {
         for _ in 0..horizon {
             features.apply(observation, row);
             let action = policy.act_deterministic(theta, row)?;
-            for ((s, x), c) in scaled.iter_mut().zip(observation.iter()).zip(&self.scale) {
-                *s = x / c;
-            }
-            let mut samples = &self.any_action;
-            if let Some(own) = &self.by_action[action] {
-                own.tree.nearest(scaled, k, exclude, found);
-                samples = own;
-            } else {
-                found.clear();
-            }
-            if found.samples().is_empty() {
-                self.any_action.tree.nearest(scaled, k, exclude, found);
-                samples = &self.any_action;
-            }
-            let chosen = found.samples();
-            if chosen.is_empty() {
-                return Err(Error::Empty {
-                    what: "model samples outside the left-out episode",
-                });
-            }
-            let n = chosen.len() as f64;
-            total += chosen
-                .iter()
-                .map(|&i| samples.reward[i as usize])
-                .sum::<f64>()
-                / n;
-            let ended = chosen
-                .iter()
-                .filter(|&&i| samples.ended[i as usize])
-                .count();
-            if 2 * ended >= chosen.len() {
+            let (reward, ended) =
+                self.simulate_step(action, observation, exclude, scaled, found)?;
+            total += reward;
+            if ended {
                 break;
-            }
-            // The change is the mean over the neighbours that went on.
-            let went_on = (chosen.len() - ended) as f64;
-            let d = self.observation_dim;
-            for (j, x) in observation.iter_mut().enumerate() {
-                *x += chosen
-                    .iter()
-                    .filter(|&&i| !samples.ended[i as usize])
-                    .map(|&i| samples.change[i as usize * d + j])
-                    .sum::<f64>()
-                    / went_on;
             }
         }
         Ok(total)
     }
 
+    /// One simulated step from `observation` under `action`: the predicted reward and whether the
+    /// episode ends; when it goes on, `observation` becomes the next (the mean change over the
+    /// neighbours that went on).
+    fn simulate_step(
+        &self,
+        action: usize,
+        observation: &mut [f64],
+        exclude: Option<u32>,
+        scaled: &mut [f64],
+        found: &mut Neighbours,
+    ) -> Result<(f64, bool)> {
+        let k = self.neighbours;
+        for ((s, x), c) in scaled.iter_mut().zip(observation.iter()).zip(&self.scale) {
+            *s = x / c;
+        }
+        let mut samples = &self.any_action;
+        if let Some(own) = &self.by_action[action] {
+            own.tree.nearest(scaled, k, exclude, found);
+            samples = own;
+        } else {
+            found.clear();
+        }
+        if found.samples().is_empty() {
+            self.any_action.tree.nearest(scaled, k, exclude, found);
+            samples = &self.any_action;
+        }
+        let chosen = found.samples();
+        if chosen.is_empty() {
+            return Err(Error::Empty {
+                what: "model samples outside the left-out episode",
+            });
+        }
+        let n = chosen.len() as f64;
+        let reward = chosen
+            .iter()
+            .map(|&i| samples.reward[i as usize])
+            .sum::<f64>()
+            / n;
+        let ended = chosen
+            .iter()
+            .filter(|&&i| samples.ended[i as usize])
+            .count();
+        if 2 * ended >= chosen.len() {
+            return Ok((reward, true));
+        }
+        let went_on = (chosen.len() - ended) as f64;
+        let d = self.observation_dim;
+        for (j, x) in observation.iter_mut().enumerate() {
+            *x += chosen
+                .iter()
+                .filter(|&&i| !samples.ended[i as usize])
+                .map(|&i| samples.change[i as usize * d + j])
+                .sum::<f64>()
+                / went_on;
+        }
+        Ok((reward, false))
+    }
+
+    /// An empty [`RolloutTree`] for rollouts from `starts` (row-major) for at most `horizon` steps
+    /// leaving out group `exclude`.
+    ///
+    /// # Errors
+    /// [`Error::DimensionMismatch`] when `starts` is not whole observations, [`Error::Empty`] for no
+    /// start, [`Error::NonFinite`] for a start that is not finite.
+    pub fn rollout_tree(
+        &self,
+        starts: &[f64],
+        horizon: usize,
+        exclude: Option<usize>,
+    ) -> Result<RolloutTree> {
+        let d = self.observation_dim;
+        if starts.is_empty() {
+            return Err(Error::Empty {
+                what: "model rollout starts",
+            });
+        }
+        ensure_len(
+            "model rollout starts (starts × observation components)",
+            starts.len().div_ceil(d) * d,
+            starts.len(),
+        )?;
+        ensure_finite("model rollout starts", starts)?;
+        let roots = starts.len() / d;
+        let actions = self.by_action.len();
+        Ok(RolloutTree {
+            actions,
+            horizon,
+            exclude: exclude.map(|e| e as u32),
+            roots,
+            observation: starts.to_vec(),
+            total: vec![0.0; roots],
+            ended: vec![false; roots],
+            depth: vec![0; roots],
+            child: vec![NO_NODE; roots * actions],
+        })
+    }
+
+    /// [`StepModel::predicted_return`] from start `root` of `tree` (with the tree's horizon and
+    /// exclusion), reusing and extending the simulated steps the tree holds: the same bits as the
+    /// rollout alone, since a rollout's state after a sequence of actions does not depend on the policy
+    /// that chose them.
+    ///
+    /// # Errors
+    /// As [`StepModel::predicted_return`].
+    pub fn shared_return(
+        &self,
+        tree: &mut RolloutTree,
+        root: usize,
+        policy: &Policy,
+        theta: &[f64],
+        features: &FeatureMap,
+        scratch: &mut RolloutScratch,
+    ) -> Result<f64> {
+        let d = self.observation_dim;
+        ensure_len(
+            "rollout tree's actions (the model's)",
+            self.by_action.len(),
+            tree.actions,
+        )?;
+        if root >= tree.roots {
+            return Err(Error::OutOfDomain {
+                what: "rollout tree's start",
+                index: 0,
+                value: root as f64,
+                reason: "must be the index of one of the tree's starts",
+            });
+        }
+        self.check_rollout(
+            policy,
+            features,
+            &tree.observation[root * d..(root + 1) * d],
+        )?;
+        if tree.total.len() >= MAX_TREE_NODES {
+            tree.clear();
+        }
+        let RolloutScratch {
+            observation,
+            scaled,
+            features: row,
+            found,
+        } = scratch;
+        row.resize(features.feature_dim(), 0.0);
+        scaled.resize(d, 0.0);
+        let mut node = root;
+        loop {
+            if tree.ended[node] || tree.depth[node] as usize >= tree.horizon {
+                return Ok(tree.total[node]);
+            }
+            features.apply(&tree.observation[node * d..(node + 1) * d], row);
+            let action = policy.act_deterministic(theta, row)?;
+            let slot = node * tree.actions + action;
+            if tree.child[slot] == NO_NODE {
+                observation.clear();
+                observation.extend_from_slice(&tree.observation[node * d..(node + 1) * d]);
+                let (reward, ended) =
+                    self.simulate_step(action, observation, tree.exclude, scaled, found)?;
+                let child = tree.total.len();
+                tree.observation.extend_from_slice(observation);
+                tree.total.push(tree.total[node] + reward);
+                tree.ended.push(ended);
+                tree.depth.push(tree.depth[node] + 1);
+                tree.child
+                    .extend(std::iter::repeat_n(NO_NODE, tree.actions));
+                tree.child[slot] = child as u32;
+            }
+            node = tree.child[slot] as usize;
+        }
+    }
+
     /// [`StepModel::predicted_return`] averaged over the starts `starts` (row-major), for every θ in
-    /// `thetas` (row-major, `policy.num_parameters()` each), into `out`; on rayon's threads, each θ's
-    /// value computed alone, so the same inputs give the same bits at any thread count.
+    /// `thetas` (row-major, `policy.num_parameters()` each), into `out`. The rollouts share the steps
+    /// where their policies act alike ([`RolloutTree`]), which gives the same bits as each alone.
     ///
     /// # Errors
     /// As [`StepModel::predicted_return`]; [`Error::DimensionMismatch`] when `thetas`, `starts` and
@@ -703,39 +876,39 @@ impl StepModel {
         exclude: Option<usize>,
         out: &mut [f64],
     ) -> Result<()> {
+        let mut tree = self.rollout_tree(starts, horizon, exclude)?;
+        self.predicted_returns_in(&mut tree, policy, thetas, features, out)
+    }
+
+    /// [`StepModel::predicted_returns`] with the starts, horizon and exclusion of `tree`, which keeps
+    /// the simulated steps for later calls on the same model.
+    ///
+    /// # Errors
+    /// As [`StepModel::predicted_returns`].
+    pub fn predicted_returns_in(
+        &self,
+        tree: &mut RolloutTree,
+        policy: &Policy,
+        thetas: &[f64],
+        features: &FeatureMap,
+        out: &mut [f64],
+    ) -> Result<()> {
         let p = policy.num_parameters();
         ensure_len(
             "model thetas (candidates × parameters)",
             out.len() * p,
             thetas.len(),
         )?;
-        let d = self.observation_dim;
-        if starts.is_empty() {
-            return Err(Error::Empty {
-                what: "model rollout starts",
-            });
+        let count = tree.roots as f64;
+        let mut scratch = self.scratch();
+        for (value, theta) in out.iter_mut().zip(thetas.chunks_exact(p)) {
+            let mut sum = 0.0;
+            for root in 0..tree.roots {
+                sum += self.shared_return(tree, root, policy, theta, features, &mut scratch)?;
+            }
+            *value = sum / count;
         }
-        ensure_len(
-            "model rollout starts (starts × observation components)",
-            starts.len().div_ceil(d) * d,
-            starts.len(),
-        )?;
-        let count = (starts.len() / d) as f64;
-        out.par_iter_mut()
-            .zip(thetas.par_chunks_exact(p))
-            .try_for_each_init(
-                || self.scratch(),
-                |scratch, (value, theta)| {
-                    let mut sum = 0.0;
-                    for start in starts.chunks_exact(d) {
-                        sum += self.predicted_return(
-                            policy, theta, features, start, horizon, exclude, scratch,
-                        )?;
-                    }
-                    *value = sum / count;
-                    Ok(())
-                },
-            )
+        Ok(())
     }
 
     fn check_rollout(&self, policy: &Policy, features: &FeatureMap, start: &[f64]) -> Result<()> {
@@ -775,7 +948,7 @@ pub const MODEL_MEAN_NEIGHBOURS: usize = 5;
 /// [`MODEL_MEAN_STARTS`] stored episodes' starts for at most the longest stored episode's length, the
 /// mean of those returns. Without a sample outside the left-out evaluation (the first one's own
 /// residual) the prior is 0: the GP then models the return itself.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct ModelMean {
     policy: Policy,
     features: FeatureMap,
@@ -783,6 +956,9 @@ pub struct ModelMean {
     /// The steps of each evaluation, in the order told.
     evaluations: Vec<OwnedEvaluationSteps>,
     model: Option<StepModel>,
+    /// The candidates' rollouts on the current model (no evaluation left out), kept across the
+    /// batches of an ask; rebuilt with the model.
+    candidates: std::sync::Mutex<Option<RolloutTree>>,
 }
 
 impl ModelMean {
@@ -802,6 +978,7 @@ impl ModelMean {
             neighbours: MODEL_MEAN_NEIGHBOURS,
             evaluations: Vec::new(),
             model: None,
+            candidates: std::sync::Mutex::new(None),
         })
     }
 
@@ -859,6 +1036,10 @@ impl crate::bo::LearnedMean for ModelMean {
         match self.rebuild() {
             Ok(model) => {
                 self.model = model;
+                *self
+                    .candidates
+                    .get_mut()
+                    .unwrap_or_else(std::sync::PoisonError::into_inner) = None;
                 Ok(())
             }
             Err(e) => {
@@ -876,6 +1057,10 @@ impl crate::bo::LearnedMean for ModelMean {
         self.evaluations.pop();
         // The model without the last evaluation was built before from the same episodes.
         self.model = self.rebuild().unwrap_or(None);
+        *self
+            .candidates
+            .get_mut()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = None;
     }
 
     fn prior_means(&self, thetas: &[f64], exclude: Option<usize>, out: &mut [f64]) -> Result<()> {
@@ -897,14 +1082,28 @@ impl crate::bo::LearnedMean for ModelMean {
             .map(|e| model.start(e))
             .collect::<Result<Vec<_>>>()?
             .concat();
-        model.predicted_returns(
-            &self.policy,
-            thetas,
-            &self.features,
-            &starts,
-            model.longest_episode(),
-            exclude,
-            out,
-        )
+        if exclude.is_some() {
+            return model.predicted_returns(
+                &self.policy,
+                thetas,
+                &self.features,
+                &starts,
+                model.longest_episode(),
+                exclude,
+                out,
+            );
+        }
+        // Nothing in the tree depends on the θ's, so a poisoned lock still guards a usable tree.
+        let mut tree = self
+            .candidates
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if tree.is_none() {
+            *tree = Some(model.rollout_tree(&starts, model.longest_episode(), None)?);
+        }
+        let tree = tree.as_mut().ok_or(Error::Empty {
+            what: "rollout tree",
+        })?;
+        model.predicted_returns_in(tree, &self.policy, thetas, &self.features, out)
     }
 }

@@ -295,7 +295,7 @@ fn bad_models_and_rollouts_are_errors_naming_the_problem() {
 }
 
 #[test]
-fn batched_predictions_are_the_single_ones_averaged_at_any_thread_count() {
+fn batched_predictions_share_their_steps_and_are_the_single_ones_averaged() {
     let data = random_episodes(50, 30, 2);
     let model = StepModel::new(1, 2, 5, &stored(&data)).expect("model");
     let (policy, _, map) = threshold_policy(0.0);
@@ -321,6 +321,15 @@ fn batched_predictions_are_the_single_ones_averaged_at_any_thread_count() {
     };
     let one = batch(1);
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    // The 40 threshold policies take the same actions for their first steps from each start, and
+    // the tree simulates each distinct prefix once: 3603 steps of the 5400 they take (measured).
+    let mut tree = model.rollout_tree(&starts, 45, Some(3)).expect("tree");
+    let mut out = vec![0.0; 40];
+    model
+        .predicted_returns_in(&mut tree, &policy, &thetas, &map, &mut out)
+        .expect("batch");
+    assert_eq!(bits(&out), bits(&one));
+    assert!(tree.nodes() < 40 * 3 * 45 * 3 / 4, "{} nodes", tree.nodes());
     assert_eq!(bits(&one), bits(&batch(2)));
     assert_eq!(bits(&one), bits(&batch(4)));
     let mut scratch = model.scratch();
