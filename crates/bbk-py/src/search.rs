@@ -260,6 +260,10 @@ fn differences(a: &SearchSpec, b: &SearchSpec) -> Vec<&'static str> {
     if a.seed != b.seed {
         out.push("seed");
     }
+    if a.model_mean != b.model_mean {
+        // Not a wheel argument yet: a checkpoint of `bbk-cli run --model-mean` differs in it.
+        out.push("the model-based prior mean (bbk-cli run --model-mean)");
+    }
     out
 }
 
