@@ -404,31 +404,25 @@ fn the_model_mean_leaves_an_evaluation_out_and_is_zero_without_other_data() {
     let only_one = StepModel::new(1, 2, MODEL_MEAN_NEIGHBOURS, &view[30..]).expect("model");
     let all = StepModel::new(1, 2, MODEL_MEAN_NEIGHBOURS, &view).expect("model");
     let starts: Vec<f64> = (0..3).map(|e| all.start(e).expect("start")[0]).collect();
-    let mut expected = [0.0];
-    only_one
-        .predicted_returns(
-            &policy,
-            &theta,
-            &map,
-            &starts,
-            all.longest_episode(),
-            None,
-            &mut expected,
-        )
-        .expect("rollouts");
+    let rolled_out = |model: &StepModel| {
+        let mut value = [0.0];
+        model
+            .predicted_returns(
+                &policy,
+                &theta,
+                &map,
+                &starts,
+                all.longest_episode(),
+                None,
+                &mut value,
+            )
+            .expect("rollouts");
+        value[0]
+    };
     mean.prior_means(&theta, Some(0), &mut out).expect("prior");
-    assert_eq!(out[0].to_bits(), expected[0].to_bits());
+    assert_eq!(out[0].to_bits(), rolled_out(&only_one).to_bits());
     // Without exclusion every episode counts.
-    all.predicted_returns(
-        &policy,
-        &theta,
-        &map,
-        &starts,
-        all.longest_episode(),
-        None,
-        &mut expected,
-    )
-    .expect("rollouts");
+    let expected = [rolled_out(&all)];
     mean.prior_means(&theta, None, &mut out).expect("prior");
     assert_eq!(out[0].to_bits(), expected[0].to_bits());
     mean.forget_last();

@@ -57,24 +57,12 @@ impl SearchSpec {
             KernelSpec::Se { rho } => {
                 let mut kernel = SquaredExponential::new(&rho.values(dim)?)?;
                 fix_all(&mut kernel, !rho.is_fitted())?;
-                optimizer(
-                    config,
-                    kernel,
-                    jitter,
-                    Points::new(dim)?,
-                    self.learned_mean()?,
-                )
+                self.on_parameters(config, kernel, jitter)
             }
             KernelSpec::Matern { length_scales } => {
                 let mut kernel = Matern52::new(&length_scales.values(dim)?)?;
                 fix_all(&mut kernel, !length_scales.is_fitted())?;
-                optimizer(
-                    config,
-                    kernel,
-                    jitter,
-                    Points::new(dim)?,
-                    self.learned_mean()?,
-                )
+                self.on_parameters(config, kernel, jitter)
             }
             KernelSpec::BehaviorTimesSe {
                 alpha,
@@ -136,6 +124,20 @@ impl SearchSpec {
             self.behavior_data(estimator)?,
             self.learned_mean()?,
         )
+    }
+
+    /// The optimiser of a kernel on θ alone.
+    fn on_parameters<K>(
+        &self,
+        config: BayesOptConfig,
+        kernel: K,
+        jitter: JitterLadder,
+    ) -> Result<Box<dyn Optimizer>>
+    where
+        K: Kernel<Data = Points, Query = Points> + 'static,
+    {
+        let data = Points::new(self.dim())?;
+        optimizer(config, kernel, jitter, data, self.learned_mean()?)
     }
 
     /// The model-based prior mean the specification asks for (`validate` checked its shapes).
