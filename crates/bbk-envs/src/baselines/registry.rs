@@ -346,9 +346,10 @@ mod tests {
     }
 
     #[test]
-    fn stage_b_candidates_run_the_per_step_search_with_their_one_change() {
-        // Arm, 8 episodes (5 past the 3-point design), seed 4: each name is bbk-cli run's per-step
-        // search with one setting changed, episode for episode, and each change changes the search.
+    fn selection_candidates_run_their_base_search_with_their_one_change() {
+        // Arm, 8 episodes (5 past the 3-point design), seed 4: each candidate of docs/method_selection.md's
+        // stages B to F is its stage's base search (per-step for B, stage C's default after) with one
+        // setting changed, episode for episode, and each change changes the search.
         let per_step = KernelSpec::Behavior {
             alpha: Scale::Fixed(1.0),
             estimator: Estimator::PerStep,
