@@ -122,8 +122,8 @@ fn the_predicted_return_of_an_unseen_policy_is_its_real_return_on_dense_data() {
     // 3000 random-action episodes of 20 steps visit about 21 000 distinct positions of [−1, 1] (a
     // walk revisits its own lattice start + 0.05·j), so the nearest stored position is typically 1e-4
     // away. With one neighbour the change (±0.05 everywhere) is exact and each predicted reward is off
-    // by about |d(x²)/dx| times that gap: measured 0.005 over 60 steps for c = −0.575, where 0.05 is
-    // allowed. A model with a wrong sign, a wrong action or no termination misses by whole units.
+    // by about |d(x²)/dx| times that gap: 0.005 over 60 steps for c = −0.575 when this test was
+    // written, where 0.05 is allowed. A model with a wrong sign, a wrong action or no termination misses by whole units.
     let data = random_episodes(3000, 20, 1);
     let model = StepModel::new(1, 2, 1, &stored(&data)).expect("model");
     let mut scratch = model.scratch();
