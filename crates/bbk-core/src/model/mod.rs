@@ -350,12 +350,12 @@ struct ActionSamples {
 }
 
 impl ActionSamples {
-    fn new(dim: usize, samples: &Samples) -> Option<Self> {
+    fn new(dim: usize, samples: Samples) -> Option<Self> {
         (!samples.groups.is_empty()).then(|| Self {
             tree: KdTree::new(dim, &samples.points, &samples.groups),
-            change: samples.change.clone(),
-            reward: samples.reward.clone(),
-            ended: samples.ended.clone(),
+            change: samples.change,
+            reward: samples.reward,
+            ended: samples.ended,
         })
     }
 }
@@ -576,14 +576,17 @@ impl StepModel {
         }
         groups_with_samples.sort_unstable();
         groups_with_samples.dedup();
-        let any_action = ActionSamples::new(d, &every).ok_or(Error::Empty {
+        let any_action = ActionSamples::new(d, every).ok_or(Error::Empty {
             what: "model samples (a stored step with a stored successor, or one that ended its episode)",
         })?;
         Ok(Self {
             observation_dim: d,
             neighbours,
             scale,
-            by_action: by_action.iter().map(|s| ActionSamples::new(d, s)).collect(),
+            by_action: by_action
+                .into_iter()
+                .map(|s| ActionSamples::new(d, s))
+                .collect(),
             any_action,
             starts: episodes
                 .iter()
