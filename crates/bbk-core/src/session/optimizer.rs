@@ -336,39 +336,63 @@ where
     }
 
     fn restore(&mut self, state: &ModelState, observations: &[StoredObservation]) -> Result<()> {
-        if let Some(learned) = self.learned_mean_mut() {
-            if !learned_is_fresh(learned) {
-                return Err(Error::InvalidCheckpoint {
-                    reason: "restore needs a fresh optimiser".into(),
-                });
-            }
-            for (i, o) in observations.iter().enumerate() {
-                let steps = o
-                    .model_steps
-                    .as_ref()
-                    .ok_or_else(|| Error::InvalidCheckpoint {
-                        reason: format!("observation {i} has no model steps for the learned mean"),
-                    })?;
-                learned
-                    .tell(i, &steps.view())
-                    .map_err(|e| Error::InvalidCheckpoint {
-                        reason: format!("model steps of observation {i}: {e}"),
-                    })?;
-            }
-        }
-        let items = observations
+        let told = match self.learned_mean_mut() {
+            Some(learned) => tell_stored_steps(learned, observations)?,
+            None => 0,
+        };
+        let restored = observations
             .iter()
             .map(|o| {
                 let view = o.view();
                 <K::Data as ObservationData>::item(&view).map(|item| (&o.theta[..], item, o.value))
             })
-            .collect::<Result<Vec<_>>>()?;
-        BayesOpt::restore(self, state, items)
+            .collect::<Result<Vec<_>>>()
+            .and_then(|items| BayesOpt::restore(self, state, items));
+        if restored.is_err() {
+            // A failed restore leaves the optimiser fresh, the learned mean included.
+            if let Some(learned) = self.learned_mean_mut() {
+                (0..told).for_each(|_| learned.forget_last());
+            }
+        }
+        restored
     }
 
     fn add_observer(&mut self, observer: Box<dyn Observer + Send>) {
         self.add_boxed_observer(observer);
     }
+}
+
+/// Tells `learned` the stored steps of every observation and returns how many were told; on error
+/// nothing stays told.
+fn tell_stored_steps(
+    learned: &mut dyn LearnedMean,
+    observations: &[StoredObservation],
+) -> Result<usize> {
+    if !learned_is_fresh(learned) {
+        return Err(Error::InvalidCheckpoint {
+            reason: "restore needs a fresh optimiser".into(),
+        });
+    }
+    for (i, o) in observations.iter().enumerate() {
+        let told = o
+            .model_steps
+            .as_ref()
+            .ok_or_else(|| Error::InvalidCheckpoint {
+                reason: format!("observation {i} has no model steps for the learned mean"),
+            })
+            .and_then(|steps| {
+                learned
+                    .tell(i, &steps.view())
+                    .map_err(|e| Error::InvalidCheckpoint {
+                        reason: format!("model steps of observation {i}: {e}"),
+                    })
+            });
+        if let Err(e) = told {
+            (0..i).for_each(|_| learned.forget_last());
+            return Err(e);
+        }
+    }
+    Ok(observations.len())
 }
 
 /// Whether a learned mean has been told nothing (its first evaluation has no steps).

@@ -756,6 +756,22 @@ fn the_model_mean_needs_the_steps_changes_the_search_and_round_trips() {
     let json = checkpoint.to_json().expect("json");
     let spec_back: SearchSpec = Checkpoint::from_json(&json).expect("reads").spec;
     assert_eq!(spec_back, spec);
+    // A restore that fails, in the learned mean's steps or in the GP's observations after the
+    // steps were told, leaves the optimiser fresh: the good checkpoint then restores into it.
+    let mut optimizer = spec.build().expect("builds");
+    let mut no_steps = checkpoint.observations.clone();
+    no_steps.last_mut().expect("observations").model_steps = None;
+    let error = optimizer
+        .restore(&checkpoint.model, &no_steps)
+        .expect_err("steps missing");
+    assert!(error.to_string().contains("no model steps"), "{error}");
+    let mut outside = checkpoint.observations.clone();
+    outside.last_mut().expect("observations").theta[0] = 50.0;
+    assert!(optimizer.restore(&checkpoint.model, &outside).is_err());
+    optimizer
+        .restore(&checkpoint.model, &checkpoint.observations)
+        .expect("the good checkpoint restores after the failed ones");
+    assert_eq!(optimizer.len(), checkpoint.observations.len());
     // A tell without the steps is refused, naming them; a spec without a policy too.
     let mut session = Session::new(spec.clone()).expect("valid");
     let trajectories = Trajectories {
