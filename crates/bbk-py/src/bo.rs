@@ -10,6 +10,7 @@
 use std::path::PathBuf;
 use std::sync::{Mutex, MutexGuard};
 
+use bbk_core::model::EvaluationSteps;
 use bbk_core::policy::Policy;
 use bbk_core::session::{Observation, SearchSpec, Session, Trajectories, read_checkpoint};
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
@@ -109,6 +110,54 @@ fn trajectories(
     Ok(Some((features, actions, lengths)))
 }
 
+/// Checked steps of one θ for the model-based prior mean: (row-major observations, rewards,
+/// termination per episode).
+type CheckedSteps = (Vec<f64>, Vec<f64>, Vec<bool>);
+
+/// `observations`, `rewards` and `terminated` of `tell`: required, and checked against the trajectory,
+/// when the optimiser has a model-based prior mean over observations of `observation_dim` components;
+/// refused otherwise.
+fn model_steps(
+    observation_dim: Option<usize>,
+    trajectory: Option<&Checked>,
+    observations: Option<&Bound<'_, PyAny>>,
+    rewards: Option<&Bound<'_, PyAny>>,
+    terminated: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Option<CheckedSteps>> {
+    let Some(observation_dim) = observation_dim else {
+        if observations.is_some() || rewards.is_some() || terminated.is_some() {
+            return Err(PyValueError::new_err(
+                "observations, rewards and terminated are the steps the model-based prior mean \
+                 learns from, and this optimiser has none (BayesOpt(model_mean=bbk.FeatureMap(...)))",
+            ));
+        }
+        return Ok(None);
+    };
+    let missing = || {
+        PyValueError::new_err(
+            "model steps: the model-based prior mean learns from the steps; pass features= and \
+             actions= with observations= (T, observation_dim), rewards= (T,) and terminated= (one \
+             flag per episode)",
+        )
+    };
+    let ((_, actions, lengths), observations, rewards, terminated) =
+        match (trajectory, observations, rewards, terminated) {
+            (Some(t), Some(o), Some(r), Some(d)) => (t, o, r, d),
+            _ => return Err(missing()),
+        };
+    let steps = actions.len();
+    let (observations, rows, _) =
+        convert::matrix("observations", observations, Some(observation_dim))?;
+    if rows != steps {
+        return Err(PyValueError::new_err(format!(
+            "observations: expected one row per step of the trajectory ({steps}), got {rows}"
+        )));
+    }
+    let rewards = convert::vector("rewards", rewards, Some(steps))?;
+    let terminated = crate::model::terminated_argument(terminated, lengths.len())?;
+    Ok(Some((observations, rewards, terminated)))
+}
+
 fn rows<'py>(
     py: Python<'py>,
     flat: Vec<f64>,
@@ -153,7 +202,10 @@ fn rows<'py>(
 /// (scipy's ``vol_tol``; ``None``: as the preset says, 0 -- the budget alone -- for the behaviour
 /// kernels under ``preset="default"``, scipy's 1e-16 otherwise). All
 /// randomness flows from ``seed``; ``seed=None`` draws one (``secrets.randbits(64)``), recorded in
-/// ``seed``.
+/// ``seed``. ``model_mean=bbk.FeatureMap(...)`` adds the model-based prior mean (docs/method.md §4): a
+/// k-nearest-neighbour model of every told step, in which the policy is rolled out (its features from
+/// the observations by the map); the GP models the residual of the returns, and every ``tell`` then
+/// needs the steps' ``observations``, ``rewards`` and ``terminated`` flags as well.
 #[pyclass(module = "bbk._bbk", name = "BayesOpt")]
 pub(crate) struct PyBayesOpt {
     session: Mutex<Session>,
@@ -204,10 +256,11 @@ impl PyBayesOpt {
         acquisition = "log-ei",
         trust_region = None,
         preset = "default",
+        model_mean = None,
     ))]
     // Written out because pyo3 renders the default `Some(0)` as `...`.
     #[pyo3(
-        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, direct_vol_tol=None, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=None, preset=\"default\")"
+        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, direct_vol_tol=None, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=None, preset=\"default\", model_mean=None)"
     )]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -230,6 +283,7 @@ impl PyBayesOpt {
         acquisition: &str,
         trust_region: Option<bool>,
         preset: &str,
+        model_mean: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let spec = Arguments {
             policy: policy.map(|p| p.inner),
@@ -250,6 +304,7 @@ impl PyBayesOpt {
             acquisition,
             trust_region,
             preset,
+            model_mean: crate::model::model_mean_argument(model_mean)?,
         }
         .spec(py)?;
         Ok(Self {
@@ -271,8 +326,17 @@ impl PyBayesOpt {
     /// ``features`` (T, k) policy features of the visited states and ``actions`` (T,) the actions
     /// taken; several episodes of the same θ may be concatenated with ``lengths`` giving each one's
     /// number of steps (default: one episode). For "se"/"matern" the trajectory is not needed and, if
-    /// given, is checked and ignored. On error nothing changes.
-    #[pyo3(signature = (theta, episode_return, features = None, actions = None, lengths = None))]
+    /// given, is checked and ignored. With ``model_mean`` the steps themselves are needed too:
+    /// ``observations`` (T, observation_dim), the observation in which each action was chosen,
+    /// ``rewards`` (T,) the reward of each step, and ``terminated``, whether the task ended each
+    /// episode (a bool, or one per episode; False for an episode cut by the time limit), besides
+    /// ``features`` and ``actions``; without ``model_mean`` they are a ``ValueError``. On error
+    /// nothing changes.
+    #[pyo3(signature = (
+        theta, episode_return, features = None, actions = None, lengths = None,
+        *, observations = None, rewards = None, terminated = None,
+    ))]
+    #[allow(clippy::too_many_arguments)]
     fn tell(
         &self,
         py: Python<'_>,
@@ -281,12 +345,20 @@ impl PyBayesOpt {
         features: Option<&Bound<'_, PyAny>>,
         actions: Option<&Bound<'_, PyAny>>,
         lengths: Option<&Bound<'_, PyAny>>,
+        observations: Option<&Bound<'_, PyAny>>,
+        rewards: Option<&Bound<'_, PyAny>>,
+        terminated: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<()> {
-        let (dim, needs) = {
+        let (dim, needs, observation_dim) = {
             let session = self.lock();
             (
                 session.spec().dim(),
                 session.optimizer().needs_trajectories(),
+                session
+                    .spec()
+                    .model_mean
+                    .as_ref()
+                    .map(|m| m.features.observation_dim()),
             )
         };
         let theta = convert::vector("theta", theta, Some(dim))?;
@@ -298,6 +370,13 @@ impl PyBayesOpt {
                  features= (T, k) and actions= (T,) of the episode",
             ));
         }
+        let steps = model_steps(
+            observation_dim,
+            checked.as_ref(),
+            observations,
+            rewards,
+            terminated,
+        )?;
         let trajectories =
             checked
                 .as_ref()
@@ -307,11 +386,21 @@ impl PyBayesOpt {
                     actions: actions.into(),
                     lengths,
                 });
+        let model_steps = steps.as_ref().zip(checked.as_ref()).map(
+            |((observations, rewards, terminated), (_, actions, lengths))| EvaluationSteps {
+                observation_dim: observation_dim.unwrap_or_default(),
+                observations,
+                actions,
+                rewards,
+                lengths,
+                terminated,
+            },
+        );
         let observation = Observation {
             theta: &theta,
             value,
             trajectories,
-            model_steps: None,
+            model_steps,
         };
         py.detach(|| self.lock().tell(&observation))
             .map_err(errors::core)
@@ -400,6 +489,19 @@ impl PyBayesOpt {
         let bounds = &session.spec().bounds;
         let flat: Vec<f64> = bounds.iter().flat_map(|&(lo, hi)| [lo, hi]).collect();
         rows(py, flat, bounds.len(), 2)
+    }
+
+    /// The feature map of the model-based prior mean (``model_mean=``), or None when the GP models
+    /// the returns themselves.
+    #[getter]
+    fn model_mean(&self) -> Option<crate::model::PyFeatureMap> {
+        self.lock()
+            .spec()
+            .model_mean
+            .as_ref()
+            .map(|m| crate::model::PyFeatureMap {
+                inner: m.features.clone(),
+            })
     }
 
     /// The canonical kernel name: "behavior", "se" or "matern".

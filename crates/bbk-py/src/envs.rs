@@ -7,6 +7,7 @@
 
 use std::sync::{Mutex, MutexGuard};
 
+use bbk_core::model::FeatureMap;
 use bbk_core::policy::Policy;
 use bbk_envs::registry::{self, EnvKind, FeaturesFn};
 use bbk_envs::{ActionMode, DomainEnv, Env};
@@ -17,6 +18,7 @@ use pyo3::types::{PyFloat, PyString};
 
 use crate::convert;
 use crate::errors;
+use crate::model::PyFeatureMap;
 use crate::policy::PyPolicy;
 
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -56,6 +58,7 @@ struct DomainInfo {
     parameter_box: Vec<(f64, f64)>,
     solved_threshold: f64,
     features: FeaturesFn,
+    feature_map: FeatureMap,
 }
 
 /// A bbk environment with its Rust semantics; `bbk.envs.make` wraps it with Gymnasium's API.
@@ -154,6 +157,7 @@ impl PyNativeEnv {
                 parameter_box: env.parameter_box(),
                 solved_threshold: env.solved_threshold(),
                 features: spec.features,
+                feature_map: env.feature_map(),
             };
             (Inner::Domain(env), Some(info))
         } else {
@@ -280,6 +284,14 @@ impl PyNativeEnv {
         let mut out = vec![0.0; domain.feature_dim];
         (domain.features)(&observation, &mut out);
         Ok(PyArray1::from_vec(py, out))
+    }
+
+    /// The domain's features as data (`bbk.FeatureMap`, equal to `features` value for value), for the
+    /// model-based prior mean (domains only).
+    fn feature_map(&self) -> PyResult<PyFeatureMap> {
+        Ok(PyFeatureMap {
+            inner: self.domain()?.feature_map.clone(),
+        })
     }
 
     /// The domain's policy (`bbk.Policy`) over its features (domains only).

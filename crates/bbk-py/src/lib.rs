@@ -27,6 +27,7 @@ mod errors;
 mod experiment;
 mod gp;
 mod interrupt;
+mod model;
 mod policy;
 mod search;
 mod spec;
@@ -39,6 +40,7 @@ fn _bbk(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     policy::register(m)?;
+    model::register(m)?;
     envs::register(m)?;
     gp::register(m)?;
     direct::register(m)?;

@@ -96,7 +96,7 @@ impl PyEnvEvaluator {
         let mut episode_return = 0.0;
         let mut length = 0;
         loop {
-            let x = features.call1((observation,))?;
+            let x = features.call1((&observation,))?;
             let x = convert::vector("features", &x, Some(k)).map_err(|e| {
                 PyValueError::new_err(format!(
                     "the feature map gave an invalid vector for the policy's {k} features: {e}"
@@ -106,6 +106,18 @@ impl PyEnvEvaluator {
                 .policy
                 .act_deterministic(theta, &x)
                 .map_err(errors::core)?;
+            // The model-based prior mean learns from the observation in which the action was chosen.
+            let model_observation = match steps.as_deref() {
+                Some(log) if log.wants_model_steps() => Some(
+                    convert::vector("observation", &observation, None).map_err(|e| {
+                        PyValueError::new_err(format!(
+                            "the model-based prior mean needs every observation as a 1-D vector of \
+                             reals: {e}"
+                        ))
+                    })?,
+                ),
+                _ => None,
+            };
             if let Some(log) = steps.as_deref_mut() {
                 log.push_discrete(&x, action);
             }
@@ -113,12 +125,16 @@ impl PyEnvEvaluator {
             let step = env.call_method1("step", (sent,))?;
             let what = "(observation, reward, terminated, truncated, info)";
             let reward = tuple_item(&step, 5, 1, "env.step()", what)?;
-            episode_return += reward.extract::<f64>().map_err(|_| {
+            let reward = reward.extract::<f64>().map_err(|_| {
                 PyTypeError::new_err(format!(
                     "env.step(): the reward must be a real number, got {}",
                     type_name(&reward)
                 ))
             })?;
+            episode_return += reward;
+            if let (Some(log), Some(observed)) = (steps.as_deref_mut(), &model_observation) {
+                log.push_model_step(observed, reward);
+            }
             length += 1;
             let terminated = tuple_item(&step, 5, 2, "env.step()", what)?.is_truthy()?;
             // The step limit truncates as Gymnasium's `TimeLimit` does.
@@ -261,8 +277,7 @@ fn differences(a: &SearchSpec, b: &SearchSpec) -> Vec<&'static str> {
         out.push("seed");
     }
     if a.model_mean != b.model_mean {
-        // Not a wheel argument yet: a checkpoint of `bbk-cli run --model-mean` differs in it.
-        out.push("the model-based prior mean (bbk-cli run --model-mean)");
+        out.push("model_mean");
     }
     out
 }

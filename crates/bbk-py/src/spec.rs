@@ -39,6 +39,7 @@ pub(crate) struct Arguments<'a, 'py> {
     pub(crate) acquisition: &'a str,
     pub(crate) trust_region: Option<bool>,
     pub(crate) preset: &'a str,
+    pub(crate) model_mean: Option<bbk_core::model::FeatureMap>,
 }
 
 /// A seed from the operating system's entropy (Python's `secrets.randbits(64)`), for `seed=None`.
@@ -155,6 +156,10 @@ impl Arguments<'_, '_> {
         if let Some(tolerance) = self.direct_vol_tol {
             spec.inner.volume_tolerance = tolerance;
         }
+        spec.model_mean = self
+            .model_mean
+            .clone()
+            .map(|features| bbk_core::session::ModelMeanSpec { features });
         spec.validate().map_err(errors::core)?;
         Ok(spec)
     }

@@ -8,7 +8,8 @@ The engine is Rust (the ``bbk`` workspace); this package is its Python face:
 * ``bbk.GaussianProcess`` and ``bbk.direct_minimize`` -- the model and the optimiser underneath;
 * ``bbk.BayesOpt`` -- ask/tell Bayesian optimisation over policy parameters, with the behaviour kernel
   of Wilson, Fern & Tadepalli (2011) or a squared-exponential / Matern kernel: the search session of
-  ``bbk-cli run``, whose checkpoint can be saved and loaded;
+  ``bbk-cli run``, whose checkpoint can be saved and loaded; ``bbk.FeatureMap`` gives it the policy's
+  features as data for the model-based prior mean;
 * ``bbk.policy_search`` -- the session's episode loop over any Gymnasium-style environment, returning a
   plain-data ``SearchResult`` that can ``act`` and ``evaluate``;
 * ``bbk.experiment`` -- run seeds, θ-runs and run files exactly as ``bbk-cli experiment`` makes them,
@@ -31,7 +32,7 @@ from . import experiment
 from ._bbk import DirectResult, GaussianProcess, direct_minimize
 
 # Bayesian optimisation:
-from ._bbk import BayesOpt, episode_seed
+from ._bbk import BayesOpt, FeatureMap, episode_seed
 from ._search import DomainFeatures, EpisodeRecord, ObservationFeatures, SearchResult, policy_search
 
 __all__ = [
@@ -44,6 +45,7 @@ __all__ = [
     "GaussianProcess",
     "direct_minimize",
     "BayesOpt",
+    "FeatureMap",
     "episode_seed",
     "policy_search",
     "EpisodeRecord",

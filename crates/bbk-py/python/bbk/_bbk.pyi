@@ -1,6 +1,7 @@
 """Type stubs of the native module ``bbk._bbk`` (checked by ``python -m mypy.stubtest bbk._bbk``)."""
 
 import os
+from collections.abc import Sequence
 from typing import Any, TypeAlias, final
 
 import numpy as np
@@ -15,6 +16,7 @@ __all__ = [
     "BayesOpt",
     "DEFAULT_INITIAL_POINTS",
     "DirectResult",
+    "FeatureMap",
     "GaussianProcess",
     "NativeEnv",
     "NumericalError",
@@ -86,6 +88,7 @@ class NativeEnv:
     @property
     def feature_dim(self) -> int: ...
     def features(self, observation: _ArrayLike) -> _FloatArray: ...
+    def feature_map(self) -> FeatureMap: ...
     def policy(self) -> Policy: ...
     @property
     def parameter_box(self) -> _FloatArray: ...
@@ -192,6 +195,21 @@ def direct_minimize(
 def episode_seed(seed: int, index: int) -> int: ...
 
 @final
+class FeatureMap:
+    def __new__(
+        cls, observation_dim: int, sources: Sequence[str | tuple[int, float, float]]
+    ) -> FeatureMap: ...
+    @property
+    def observation_dim(self) -> int: ...
+    @property
+    def feature_dim(self) -> int: ...
+    @property
+    def sources(self) -> list[str | tuple[int, float, float]]: ...
+    def __call__(self, observation: _ArrayLike) -> _FloatArray: ...
+    def __eq__(self, other: object, /) -> bool: ...
+    def __reduce__(self) -> tuple[Any, ...]: ...
+
+@final
 class BayesOpt:
     def __new__(
         cls,
@@ -214,6 +232,7 @@ class BayesOpt:
         acquisition: str = "log-ei",
         trust_region: bool | None = None,
         preset: str = "default",
+        model_mean: FeatureMap | bool | None = None,
     ) -> BayesOpt: ...
     def ask(self) -> _FloatArray: ...
     def tell(
@@ -223,6 +242,10 @@ class BayesOpt:
         features: _ArrayLike | None = None,
         actions: _ArrayLike | None = None,
         lengths: _ArrayLike | None = None,
+        *,
+        observations: _ArrayLike | None = None,
+        rewards: _ArrayLike | None = None,
+        terminated: bool | Sequence[bool] | None = None,
     ) -> None: ...
     def tell_failure(self, theta: _ArrayLike) -> None: ...
     def best(self) -> tuple[_FloatArray, float] | None: ...
@@ -242,6 +265,8 @@ class BayesOpt:
     def bounds(self) -> _FloatArray: ...
     @property
     def kernel(self) -> str: ...
+    @property
+    def model_mean(self) -> FeatureMap | None: ...
     @property
     def refit(self) -> str: ...
     @property

@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _bbk
-from ._bbk import BayesOpt, Policy, episode_seed
+from ._bbk import BayesOpt, FeatureMap, Policy, episode_seed
 
 #: Observation bounds at or beyond this magnitude count as unbounded (Gymnasium writes ``inf`` or the
 #: float32 maximum) and leave the coordinate unscaled; the value of ``bbk_envs::search::UNBOUNDED``.
@@ -68,6 +68,14 @@ class ObservationFeatures:
         out[-1] = 1.0
         return out
 
+    def feature_map(self) -> FeatureMap:
+        """These features as data (``bbk.FeatureMap``), for the model-based prior mean: the same
+        values, bit for bit (the same subtraction and division in float64)."""
+        sources: list[Any] = [
+            (i, float(c), float(h)) for i, (c, h) in enumerate(zip(self.centre, self.half_width))
+        ]
+        return FeatureMap(self.dim - 1, [*sources, "bias"])
+
     def __repr__(self) -> str:
         return f"ObservationFeatures(dim={self.dim})"
 
@@ -85,6 +93,10 @@ class DomainFeatures:
 
     def __call__(self, observation: npt.ArrayLike) -> npt.NDArray[np.float64]:
         return self._native.features(observation)
+
+    def feature_map(self) -> FeatureMap:
+        """The domain's features as data (``bbk.FeatureMap``), for the model-based prior mean."""
+        return self._native.feature_map()
 
     def __reduce__(self) -> tuple[Any, ...]:
         return (DomainFeatures, (self.name,))
@@ -239,6 +251,26 @@ def _bbk_domain(env: Any) -> Any:
     return None
 
 
+def _model_feature_map(model_mean: Any, featurize: Any) -> FeatureMap | None:
+    """The feature map of ``policy_search(model_mean=...)``: None when off; the given map, or the map
+    of ``featurize`` when it has one (``FeatureMap``, ``ObservationFeatures``, ``DomainFeatures``)."""
+    if isinstance(model_mean, FeatureMap):
+        return model_mean
+    if model_mean is False or model_mean is None:
+        return None
+    if model_mean is not True:
+        raise TypeError(f"model_mean: expected True, False or a bbk.FeatureMap, got {type(model_mean).__name__}")
+    if isinstance(featurize, FeatureMap):
+        return featurize
+    if isinstance(featurize, (ObservationFeatures, DomainFeatures)):
+        return featurize.feature_map()
+    raise ValueError(
+        "model_mean=True: the model simulates observations and needs the policy's features as data, "
+        "but features= is an arbitrary callable; pass features=bbk.FeatureMap(...) (or "
+        "model_mean=that FeatureMap), or leave features to its default"
+    )
+
+
 def policy_search(
     env: GymEnv,
     policy: Policy | None = None,
@@ -252,6 +284,7 @@ def policy_search(
     checkpoint: str | os.PathLike[str] | None = None,
     episodes_per_theta: int = 1,
     max_episode_steps: int | None = None,
+    model_mean: bool | FeatureMap = False,
     **options: Any,
 ) -> SearchResult:
     """Searches policy parameters θ by Bayesian optimisation, ``episodes_per_theta`` episodes per θ.
@@ -291,6 +324,12 @@ def policy_search(
             environment with neither needs it: without a limit an episode might never end. A
             ``Discrete(n, start=k)`` action space is honoured: the policy's action ``a`` is sent as
             ``k + a``.
+        model_mean: ``True`` adds the model-based prior mean (docs/method.md §4; ``bbk-cli run
+            --model-mean``): the GP models the residual of the returns that a k-nearest-neighbour model
+            of the evaluated steps predicts. The model simulates observations, so it needs the
+            features as data: ``features`` a ``bbk.FeatureMap``, or left to its default (a bbk domain's
+            map, or ``ObservationFeatures``), or ``model_mean`` the ``FeatureMap`` itself (it must
+            give the same values as ``features``). Observations must be 1-D vectors of reals.
 
     Returns:
         a ``SearchResult``: plain data with the best θ and return, every episode, the seed, and
@@ -333,7 +372,14 @@ def policy_search(
             bounds = domain.parameter_box
         else:
             bounds = [(-DEFAULT_PARAMETER_BOUND, DEFAULT_PARAMETER_BOUND)] * policy.num_parameters
-    template = BayesOpt(policy, bounds, kernel=kernel, seed=seed, **options)
+    template = BayesOpt(
+        policy,
+        bounds,
+        kernel=kernel,
+        seed=seed,
+        model_mean=_model_feature_map(model_mean, featurize),
+        **options,
+    )
     limit = _episode_limit(env, max_episode_steps)
     action_start = _action_start(env)
 

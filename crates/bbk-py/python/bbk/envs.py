@@ -44,7 +44,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _bbk
-from ._bbk import Policy
+from ._bbk import FeatureMap, Policy
 
 if TYPE_CHECKING:
     import gymnasium as _gym
@@ -257,6 +257,11 @@ class BbkEnv(_Base):  # type: ignore[misc]
     def features(self, observation: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """The policy features (float64, shape ``(feature_dim,)``) of an observation (domains only)."""
         return self._native.features(observation)
+
+    def feature_map(self) -> FeatureMap:
+        """The policy features as data (``bbk.FeatureMap``, equal to ``features`` value for value), as
+        the model-based prior mean needs them (domains only)."""
+        return self._native.feature_map()
 
     def policy(self) -> Policy:
         """The domain's policy over its features (domains only)."""
