@@ -8,6 +8,7 @@ import csv
 import pickle
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -29,6 +30,27 @@ def cli_run(out: Path, env: str, episodes: int, seed: int, *flags: str) -> tuple
 
 def thetas_of(result: bbk.SearchResult) -> np.ndarray:
     return np.stack([r.theta for r in result.records])
+
+
+def run_and_tell(optimizer: bbk.BayesOpt, env: Any, theta: np.ndarray, reset_seed: int) -> float:
+    """One episode of a bbk domain's deterministic policy, told with every step the model learns
+    from; returns the episode's return."""
+    domain = env.unwrapped
+    policy = domain.policy()
+    observation, _ = env.reset(seed=reset_seed)
+    observations, features, actions, rewards = [], [], [], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        x = domain.features(observation)
+        action = policy.act(theta, x)
+        observations.append(np.asarray(observation, dtype=np.float64))
+        features.append(x)
+        actions.append(action)
+        observation, reward, terminated, truncated, _ = env.step(action)
+        rewards.append(reward)
+    optimizer.tell(theta, sum(rewards), features=np.array(features), actions=actions,
+                   observations=np.array(observations), rewards=rewards, terminated=terminated)
+    return sum(rewards)
 
 
 # ---- FeatureMap ---------------------------------------------------------------------------------------
@@ -115,26 +137,12 @@ def test_ask_and_tell_with_the_steps_is_the_clis_on_a_paper_domain(tmp_path: Pat
     returns, thetas = cli_run(tmp_path / "cli", "mountain-car", episodes, seed, "--model-mean")
     env = bbk.envs.make("mountain-car")
     domain = env.unwrapped
-    policy = domain.policy()
-    optimizer = bbk.BayesOpt(policy, domain.parameter_box, seed=seed, model_mean=domain.feature_map())
+    optimizer = bbk.BayesOpt(domain.policy(), domain.parameter_box, seed=seed, model_mean=domain.feature_map())
     assert optimizer.model_mean == domain.feature_map()
     for episode in range(episodes):
         theta = optimizer.ask()
         assert np.array_equal(theta, thetas[episode])
-        observation, _ = env.reset(seed=int(bbk.episode_seed(seed, episode)))
-        observations, features, actions, rewards = [], [], [], []
-        terminated = truncated = False
-        while not (terminated or truncated):
-            x = domain.features(observation)
-            action = policy.act(theta, x)
-            observations.append(np.asarray(observation, dtype=np.float64))
-            features.append(x)
-            actions.append(action)
-            observation, reward, terminated, truncated, _ = env.step(action)
-            rewards.append(reward)
-        assert sum(rewards) == returns[episode]
-        optimizer.tell(theta, sum(rewards), features=np.array(features), actions=actions,
-                       observations=np.array(observations), rewards=rewards, terminated=terminated)
+        assert run_and_tell(optimizer, env, theta, int(bbk.episode_seed(seed, episode))) == returns[episode]
 
 
 def test_a_cli_checkpoint_with_the_model_mean_resumes_in_policy_search(tmp_path: Path) -> None:
@@ -156,32 +164,11 @@ def test_a_cli_checkpoint_with_the_model_mean_resumes_in_policy_search(tmp_path:
 
 
 def test_save_and_load_with_the_model_mean_continue_bit_for_bit(tmp_path: Path) -> None:
-    domain = bbk.envs.make("cartpole").unwrapped
-    def fresh() -> bbk.BayesOpt:
-        return bbk.BayesOpt(domain.policy(), domain.parameter_box, seed=9, model_mean=domain.feature_map())
-
-    def tell_one_episode(optimizer: bbk.BayesOpt, theta: np.ndarray, index: int) -> None:
-        env = bbk.envs.make("cartpole")
-        observation, _ = env.reset(seed=int(bbk.episode_seed(9, index)))
-        steps: dict[str, list] = {"observations": [], "features": [], "actions": [], "rewards": []}
-        done = False
-        terminated = False
-        while not done:
-            x = domain.features(observation)
-            action = domain.policy().act(theta, x)
-            steps["observations"].append(np.asarray(observation, dtype=np.float64))
-            steps["features"].append(x)
-            steps["actions"].append(action)
-            observation, reward, terminated, truncated, _ = env.step(action)
-            steps["rewards"].append(reward)
-            done = terminated or truncated
-        optimizer.tell(theta, sum(steps["rewards"]), features=np.array(steps["features"]),
-                       actions=steps["actions"], observations=np.array(steps["observations"]),
-                       rewards=steps["rewards"], terminated=terminated)
-
-    optimizer = fresh()
+    env = bbk.envs.make("cartpole")
+    domain = env.unwrapped
+    optimizer = bbk.BayesOpt(domain.policy(), domain.parameter_box, seed=9, model_mean=domain.feature_map())
     for i in range(4):
-        tell_one_episode(optimizer, optimizer.ask(), i)
+        run_and_tell(optimizer, env, optimizer.ask(), int(bbk.episode_seed(9, i)))
     optimizer.save(tmp_path / "opt.json")
     loaded = bbk.BayesOpt.load(tmp_path / "opt.json")
     assert loaded.restored_exactly and loaded.model_mean == domain.feature_map()
