@@ -10,6 +10,7 @@
 
 use std::path::PathBuf;
 
+use bbk_core::model::FeatureMap;
 use bbk_core::policy::Policy;
 use bbk_core::session::{
     Budget, Episode, EpisodeEvaluator, EpisodeObserver, EpisodeRecord, EvaluationError, Flow,
@@ -55,6 +56,9 @@ pub(crate) struct PyEnvEvaluator {
     /// The environment's first action (Gymnasium's `Discrete(n, start=k)`): the policy's action a is
     /// sent as `start + a`.
     action_start: i64,
+    /// The model-based prior mean's feature map, checked against the Python features at every
+    /// visited observation (the model gives the policy its features by this map).
+    model_features: Option<FeatureMap>,
     /// The Python exception that stopped the loop.
     error: Option<PyErr>,
 }
@@ -73,8 +77,15 @@ impl PyEnvEvaluator {
             env,
             features,
             policy,
+            model_features: None,
             error: None,
         }
+    }
+
+    /// Checks every visited observation's Python features against the model mean's `map`.
+    fn with_model_features(mut self, map: Option<FeatureMap>) -> Self {
+        self.model_features = map;
+        self
     }
 
     /// One episode: reset with `seed`, then the deterministic policy until `terminated` or
@@ -118,6 +129,9 @@ impl PyEnvEvaluator {
                 ),
                 _ => None,
             };
+            if let (Some(map), Some(observed)) = (&self.model_features, &model_observation) {
+                check_model_features(map, observed, &x, length)?;
+            }
             if let Some(log) = steps.as_deref_mut() {
                 log.push_discrete(&x, action);
             }
@@ -151,6 +165,39 @@ impl PyEnvEvaluator {
             observation = tuple_item(&step, 5, 0, "env.step()", what)?;
         }
     }
+}
+
+/// The features `map` gives `observation` must be `features`, the Python feature map's, up to rounding
+/// (a relative 1e-9: the same affine map computed in another order differs by a few ulps, a different
+/// map by far more); otherwise the model would roll the policy out on other features than it acts on.
+fn check_model_features(
+    map: &FeatureMap,
+    observation: &[f64],
+    features: &[f64],
+    step: usize,
+) -> PyResult<()> {
+    if observation.len() != map.observation_dim() {
+        return Err(PyValueError::new_err(format!(
+            "model_mean: the feature map takes observations of {} values, the environment gave {} at \
+             step {step}",
+            map.observation_dim(),
+            observation.len()
+        )));
+    }
+    let mut mapped = vec![0.0; map.feature_dim()];
+    map.apply(observation, &mut mapped);
+    let agree = mapped
+        .iter()
+        .zip(features)
+        .all(|(a, b)| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0));
+    if agree {
+        return Ok(());
+    }
+    Err(PyValueError::new_err(format!(
+        "model_mean: its feature map and features= disagree at step {step}: features= gave {features:?}, \
+         the map {mapped:?}; the model would roll the policy out on other features than it acts on \
+         (pass the same FeatureMap as features=, or model_mean=True to derive it)"
+    )))
 }
 
 fn type_name(obj: &Bound<'_, PyAny>) -> String {
@@ -352,6 +399,7 @@ fn policy_search<'py>(
         episodes_per_theta,
     };
     budget.validate().map_err(errors::core)?;
+    let model_features = spec.model_mean.as_ref().map(|m| m.features.clone());
     let mut session = session_for(py, spec, checkpoint.as_ref(), any_seed)?;
     let resumed = session.records().len();
     let mut evaluator = PyEnvEvaluator::new(
@@ -360,7 +408,8 @@ fn policy_search<'py>(
         policy,
         max_episode_steps,
         action_start,
-    );
+    )
+    .with_model_features(model_features);
     let mut observer = PyCallbackObserver {
         callback: callback.map(Bound::unbind),
         error: None,

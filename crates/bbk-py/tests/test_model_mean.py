@@ -225,3 +225,13 @@ def test_a_model_mean_that_cannot_work_is_refused_naming_it() -> None:
     with pytest.raises(ValueError, match="features as data"):
         bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=3, model_mean=True,
                           features=lambda o: np.append(np.asarray(o, dtype=np.float64), 1.0))
+    # A map given beside features= must be the features' map: checked at every visited observation.
+    other = bbk.FeatureMap(4, [(0, 0.0, 2.0), (1, 0.0, 1.0), (2, 0.0, 1.0), (3, 0.0, 1.0), "bias"])
+    with pytest.raises(ValueError, match="disagree at step 0"):
+        bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=3, model_mean=other)
+    short = bbk.FeatureMap(3, [(0, 0.0, 1.0), (1, 0.0, 1.0), (2, 0.0, 1.0), "bias", "bias"])
+    with pytest.raises(ValueError, match="observations of 3 values"):
+        bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=3, model_mean=short)
+    # The same map as the default features, given explicitly, runs.
+    same = bbk.ObservationFeatures(gymnasium.make("CartPole-v1").observation_space).feature_map()
+    assert len(bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=3, model_mean=same).returns) == 3

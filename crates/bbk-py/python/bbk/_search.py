@@ -329,7 +329,8 @@ def policy_search(
             of the evaluated steps predicts. The model simulates observations, so it needs the
             features as data: ``features`` a ``bbk.FeatureMap``, or left to its default (a bbk domain's
             map, or ``ObservationFeatures``), or ``model_mean`` the ``FeatureMap`` itself (it must
-            give the same values as ``features``). Observations must be 1-D vectors of reals.
+            give the same values as ``features``: checked at every visited observation, a
+            ``ValueError`` naming the step otherwise). Observations must be 1-D vectors of reals.
 
     Returns:
         a ``SearchResult``: plain data with the best θ and return, every episode, the seed, and
