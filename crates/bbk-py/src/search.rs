@@ -106,6 +106,13 @@ impl PyEnvEvaluator {
         let mut observation = tuple_item(&reset, 2, 0, "env.reset()", "(observation, info)")?;
         let mut episode_return = 0.0;
         let mut length = 0;
+        // The model's features of each visited observation, one buffer for the episode.
+        let mut mapped = vec![
+            0.0;
+            self.model_features
+                .as_ref()
+                .map_or(0, FeatureMap::feature_dim)
+        ];
         loop {
             let x = features.call1((&observation,))?;
             let x = convert::vector("features", &x, Some(k)).map_err(|e| {
@@ -130,7 +137,7 @@ impl PyEnvEvaluator {
                 _ => None,
             };
             if let (Some(map), Some(observed)) = (&self.model_features, &model_observation) {
-                check_model_features(map, observed, &x, length)?;
+                check_model_features(map, observed, &x, length, &mut mapped)?;
             }
             if let Some(log) = steps.as_deref_mut() {
                 log.push_discrete(&x, action);
@@ -175,6 +182,7 @@ fn check_model_features(
     observation: &[f64],
     features: &[f64],
     step: usize,
+    mapped: &mut [f64],
 ) -> PyResult<()> {
     if observation.len() != map.observation_dim() {
         return Err(PyValueError::new_err(format!(
@@ -184,8 +192,7 @@ fn check_model_features(
             observation.len()
         )));
     }
-    let mut mapped = vec![0.0; map.feature_dim()];
-    map.apply(observation, &mut mapped);
+    map.apply(observation, mapped);
     let agree = mapped
         .iter()
         .zip(features)
