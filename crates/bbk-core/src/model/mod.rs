@@ -55,6 +55,7 @@ use crate::error::{Error, Result, ensure_finite, ensure_len};
 use crate::policy::Policy;
 
 use neighbours::{KdTree, MAX_NEIGHBOURS, Neighbours};
+use rayon::prelude::*;
 
 /// Where one policy feature comes from: an observation component, centred and scaled, or the bias.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -400,8 +401,16 @@ pub struct RolloutScratch {
 const NO_NODE: u32 = u32::MAX;
 
 /// Nodes a [`RolloutTree`] holds before it starts again from its starts (about 100 MB for
-/// six-component observations; only speed depends on it).
+/// six-component observations; only speed depends on it). The trees of a [`ModelMean`]'s parallel
+/// tasks share this between them.
 const MAX_TREE_NODES: usize = 1 << 21;
+
+/// The fewest nodes a tree of a parallel task holds before it starts again.
+const MIN_TASK_TREE_NODES: usize = 1 << 16;
+
+/// Candidates one parallel task of [`ModelMean`]'s prior means rolls out: a few rollouts of up to
+/// the longest stored episode each, enough to outweigh a task's cost.
+const CANDIDATES_PER_TASK: usize = 8;
 
 /// The simulated states of rollouts from a few starts, by the actions taken so far: every policy
 /// that takes the same actions from a start reaches the same simulated state (the model is
@@ -412,6 +421,8 @@ const MAX_TREE_NODES: usize = 1 << 21;
 pub struct RolloutTree {
     actions: usize,
     horizon: usize,
+    /// Nodes held before it starts again.
+    max_nodes: usize,
     exclude: Option<u32>,
     roots: usize,
     /// Per node: its simulated observation (row-major), the return so far, whether the episode has
@@ -779,6 +790,7 @@ impl StepModel {
         Ok(RolloutTree {
             actions,
             horizon,
+            max_nodes: MAX_TREE_NODES,
             exclude: exclude.map(|e| e as u32),
             roots,
             observation: starts.to_vec(),
@@ -824,7 +836,7 @@ impl StepModel {
             features,
             &tree.observation[root * d..(root + 1) * d],
         )?;
-        if tree.total.len() >= MAX_TREE_NODES {
+        if tree.total.len() >= tree.max_nodes {
             tree.clear();
         }
         let RolloutScratch {
@@ -960,8 +972,8 @@ pub struct ModelMean {
     evaluations: Vec<OwnedEvaluationSteps>,
     model: Option<StepModel>,
     /// The candidates' rollouts on the current model (no evaluation left out), kept across the
-    /// batches of an ask; rebuilt with the model.
-    candidates: std::sync::Mutex<Option<RolloutTree>>,
+    /// batches of an ask, one tree per parallel task at a time; emptied with a new model.
+    candidates: std::sync::Mutex<Vec<RolloutTree>>,
 }
 
 impl ModelMean {
@@ -981,7 +993,7 @@ impl ModelMean {
             neighbours: MODEL_MEAN_NEIGHBOURS,
             evaluations: Vec::new(),
             model: None,
-            candidates: std::sync::Mutex::new(None),
+            candidates: std::sync::Mutex::new(Vec::new()),
         })
     }
 
@@ -993,6 +1005,14 @@ impl ModelMean {
     /// Whether none was told.
     pub fn is_empty(&self) -> bool {
         self.evaluations.is_empty()
+    }
+
+    /// The pool of candidate trees. Nothing in a tree depends on the θ's rolled out in it, so a
+    /// lock poisoned by a panicking task still guards usable trees.
+    fn lock_candidates(&self) -> std::sync::MutexGuard<'_, Vec<RolloutTree>> {
+        self.candidates
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     fn rebuild(&self) -> Result<Option<StepModel>> {
@@ -1042,7 +1062,7 @@ impl crate::bo::LearnedMean for ModelMean {
                 *self
                     .candidates
                     .get_mut()
-                    .unwrap_or_else(std::sync::PoisonError::into_inner) = None;
+                    .unwrap_or_else(std::sync::PoisonError::into_inner) = Vec::new();
                 Ok(())
             }
             Err(e) => {
@@ -1063,7 +1083,7 @@ impl crate::bo::LearnedMean for ModelMean {
         *self
             .candidates
             .get_mut()
-            .unwrap_or_else(std::sync::PoisonError::into_inner) = None;
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = Vec::new();
     }
 
     fn prior_means(&self, thetas: &[f64], exclude: Option<usize>, out: &mut [f64]) -> Result<()> {
@@ -1096,17 +1116,37 @@ impl crate::bo::LearnedMean for ModelMean {
                 out,
             );
         }
-        // Nothing in the tree depends on the θ's, so a poisoned lock still guards a usable tree.
-        let mut tree = self
-            .candidates
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        if tree.is_none() {
-            *tree = Some(model.rollout_tree(&starts, model.longest_episode(), None)?);
-        }
-        let tree = tree.as_mut().ok_or(Error::Empty {
-            what: "rollout tree",
-        })?;
-        model.predicted_returns_in(tree, &self.policy, thetas, &self.features, out)
+        // The candidates are rolled out in parallel tasks, each with a tree from the pool (or a new
+        // one). A tree only saves steps, never changes a bit, so which task gets which tree (and
+        // the thread count) does not change the prior; the first error in candidate order is the
+        // one returned, whatever the order the tasks ran in.
+        let threads = rayon::current_num_threads().max(1);
+        let max_nodes = (MAX_TREE_NODES / threads).max(MIN_TASK_TREE_NODES);
+        let results: Vec<Result<()>> = thetas
+            .par_chunks(CANDIDATES_PER_TASK * p.max(1))
+            .zip(out.par_chunks_mut(CANDIDATES_PER_TASK))
+            .map(|(thetas, out)| {
+                let pooled = self.lock_candidates().pop();
+                let mut tree = match pooled {
+                    Some(tree) => tree,
+                    None => {
+                        let mut tree =
+                            model.rollout_tree(&starts, model.longest_episode(), None)?;
+                        tree.max_nodes = max_nodes;
+                        tree
+                    }
+                };
+                let result = model.predicted_returns_in(
+                    &mut tree,
+                    &self.policy,
+                    thetas,
+                    &self.features,
+                    out,
+                );
+                self.lock_candidates().push(tree);
+                result
+            })
+            .collect();
+        results.into_iter().collect()
     }
 }

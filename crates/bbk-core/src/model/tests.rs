@@ -39,6 +39,48 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// The search that bounds whole cells keeps the very neighbours of the search that bounds by
+    /// the splitting plane alone, in the same order: which of two equidistant points is kept, and so
+    /// the order of a model step's sums, is the same (the rollouts, and the runs made before the
+    /// bound, are the same bits). Duplicated points and a coarse grid make the ties.
+    #[test]
+    fn bounding_cells_keeps_the_neighbours_of_the_plain_search_ties_included(
+        dim in 1usize..8,
+        n in 1usize..400,
+        k in 1usize..=16,
+        seed in any::<u64>(),
+        exclude in proptest::option::of(0u32..4),
+        grid in any::<bool>(),
+        duplicates in any::<bool>(),
+    ) {
+        let mut rng = Pcg64::from_seed(seed);
+        let coordinate = |rng: &mut Pcg64| {
+            let u = rng.uniform_valid(-1.0, 1.0);
+            if grid { (u * 2.0).round() / 2.0 } else { u }
+        };
+        let mut points: Vec<f64> = (0..n * dim).map(|_| coordinate(&mut rng)).collect();
+        if duplicates {
+            for i in (1..n).step_by(3) {
+                let (before, after) = points.split_at_mut(i * dim);
+                after[..dim].copy_from_slice(&before[(i - 1) * dim..i * dim]);
+            }
+        }
+        let groups: Vec<u32> = (0..n).map(|_| (rng.next_u64() % 4) as u32).collect();
+        let tree = KdTree::new(dim, &points, &groups);
+        let (mut bounded, mut plain) = (Neighbours::default(), Neighbours::default());
+        for _ in 0..8 {
+            let query: Vec<f64> = (0..dim).map(|_| coordinate(&mut rng)).collect();
+            tree.nearest(&query, k, exclude, &mut bounded);
+            tree.nearest_by_planes(&query, k, exclude, &mut plain);
+            prop_assert_eq!(bounded.samples(), plain.samples());
+            prop_assert_eq!(bounded.squared_distances(), plain.squared_distances());
+        }
+    }
+}
+
 /// The test system, simulated here independently of the model: a point on [−1, 1] that action 1
 /// moves by +0.05 and action 0 by −0.05, paying −x² after the move; it ends (by the task) when it
 /// leaves (−1, 1).
@@ -428,4 +470,70 @@ fn the_model_mean_leaves_an_evaluation_out_and_is_zero_without_other_data() {
     mean.forget_last();
     assert_eq!(mean.len(), 1);
     assert!(ModelMean::new(Policy::logistic(3).expect("shape"), map).is_err());
+}
+
+/// The prior means of an ask's candidates are rolled out in parallel tasks, each with a tree of its
+/// own from a pool: every candidate's prior is its rollouts alone, bit for bit, at any thread count,
+/// on a first batch and on later batches that reuse the pooled trees.
+#[test]
+fn the_candidates_prior_means_are_their_own_rollouts_at_any_thread_count() {
+    use crate::bo::LearnedMean;
+    let (policy, _, map) = threshold_policy(0.0);
+    let data = random_episodes(40, 30, 6);
+    let view = stored(&data);
+    let all = StepModel::new(1, 2, MODEL_MEAN_NEIGHBOURS, &view).expect("model");
+    let starts: Vec<f64> = (0..3).map(|e| all.start(e).expect("start")[0]).collect();
+    let mut rng = Pcg64::from_seed(9);
+    let thetas: Vec<f64> = (0..2 * 61)
+        .map(|_| rng.uniform_valid(-40.0, 40.0))
+        .collect();
+    let alone: Vec<u64> = thetas
+        .chunks_exact(2)
+        .map(|theta| {
+            let mut value = [0.0];
+            all.predicted_returns(
+                &policy,
+                theta,
+                &map,
+                &starts,
+                all.longest_episode(),
+                None,
+                &mut value,
+            )
+            .expect("rollouts");
+            value[0].to_bits()
+        })
+        .collect();
+    for threads in [1, 2, 5] {
+        let mut mean = ModelMean::new(policy, map.clone()).expect("shapes");
+        for (index, episode) in data.iter().enumerate() {
+            let (o, a, r, t) = episode;
+            let steps = OwnedEvaluationSteps {
+                observation_dim: 1,
+                observations: o.clone(),
+                actions: a.clone(),
+                rewards: r.clone(),
+                lengths: vec![a.len()],
+                terminated: vec![*t],
+            };
+            mean.tell(index, &steps.view()).expect("tell");
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        // A whole batch, then the same candidates in uneven batches that meet the pooled trees.
+        let mut whole = vec![0.0; 61];
+        pool.install(|| mean.prior_means(&thetas, None, &mut whole))
+            .expect("prior");
+        let mut batched = vec![0.0; 61];
+        for (lo, hi) in [(0, 3), (3, 20), (20, 21), (21, 61)] {
+            pool.install(|| mean.prior_means(&thetas[2 * lo..2 * hi], None, &mut batched[lo..hi]))
+                .expect("prior");
+        }
+        for got in [&whole, &batched] {
+            let bits: Vec<u64> = got.iter().map(|x| x.to_bits()).collect();
+            assert_eq!(bits, alone, "{threads} threads");
+        }
+    }
 }
