@@ -49,11 +49,6 @@ impl Neighbours {
         self.squared_distance[self.len - 1]
     }
 
-    /// Whether a point at squared distance `bound` or more could still be kept among `k`.
-    fn may_keep(&self, k: usize, bound: f64) -> bool {
-        self.len < k || bound * (1.0 - BOUND_SLACK) < self.worst()
-    }
-
     /// Keeps (d, sample) if it is among the `k` nearest so far; an equal distance keeps the earlier.
     fn offer(&mut self, k: usize, d: f64, sample: u32) {
         if self.len == k && d >= self.worst() {
@@ -129,74 +124,14 @@ impl KdTree {
         debug_assert!((1..=MAX_NEIGHBOURS).contains(&k));
         debug_assert_eq!(query.len(), self.dim);
         out.len = 0;
-        let mut offset = [0.0; MAX_DIM];
-        if self.dim <= MAX_DIM {
-            self.search(0, self.len(), query, k, exclude, 0.0, &mut offset, out);
-        } else {
-            self.search_planes(0, self.len(), query, k, exclude, out);
-        }
-    }
-
-    /// [`KdTree::nearest`] bounding by the splitting plane alone, whatever the dimension: the
-    /// reference the tests hold the bounded search to.
-    #[cfg(test)]
-    pub(crate) fn nearest_by_planes(
-        &self,
-        query: &[f64],
-        k: usize,
-        exclude: Option<u32>,
-        out: &mut Neighbours,
-    ) {
-        out.len = 0;
-        self.search_planes(0, self.len(), query, k, exclude, out);
+        self.search(0, self.len(), query, k, exclude, out);
     }
 
     fn point(&self, position: usize) -> &[f64] {
         &self.points[position * self.dim..(position + 1) * self.dim]
     }
 
-    /// Visits positions `lo..hi` (a subtree), whose cell is at least `bound` (squared) from `query`,
-    /// `offset` holding the query's distance to the cell along each axis (Arya & Mount's incremental
-    /// distance). A subtree is skipped only when no point in it could be kept, so the points offered,
-    /// and the order they are offered in, are those of the plain search ([`KdTree::search_planes`]):
-    /// the same neighbours in the same order, ties included, only faster.
-    #[allow(clippy::too_many_arguments)]
     fn search(
-        &self,
-        lo: usize,
-        hi: usize,
-        query: &[f64],
-        k: usize,
-        exclude: Option<u32>,
-        bound: f64,
-        offset: &mut [f64; MAX_DIM],
-        out: &mut Neighbours,
-    ) {
-        if lo >= hi || !out.may_keep(k, bound) {
-            return;
-        }
-        let mid = lo + (hi - lo) / 2;
-        let point = self.point(mid);
-        if exclude != Some(self.group[mid]) {
-            out.offer(k, squared_distance(point, query), self.sample[mid]);
-        }
-        let axis = self.split[mid];
-        let gap = query[axis] - point[axis];
-        let (near, far) = if gap < 0.0 {
-            ((lo, mid), (mid + 1, hi))
-        } else {
-            ((mid + 1, hi), (lo, mid))
-        };
-        self.search(near.0, near.1, query, k, exclude, bound, offset, out);
-        let before = offset[axis];
-        let far_bound = bound - before * before + gap * gap;
-        offset[axis] = gap.abs();
-        self.search(far.0, far.1, query, k, exclude, far_bound, offset, out);
-        offset[axis] = before;
-    }
-
-    /// The search with the splitting plane as the only bound, for dimensions above [`MAX_DIM`].
-    fn search_planes(
         &self,
         lo: usize,
         hi: usize,
@@ -211,7 +146,12 @@ impl KdTree {
         let mid = lo + (hi - lo) / 2;
         let point = self.point(mid);
         if exclude != Some(self.group[mid]) {
-            out.offer(k, squared_distance(point, query), self.sample[mid]);
+            let d = point
+                .iter()
+                .zip(query)
+                .map(|(p, q)| (p - q) * (p - q))
+                .sum();
+            out.offer(k, d, self.sample[mid]);
         }
         let axis = self.split[mid];
         let gap = query[axis] - point[axis];
@@ -220,31 +160,13 @@ impl KdTree {
         } else {
             ((mid + 1, hi), (lo, mid))
         };
-        self.search_planes(near.0, near.1, query, k, exclude, out);
+        self.search(near.0, near.1, query, k, exclude, out);
         // The far side can hold a nearer point only if the splitting plane is nearer than the
         // worst kept (or fewer than k are kept).
         if out.len < k || gap * gap < out.worst() {
-            self.search_planes(far.0, far.1, query, k, exclude, out);
+            self.search(far.0, far.1, query, k, exclude, out);
         }
     }
-}
-
-/// The most observation components [`KdTree::nearest`] bounds a cell in (its offsets live on the
-/// stack); above it the search bounds by the splitting plane alone.
-const MAX_DIM: usize = 16;
-
-/// Relative slack on a cell's bound: the bound is summed in another order than a point's distance,
-/// so in floating point it can exceed the distance of a point in the cell by a few ulps (at most
-/// about 4·depth·ε relative, ε = 2⁻⁵³, far below this); a cell is skipped only when its bound less
-/// this is no nearer than the worst kept, which no point in it can then beat.
-const BOUND_SLACK: f64 = 1e-9;
-
-fn squared_distance(point: &[f64], query: &[f64]) -> f64 {
-    point
-        .iter()
-        .zip(query)
-        .map(|(p, q)| (p - q) * (p - q))
-        .sum()
 }
 
 /// Orders `order` (the sample indices of positions `offset..offset + order.len()`) into a k-d tree,

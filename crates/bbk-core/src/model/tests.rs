@@ -39,48 +39,6 @@ proptest! {
     }
 }
 
-proptest! {
-    #![proptest_config(ProptestConfig::with_cases(300))]
-
-    /// The search that bounds whole cells keeps the very neighbours of the search that bounds by
-    /// the splitting plane alone, in the same order: which of two equidistant points is kept, and so
-    /// the order of a model step's sums, is the same (the rollouts, and the runs made before the
-    /// bound, are the same bits). Duplicated points and a coarse grid make the ties.
-    #[test]
-    fn bounding_cells_keeps_the_neighbours_of_the_plain_search_ties_included(
-        dim in 1usize..8,
-        n in 1usize..400,
-        k in 1usize..=16,
-        seed in any::<u64>(),
-        exclude in proptest::option::of(0u32..4),
-        grid in any::<bool>(),
-        duplicates in any::<bool>(),
-    ) {
-        let mut rng = Pcg64::from_seed(seed);
-        let coordinate = |rng: &mut Pcg64| {
-            let u = rng.uniform_valid(-1.0, 1.0);
-            if grid { (u * 2.0).round() / 2.0 } else { u }
-        };
-        let mut points: Vec<f64> = (0..n * dim).map(|_| coordinate(&mut rng)).collect();
-        if duplicates {
-            for i in (1..n).step_by(3) {
-                let (before, after) = points.split_at_mut(i * dim);
-                after[..dim].copy_from_slice(&before[(i - 1) * dim..i * dim]);
-            }
-        }
-        let groups: Vec<u32> = (0..n).map(|_| (rng.next_u64() % 4) as u32).collect();
-        let tree = KdTree::new(dim, &points, &groups);
-        let (mut bounded, mut plain) = (Neighbours::default(), Neighbours::default());
-        for _ in 0..8 {
-            let query: Vec<f64> = (0..dim).map(|_| coordinate(&mut rng)).collect();
-            tree.nearest(&query, k, exclude, &mut bounded);
-            tree.nearest_by_planes(&query, k, exclude, &mut plain);
-            prop_assert_eq!(bounded.samples(), plain.samples());
-            prop_assert_eq!(bounded.squared_distances(), plain.squared_distances());
-        }
-    }
-}
-
 /// The test system, simulated here independently of the model: a point on [−1, 1] that action 1
 /// moves by +0.05 and action 0 by −0.05, paying −x² after the move; it ends (by the task) when it
 /// leaves (−1, 1).
