@@ -358,6 +358,31 @@ fn batched_predictions_share_their_steps_and_are_the_single_ones_averaged() {
     );
 }
 
+/// The model mean's prior of `theta` rolled out alone in `model`, from `starts` for the longest
+/// episode `longest` stores, no evaluation left out.
+fn rolled_out_alone(
+    model: &StepModel,
+    policy: &Policy,
+    theta: &[f64],
+    map: &FeatureMap,
+    starts: &[f64],
+    longest: &StepModel,
+) -> f64 {
+    let mut value = [0.0];
+    model
+        .predicted_returns(
+            policy,
+            theta,
+            map,
+            starts,
+            longest.longest_episode(),
+            None,
+            &mut value,
+        )
+        .expect("rollouts");
+    value[0]
+}
+
 #[test]
 fn the_model_mean_leaves_an_evaluation_out_and_is_zero_without_other_data() {
     use crate::bo::LearnedMean;
@@ -404,21 +429,8 @@ fn the_model_mean_leaves_an_evaluation_out_and_is_zero_without_other_data() {
     let only_one = StepModel::new(1, 2, MODEL_MEAN_NEIGHBOURS, &view[30..]).expect("model");
     let all = StepModel::new(1, 2, MODEL_MEAN_NEIGHBOURS, &view).expect("model");
     let starts: Vec<f64> = (0..3).map(|e| all.start(e).expect("start")[0]).collect();
-    let rolled_out = |model: &StepModel| {
-        let mut value = [0.0];
-        model
-            .predicted_returns(
-                &policy,
-                &theta,
-                &map,
-                &starts,
-                all.longest_episode(),
-                None,
-                &mut value,
-            )
-            .expect("rollouts");
-        value[0]
-    };
+    let rolled_out =
+        |model: &StepModel| rolled_out_alone(model, &policy, &theta, &map, &starts, &all);
     mean.prior_means(&theta, Some(0), &mut out).expect("prior");
     assert_eq!(out[0].to_bits(), rolled_out(&only_one).to_bits());
     // Without exclusion every episode counts.
@@ -447,20 +459,7 @@ fn the_candidates_prior_means_are_their_own_rollouts_at_any_thread_count() {
         .collect();
     let alone: Vec<u64> = thetas
         .chunks_exact(2)
-        .map(|theta| {
-            let mut value = [0.0];
-            all.predicted_returns(
-                &policy,
-                theta,
-                &map,
-                &starts,
-                all.longest_episode(),
-                None,
-                &mut value,
-            )
-            .expect("rollouts");
-            value[0].to_bits()
-        })
+        .map(|theta| rolled_out_alone(&all, &policy, theta, &map, &starts, &all).to_bits())
         .collect();
     for threads in [1, 2, 5] {
         let mut mean = ModelMean::new(policy, map.clone()).expect("shapes");
