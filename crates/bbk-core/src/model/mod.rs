@@ -415,7 +415,8 @@ const CANDIDATES_PER_TASK: usize = 8;
 /// The simulated states of rollouts from a few starts, by the actions taken so far: every policy
 /// that takes the same actions from a start reaches the same simulated state (the model is
 /// deterministic), so the rollouts of the 2000 candidates of an ask, which mostly act alike for their
-/// first steps, simulate each distinct prefix once. Built by [`StepModel::rollout_tree`] for one
+/// first steps, simulate each distinct prefix once per tree (an ask rolls its candidates out in
+/// parallel tasks, each with a tree of its own from [`ModelMean`]'s pool). Built by [`StepModel::rollout_tree`] for one
 /// model, horizon and left-out group.
 #[derive(Debug, Clone)]
 pub struct RolloutTree {
