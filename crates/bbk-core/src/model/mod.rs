@@ -416,8 +416,8 @@ const CANDIDATES_PER_TASK: usize = 8;
 /// that takes the same actions from a start reaches the same simulated state (the model is
 /// deterministic), so the rollouts of the 2000 candidates of an ask, which mostly act alike for their
 /// first steps, simulate each distinct prefix once per tree (an ask rolls its candidates out in
-/// parallel tasks, each with a tree of its own from [`ModelMean`]'s pool). Built by [`StepModel::rollout_tree`] for one
-/// model, horizon and left-out group.
+/// parallel tasks, each with a tree of its own from [`ModelMean`]'s pool). Built by
+/// [`StepModel::rollout_tree`] for one model, horizon and left-out group.
 #[derive(Debug, Clone)]
 pub struct RolloutTree {
     actions: usize,
