@@ -254,9 +254,11 @@ TABLES_HEADING = "## Tables (from `python3 docs/results/aggregate.py`)"
 
 HELDOUT = ["CartPole-v1", "MountainCar-v0", "Acrobot-v1"]
 #: What bbk's default (`behavior`) is compared with: on the development domains (the <env>-default
-#: parts) and on the held-out environments (the <env>-heldout parts, which have no `se`). The first is
-#: the default before stage E of docs/method_selection.md (DIRECT stopped by scipy's volume tolerance).
-AGAINST_DEFAULT = ["behavior-exact-kl-median-alpha-trust-region", "behavior-paper", "se", "se-ard", "random", "cma-es", "q-learning", "lspi",
+#: parts) and on the held-out environments (the <env>-heldout parts, which have no `se`). The first two
+#: are the defaults before stage F of docs/method_selection.md (no model-based prior mean, `--preset
+#: model-free`) and before stage E (DIRECT also stopped by scipy's volume tolerance).
+AGAINST_DEFAULT = ["behavior-exact-kl-median-alpha-trust-region-vol-tol-0",
+                   "behavior-exact-kl-median-alpha-trust-region", "behavior-paper", "se", "se-ard", "random", "cma-es", "q-learning", "lspi",
                    "botorch", "pycma", "optuna"]
 
 

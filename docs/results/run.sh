@@ -40,11 +40,14 @@ episodes() {
 }
 
 # The default's held-out check (docs/method_selection.md): every method that the protocol names, run
-# once on each of Gymnasium's environments, with the peers. The default before stage E
-# (behavior-exact-kl-median-alpha-trust-region, the search `behavior` ran until then) keeps its runs
-# beside the default's.
-PREVIOUS_DEFAULT=behavior-exact-kl-median-alpha-trust-region
-HELDOUT_METHODS=behavior,$PREVIOUS_DEFAULT,behavior-paper,se-ard,random,cma-es,q-learning,lspi
+# once on each of Gymnasium's environments, with the peers. The defaults before stage F
+# (behavior-exact-kl-median-alpha-trust-region-vol-tol-0, `--preset model-free`) and before stage E
+# (behavior-exact-kl-median-alpha-trust-region), each the search `behavior` ran until then, keep their
+# runs beside the default's.
+STAGE_E_DEFAULT=behavior-exact-kl-median-alpha-trust-region-vol-tol-0
+STAGE_C_DEFAULT=behavior-exact-kl-median-alpha-trust-region
+PREVIOUS_DEFAULTS=$STAGE_E_DEFAULT,$STAGE_C_DEFAULT
+HELDOUT_METHODS=behavior,$PREVIOUS_DEFAULTS,behavior-paper,se-ard,random,cma-es,q-learning,lspi
 
 PEERS=botorch,pycma,optuna
 # part → "env methods runs"
@@ -82,7 +85,7 @@ parts=("$@")
 home() {
   local env=$1 method=$2
   case $method in
-    behavior|"$PREVIOUS_DEFAULT") echo "$env-default-runs" ;;
+    behavior|"$STAGE_E_DEFAULT"|"$STAGE_C_DEFAULT") echo "$env-default-runs" ;;
     q-learning|lspi) echo "$env-rl" ;;
     behavior-per-step|behavior-exact-kl|behavior-fit-alpha) echo "$env-estimators" ;;
     behavior-alpha-*) echo "$env-alpha" ;;
@@ -90,9 +93,9 @@ home() {
   esac
 }
 
-# The default's parts (issue 15): <env>-default-runs runs bbk's default (`behavior`) and the default
-# before stage E on a development domain (their runs are those of the winning candidates of
-# docs/method_selection.md's stages E and C, the same searches under other names, byte for byte); <env>-default combines it with every other method there; <env>-heldout runs every method of
+# The default's parts (issue 15): <env>-default-runs runs bbk's default (`behavior`) and the defaults
+# before stages F and E on a development domain (their runs are those of the winning candidates of
+# docs/method_selection.md's stages F, E and C, the same searches under other names, byte for byte); <env>-default combines it with every other method there; <env>-heldout runs every method of
 # the held-out check once on a Gymnasium environment (docs/method_selection.md).
 #
 # Combined parts, made of the runs of the others (a run depends only on the seed, the domain, the run
@@ -106,8 +109,9 @@ combine() {
   case $kind in
     all) methods=behavior-paper,se,se-ard,q-learning,lspi external=botorch,pycma ;;
     default)
-      # bbk's default, and the default before stage E, against every method on the development domain.
-      methods=behavior,$PREVIOUS_DEFAULT,behavior-paper,se,se-ard,random,cma-es,q-learning,lspi
+      # bbk's default, and the defaults before stages F and E, against every method on the development
+      # domain.
+      methods=behavior,$PREVIOUS_DEFAULTS,behavior-paper,se,se-ard,random,cma-es,q-learning,lspi
       external=$PEERS ;;
     paired)
       methods=behavior-paper,se,se-ard,random,cma-es,q-learning,lspi,behavior-per-step,behavior-exact-kl,behavior-fit-alpha
@@ -138,7 +142,7 @@ for part in "${parts[@]}"; do
     *-all|*-paired|*-default) combine "$part"; continue ;;
     *-default-runs)
       env=${part%-default-runs}
-      "$cli" experiment --env "$env" --methods "behavior,$PREVIOUS_DEFAULT" --runs 30 \
+      "$cli" experiment --env "$env" --methods "behavior,$PREVIOUS_DEFAULTS" --runs 30 \
         --episodes "$(episodes "$env")" --seed 0 --jobs "$jobs" --out "$data/$part" --quiet "${force[@]}"
       continue ;;
   esac

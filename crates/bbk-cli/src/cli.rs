@@ -64,8 +64,10 @@ pub struct RunArgs {
     /// length) [default: the preset's: exact-kl, or paper with --preset paper].
     #[arg(long, value_parser = parse_estimator)]
     pub estimator: Option<Estimator>,
-    /// The configuration the other flags start from: default (bbk's: the exact-KL estimator with
-    /// α = 1 / median divergence, chosen in docs/method_selection.md) or paper (the paper's α = 1 and
+    /// The configuration the other flags start from: default (bbk's, chosen in
+    /// docs/method_selection.md: the exact-KL estimator with α = 1 / median divergence, the trust
+    /// region, DIRECT stopped by its budget, and the model-based prior mean), model-free (the same
+    /// without the model: the default before stage F, faster per ask) or paper (the paper's α = 1 and
     /// Monte Carlo estimator). Explicit flags override it.
     #[arg(long, default_value = "default", value_parser = parse_preset)]
     pub preset: bbk_core::session::Preset,
@@ -98,7 +100,7 @@ pub struct RunArgs {
     pub acquisition: bbk_core::acquisition::Acquisition,
     /// Maximise the acquisition in a trust region around the best θ, in the manner of TuRBO (its side
     /// doubles after 3 improvements and halves after max(4, d) evaluations without; docs/method.md)
-    /// [default: the preset's: on for the behaviour kernels under --preset default].
+    /// [default: the preset's: on for the behaviour kernels under --preset default and model-free].
     #[arg(long, conflicts_with = "no_trust_region")]
     pub trust_region: bool,
     /// Maximise the acquisition over the whole box (no trust region).
@@ -106,9 +108,14 @@ pub struct RunArgs {
     pub no_trust_region: bool,
     /// Model the residual of a model-based prior mean (the JMLR 2014 version's): a
     /// k-nearest-neighbour model of the evaluated steps predicts each candidate's return and the GP
-    /// learns what it misses (docs/method_selection.md, stage F).
-    #[arg(long)]
+    /// learns what it misses (docs/method_selection.md, stage F) [default: the preset's: on for the
+    /// behaviour kernels under --preset default].
+    #[arg(long, conflicts_with = "no_model_mean")]
     pub model_mean: bool,
+    /// Model the returns themselves, with no model-based prior mean (--preset model-free is the
+    /// default's search without it).
+    #[arg(long)]
+    pub no_model_mean: bool,
     /// Seed of all randomness (optimiser and episode start states).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -129,7 +136,8 @@ pub struct RunArgs {
     /// box's volume (scipy's vol_tol); on a peaked acquisition that often comes before the budget is
     /// spent, the sooner the more dimensions (docs/method.md).
     /// 0 lets only the budget (and the length tolerance) stop it
-    /// [default: the preset's: 0 for the behaviour kernels under --preset default, else scipy's 1e-16].
+    /// [default: the preset's: 0 for the behaviour kernels under --preset default and model-free, else
+    /// scipy's 1e-16].
     #[arg(long)]
     pub direct_vol_tol: Option<f64>,
     /// Largest jitter the GP may add to an indefinite covariance, relative to its mean diagonal.

@@ -688,14 +688,16 @@ fn kill_until_done(
 /// whole) or one finished directory (it must hold the uninterrupted run's files).
 #[test]
 fn twenty_kills_each_and_every_resumed_directory_is_the_uninterrupted_one() {
-    // bbk-cli experiment: killed anywhere (configuration, run files, summary, figures).
+    // bbk-cli experiment: killed anywhere (configuration, run files, summary, figures). The arm, where
+    // the default's model-based prior mean costs least per ask, so that the default's files (the
+    // model's steps in the checkpoint) are killed too at the cost the model-free search had on acrobot.
     let experiment = |out: &Path| {
         let out = path(out).to_string();
         move |_resume: bool| {
             [
                 "experiment",
                 "--env",
-                "acrobot",
+                "arm",
                 "--methods",
                 "behavior,random",
                 "--runs",
@@ -734,12 +736,12 @@ fn twenty_kills_each_and_every_resumed_directory_is_the_uninterrupted_one() {
         seen.kills
     );
     let files = |dir: &Path| {
-        ["summary.csv", "acrobot.svg", "experiment.json"]
+        ["summary.csv", "arm.svg", "experiment.json"]
             .iter()
             .map(|f| std::fs::read(dir.join(f)).expect("written"))
             .chain((0..4).flat_map(|run| {
                 ["behavior", "random"].map(|m| {
-                    std::fs::read(dir.join(format!("runs/acrobot/{m}/{run}.csv"))).expect("run")
+                    std::fs::read(dir.join(format!("runs/arm/{m}/{run}.csv"))).expect("run")
                 })
             }))
             .collect::<Vec<_>>()
@@ -757,11 +759,11 @@ fn twenty_kills_each_and_every_resumed_directory_is_the_uninterrupted_one() {
             let mut a = [
                 "run",
                 "--env",
-                "acrobot",
+                "arm",
                 "--kernel",
                 "behavior",
                 "--episodes",
-                "40",
+                "20",
                 "--seed",
                 "8",
                 "--direct-budget",

@@ -447,7 +447,7 @@ fn a_run_killed_at_any_moment_resumes_to_the_uninterrupted_files() {
         let mut a: Vec<String> = [
             "run",
             "--env",
-            "acrobot",
+            "arm",
             "--kernel",
             "behaviour",
             "--fit-alpha",
@@ -692,18 +692,29 @@ fn the_acquisition_trust_region_and_median_alpha_flags_reach_the_spec() {
         scipy_tolerance["spec"]["trust-region"], default["spec"]["trust-region"],
         "only the tolerance changes"
     );
-    // --model-mean puts the model-based prior mean, with the arm's own feature map, into the spec.
-    let (model_mean, model_episodes) = run(&["--model-mean"], "flags-model-mean");
-    let features = &model_mean["spec"]["model-mean"]["features"];
+    // The default preset puts the model-based prior mean, with the arm's own feature map, into the
+    // spec (stage F); --no-model-mean and --preset model-free take it out, and are the same search.
+    let features = &default["spec"]["model-mean"]["features"];
     assert_eq!(features["observation-dim"], 5, "{features}");
     assert_eq!(features["sources"].as_array().map(Vec::len), Some(2));
-    assert!(default["spec"].get("model-mean").is_none());
+    let (no_model, no_model_episodes) = run(&["--no-model-mean"], "flags-no-model-mean");
+    assert!(no_model["spec"].get("model-mean").is_none());
     assert_ne!(
-        model_episodes, default_episodes,
+        no_model_episodes, default_episodes,
         "the prior changes the asks"
+    );
+    let (model_free, model_free_episodes) = run(&["--preset", "model-free"], "flags-model-free");
+    assert_eq!(model_free["spec"], no_model["spec"]);
+    assert_eq!(model_free_episodes, no_model_episodes);
+    // --model-mean puts it back under a preset without it.
+    let (paper_model, _) = run(&["--preset", "paper", "--model-mean"], "flags-paper-model");
+    assert_eq!(
+        paper_model["spec"]["model-mean"],
+        default["spec"]["model-mean"]
     );
     let (paper, _) = run(&["--preset", "paper"], "flags-paper");
     assert!(paper["spec"].get("trust-region").is_none());
+    assert!(paper["spec"].get("model-mean").is_none());
     assert!(paper["spec"]["inner"].get("volume-tolerance").is_none());
     assert_eq!(paper["spec"]["kernel"]["alpha"]["fixed"], 1.0);
     assert_eq!(

@@ -189,6 +189,18 @@ pub enum Error {
         /// The kind given.
         got: &'static str,
     },
+
+    /// A preset adds the model-based prior mean, which simulates observations and so needs the
+    /// policy's features as a [`FeatureMap`](crate::model::FeatureMap), and none was given.
+    #[error(
+        "preset `{preset}` adds the model-based prior mean, which simulates observations and needs the \
+         policy's features as a feature map; give one, or use preset `model-free` (the same search \
+         without the model)"
+    )]
+    PresetNeedsFeatures {
+        /// The preset's name.
+        preset: &'static str,
+    },
 }
 
 impl Error {

@@ -11,7 +11,7 @@
 //!
 //! Each environment is a [`Dynamics`] (pure functions of state and action, every constant named with
 //! its source) wrapped in [`Episode`], the one place that keeps time limits, seeding and misuse checks.
-//! [`rollout`] (or [`rollout_into`], reusing buffers) runs a `bbk_core::policy::Policy` for an episode and records, contiguously, the features
+//! [`rollout()`](rollout()) (or [`rollout_into`], reusing buffers) runs a `bbk_core::policy::Policy` for an episode and records, contiguously, the features
 //! and actions the behaviour kernel needs. [`search`] runs Algorithm 1 of the paper (Bayesian-optimisation
 //! policy search) on a domain: a [`DomainSearch`], which runs the search session of `bbk_core::session`.
 //!

@@ -210,6 +210,18 @@ impl DomainSearch {
         Ok(self)
     }
 
+    /// Writes `preset`'s settings besides the kernel into the specification
+    /// ([`Preset::apply`](bbk_core::session::Preset::apply)), the model-based prior mean of
+    /// [`Preset::Default`](bbk_core::session::Preset::Default) with the environment's own feature map.
+    ///
+    /// # Errors
+    /// [`SearchError::UnknownDomain`] for an environment that is not registered.
+    pub fn apply_preset(&mut self, preset: bbk_core::session::Preset) -> Result<(), SearchError> {
+        let features = search_domain(&self.env)?.feature_map();
+        preset.apply(&mut self.spec, Some(&features))?;
+        Ok(())
+    }
+
     /// Checks the specification and the budget.
     ///
     /// # Errors

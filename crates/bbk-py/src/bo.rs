@@ -181,10 +181,15 @@ fn rows<'py>(
 /// ``bbk-cli run --kernel``: ``behavior`` (or ``behaviour``), ``se`` (``rbf``, ``squared-exponential``),
 /// ``matern`` (``matern52``, ``matern-5/2``).
 ///
-/// ``preset`` is the configuration the other settings start from: ``"default"`` (bbk's: the behaviour
-/// kernel with the exact-KL estimator and ``alpha="median"``, chosen in docs/method_selection.md) or
-/// ``"paper"`` (the paper's ``alpha=1`` and Monte Carlo estimator ``estimator="paper"``); explicit
-/// arguments override it. Kernel hyper-parameters (``alpha`` of the behaviour kernel, ``rho`` --
+/// ``preset`` is the configuration the other settings start from: ``"default"`` (bbk's, chosen in
+/// docs/method_selection.md: the behaviour kernel with the exact-KL estimator and ``alpha="median"``,
+/// the trust region, DIRECT stopped by its budget, and the model-based prior mean, which needs
+/// ``model_mean=bbk.FeatureMap(...)``), ``"model-free"`` (the same without the model; the default
+/// here, because an ask/tell optimiser is not told how its policy's features come from the
+/// observations: ``preset="default"`` without a ``FeatureMap`` is a ``ValueError``, and
+/// ``model_mean=bbk.FeatureMap(...)`` alone gives bbk's default search) or ``"paper"`` (the paper's
+/// ``alpha=1`` and Monte Carlo estimator ``estimator="paper"``); explicit arguments override it.
+/// ``bbk.policy_search``, which sees the observations, starts from ``"default"``. Kernel hyper-parameters (``alpha`` of the behaviour kernel, ``rho`` --
 /// precisions -- of the squared exponential, ``length_scale`` of the Matern 5/2) are fixed at the given
 /// value (a number; for ``rho`` and ``length_scale`` also one per parameter; ``rho`` and
 /// ``length_scale`` are 1 by default as in the paper and in ``bbk-cli run``); ``"fit"`` fits them by
@@ -197,12 +202,13 @@ fn rows<'py>(
 /// default), ``"ei"`` or ``"pi"`` (each with an optional margin, ``"log-ei=0.01"``) or ``"ucb=BETA"``;
 /// ``trust_region=True`` maximises it in a trust region around the best θ, in the manner of TuRBO
 /// (docs/method.md), ``False`` over the whole box, ``None`` as the preset says (on for the behaviour
-/// kernels under ``preset="default"``). DIRECT stops after ``direct_budget`` acquisition evaluations,
+/// kernels under ``"default"`` and ``"model-free"``). DIRECT stops after ``direct_budget`` acquisition evaluations,
 /// or once the best point's rectangle holds at most ``direct_vol_tol`` of the searched box's volume
 /// (scipy's ``vol_tol``; ``None``: as the preset says, 0 -- the budget alone -- for the behaviour
-/// kernels under ``preset="default"``, scipy's 1e-16 otherwise). All
+/// kernels under ``"default"`` and ``"model-free"``, scipy's 1e-16 otherwise). All
 /// randomness flows from ``seed``; ``seed=None`` draws one (``secrets.randbits(64)``), recorded in
-/// ``seed``. ``model_mean=bbk.FeatureMap(...)`` adds the model-based prior mean (docs/method.md §4): a
+/// ``seed``. ``model_mean=bbk.FeatureMap(...)`` adds the model-based prior mean (docs/method.md §4;
+/// ``False`` leaves it out, ``None`` as the preset says): a
 /// k-nearest-neighbour model of every told step, in which the policy is rolled out (its features from
 /// the observations by the map); the GP models the residual of the returns, and every ``tell`` then
 /// needs the steps' ``observations``, ``rewards`` and ``terminated`` flags as well.
@@ -255,12 +261,12 @@ impl PyBayesOpt {
         refit = None,
         acquisition = "log-ei",
         trust_region = None,
-        preset = "default",
+        preset = "model-free",
         model_mean = None,
     ))]
     // Written out because pyo3 renders the default `Some(0)` as `...`.
     #[pyo3(
-        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, direct_vol_tol=None, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=None, preset=\"default\", model_mean=None)"
+        text_signature = "(policy=None, bounds=None, *, kernel=\"behavior\", alpha=None, estimator=None, rho=None, length_scale=None, seed=0, initial_points=3, initial_design=\"latin-hypercube\", direct=\"direct-l\", direct_budget=2000, direct_vol_tol=None, max_jitter=0.0001, refit=None, acquisition=\"log-ei\", trust_region=None, preset=\"model-free\", model_mean=None)"
     )]
     #[allow(clippy::too_many_arguments)]
     fn new(

@@ -143,18 +143,28 @@ impl PyFeatureMap {
     }
 }
 
-/// `model_mean=` of `BayesOpt`: `None` or `False` (off) or a `FeatureMap` (on, with that map).
-pub(crate) fn model_mean_argument(
-    value: Option<&Bound<'_, PyAny>>,
-) -> PyResult<Option<FeatureMap>> {
+/// `model_mean=` of `BayesOpt`, as given.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum ModelMeanArgument {
+    /// `None`: as the preset says (the default preset's needs a map, so it is then refused).
+    Preset,
+    /// `False`: off, whatever the preset.
+    Off,
+    /// A `FeatureMap`: on, with that map.
+    On(FeatureMap),
+}
+
+/// `model_mean=` of `BayesOpt`: `None` (the preset's), `False` (off) or a `FeatureMap` (on, with
+/// that map).
+pub(crate) fn model_mean_argument(value: Option<&Bound<'_, PyAny>>) -> PyResult<ModelMeanArgument> {
     let Some(value) = value else {
-        return Ok(None);
+        return Ok(ModelMeanArgument::Preset);
     };
     if let Ok(map) = value.cast::<PyFeatureMap>() {
-        return Ok(Some(map.get().inner.clone()));
+        return Ok(ModelMeanArgument::On(map.get().inner.clone()));
     }
     match value.extract::<bool>() {
-        Ok(false) => Ok(None),
+        Ok(false) => Ok(ModelMeanArgument::Off),
         Ok(true) => Err(PyTypeError::new_err(
             "model_mean: BayesOpt needs the policy's features as data, a bbk.FeatureMap (the model \
              simulates observations and the policy acts on their features); policy_search(model_mean=True) \

@@ -29,6 +29,7 @@ use crate::policy::PyPolicy;
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(policy_search, m)?)?;
     m.add_function(wrap_pyfunction!(run_episodes, m)?)?;
+    m.add_function(wrap_pyfunction!(preset_model_mean, m)?)?;
     Ok(())
 }
 
@@ -371,6 +372,18 @@ fn session_for(
         )));
     }
     Ok(session.with_checkpoint_file(path))
+}
+
+/// True when `preset` adds the model-based prior mean to a search with `kernel` (the default preset,
+/// on a behaviour kernel): `bbk.policy_search` then derives the feature map the model needs. Unknown
+/// names are a `ValueError` naming the argument.
+#[pyfunction(name = "_preset_model_mean")]
+fn preset_model_mean(kernel: &str, preset: &str) -> PyResult<bool> {
+    let kind = bbk_core::session::KernelKind::from_name(kernel)
+        .map_err(|e| PyValueError::new_err(format!("kernel: {e}")))?;
+    let preset = bbk_core::session::Preset::from_name(preset)
+        .map_err(|e| PyValueError::new_err(format!("preset: {e}")))?;
+    Ok(kind.uses_behavior() && preset.model_mean())
 }
 
 /// Runs the search that `optimizer` (a fresh ``bbk.BayesOpt``, whose settings are used) specifies over

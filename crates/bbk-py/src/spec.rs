@@ -18,6 +18,7 @@ use pyo3::prelude::*;
 
 use crate::convert;
 use crate::errors;
+use crate::model::ModelMeanArgument;
 
 /// The settings of `bbk.BayesOpt(...)`, as Python passed them.
 pub(crate) struct Arguments<'a, 'py> {
@@ -39,7 +40,7 @@ pub(crate) struct Arguments<'a, 'py> {
     pub(crate) acquisition: &'a str,
     pub(crate) trust_region: Option<bool>,
     pub(crate) preset: &'a str,
-    pub(crate) model_mean: Option<bbk_core::model::FeatureMap>,
+    pub(crate) model_mean: crate::model::ModelMeanArgument,
 }
 
 /// A seed from the operating system's entropy (Python's `secrets.randbits(64)`), for `seed=None`.
@@ -149,17 +150,43 @@ impl Arguments<'_, '_> {
             .acquisition
             .parse()
             .map_err(|e: bbk_core::Error| PyValueError::new_err(format!("acquisition: {e}")))?;
-        preset_name.apply(&mut spec);
+        let given_map = match &self.model_mean {
+            ModelMeanArgument::On(map) => Some(map),
+            ModelMeanArgument::Preset | ModelMeanArgument::Off => None,
+        };
+        // The default without its model (`model_mean=False`) is the model-free preset, which differs
+        // from it in nothing else.
+        let applied = if preset_name.model_mean() && self.model_mean == ModelMeanArgument::Off {
+            Preset::ModelFree
+        } else {
+            preset_name
+        };
+        applied
+            .apply(&mut spec, given_map)
+            .map_err(|e| match e {
+                bbk_core::Error::PresetNeedsFeatures { preset } => PyValueError::new_err(format!(
+                    "preset={preset:?}: it adds the model-based prior mean, which simulates \
+                     observations and so needs the policy's features as a map: pass \
+                     model_mean=bbk.FeatureMap(...), or preset=\"model-free\" (or model_mean=False) \
+                     for the same search without the model"
+                )),
+                other => errors::core(other),
+            })?;
         if let Some(on) = self.trust_region {
             spec.trust_region = on.then(bbk_core::session::TrustRegion::default);
         }
         if let Some(tolerance) = self.direct_vol_tol {
             spec.inner.volume_tolerance = tolerance;
         }
-        spec.model_mean = self
-            .model_mean
-            .clone()
-            .map(|features| bbk_core::session::ModelMeanSpec { features });
+        match &self.model_mean {
+            ModelMeanArgument::Preset => {}
+            ModelMeanArgument::Off => spec.model_mean = None,
+            ModelMeanArgument::On(features) => {
+                spec.model_mean = Some(bbk_core::session::ModelMeanSpec {
+                    features: features.clone(),
+                });
+            }
+        }
         spec.validate().map_err(errors::core)?;
         Ok(spec)
     }

@@ -58,22 +58,25 @@ def test_acquisition_trust_region_and_median_alpha_are_the_clis(tmp_path: Path) 
 
 def test_the_rao_blackwellised_estimator_is_the_clis_and_its_own_search(tmp_path: Path) -> None:
     # `--estimator rao-blackwell-kl` and `estimator="rao-blackwell-kl"` give the same search on
-    # Gymnasium's CartPole-v1, and it is not the default's exact-KL one (the Gram matrix differs).
+    # Gymnasium's CartPole-v1, and it is not the default's exact-KL one (the Gram matrix differs). The
+    # model-free preset, so that the estimator is all that differs (and the test stays quick).
     out = tmp_path / "cli"
     done = run_cli("run", "--env", "CartPole-v1", "--episodes", "10", "--seed", "6", "--out", str(out),
-                   "--estimator", "rao-blackwell-kl")
+                   "--estimator", "rao-blackwell-kl", "--preset", "model-free")
     assert done.returncode == 0, done.stderr
     returns = [float(r["return"]) for r in csv.DictReader(open(out / "episodes.csv"))]
-    result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=10, seed=6, estimator="rao-blackwell-kl")
+    result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=10, seed=6, estimator="rao-blackwell-kl",
+                               preset="model-free")
     assert list(result.returns) == returns
-    exact = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=10, seed=6, estimator="exact-kl")
+    exact = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=10, seed=6, estimator="exact-kl",
+                              preset="model-free")
     assert [r.theta.tolist() for r in exact.records][3:] != [r.theta.tolist() for r in result.records][3:]
 
 
-@pytest.mark.parametrize("preset", ["default", "paper"])
+@pytest.mark.parametrize("preset", ["default", "model-free", "paper"])
 def test_presets_are_the_clis(tmp_path: Path, preset: str) -> None:
     # bbk-cli run --preset P and policy_search(preset=P) run the same search on Gymnasium's CartPole-v1,
-    # and the two presets are different searches.
+    # and the presets are different searches.
     out = tmp_path / "cli"
     done = run_cli("run", "--env", "CartPole-v1", "--episodes", "8", "--seed", "4", "--out", str(out),
                    "--preset", preset)
@@ -81,15 +84,24 @@ def test_presets_are_the_clis(tmp_path: Path, preset: str) -> None:
     returns = [float(r["return"]) for r in csv.DictReader(open(out / "episodes.csv"))]
     result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=8, seed=4, preset=preset)
     assert list(result.returns) == returns
-    other = "paper" if preset == "default" else "default"
+    other = {"default": "model-free", "model-free": "paper", "paper": "default"}[preset]
     changed = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=8, seed=4, preset=other)
     assert [r.theta.tolist() for r in changed.records] != [r.theta.tolist() for r in result.records]
     config = json.load(open(out / "config.json"))
-    expected = {"default": "inverse-median-divergence", "paper": {"fixed": 1.0}}[preset]
+    median = "inverse-median-divergence"
+    expected = {"default": median, "model-free": median, "paper": {"fixed": 1.0}}[preset]
     assert config["spec"]["kernel"]["alpha"] == expected
-    # DIRECT's volume tolerance: 0 under the default (stage E of docs/method_selection.md), scipy's
-    # 1e-16 under the paper's, which the file leaves out.
-    assert config["spec"]["inner"].get("volume-tolerance") == {"default": 0.0, "paper": None}[preset]
+    # DIRECT's volume tolerance: 0 under the default and the model-free preset (stage E of
+    # docs/method_selection.md), scipy's 1e-16 under the paper's, which the file leaves out.
+    tolerance = {"default": 0.0, "model-free": 0.0, "paper": None}[preset]
+    assert config["spec"]["inner"].get("volume-tolerance") == tolerance
+    # The model-based prior mean (stage F) under the default only, with Gymnasium CartPole's feature map
+    # (the observation's 4 components and a bias) in both front ends.
+    model = config["spec"].get("model-mean")
+    assert (model is not None) == (preset == "default")
+    if model is not None:
+        assert model["features"]["observation-dim"] == 4
+        assert len(model["features"]["sources"]) == 5
 
 
 def test_the_direct_volume_tolerance_overrides_the_preset_as_the_clis_does(tmp_path: Path) -> None:
@@ -293,6 +305,7 @@ def test_policy_search_over_a_python_environment() -> None:
         episodes=12,
         seed=0,
         features=lambda obs: np.array([obs[0], 1.0]),
+        model_mean=False,
     )
     assert result.best_return == 1.0
 

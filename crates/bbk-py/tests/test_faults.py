@@ -82,10 +82,10 @@ class Endless:
 
 def test_an_environment_without_a_time_limit_needs_one() -> None:
     with pytest.raises(ValueError, match="max_episode_steps"):
-        bbk.policy_search(Endless(), bbk.Policy.logistic(1), episodes=2, features=lambda o: np.ones(1))
+        bbk.policy_search(Endless(), bbk.Policy.logistic(1), episodes=2, features=lambda o: np.ones(1),
+                          model_mean=False)
     result = bbk.policy_search(
-        Endless(), bbk.Policy.logistic(1), episodes=2, features=lambda o: np.ones(1), max_episode_steps=7
-    )
+        Endless(), bbk.Policy.logistic(1), episodes=2, features=lambda o: np.ones(1), max_episode_steps=7, model_mean=False)
     assert [r.length for r in result.records] == [7, 7]
     assert all(r.truncated and not r.terminated for r in result.records)
     with pytest.raises(ValueError, match="max_episode_steps"):
@@ -95,7 +95,8 @@ def test_an_environment_without_a_time_limit_needs_one() -> None:
 
 def test_a_discrete_space_with_a_start_is_honoured() -> None:
     env = Endless(start=5)
-    bbk.policy_search(env, bbk.Policy.logistic(1), episodes=3, features=lambda o: np.ones(1), max_episode_steps=4)
+    bbk.policy_search(env, bbk.Policy.logistic(1), episodes=3, features=lambda o: np.ones(1), max_episode_steps=4,
+                      model_mean=False)
     # Every action sent lies in Discrete(2, start=5): 5 or 6, never 0 or 1.
     assert env.actions and set(env.actions) <= {5, 6}
 
@@ -291,7 +292,7 @@ def test_arguments_that_do_not_apply_to_the_kernel_and_missing_fields_are_errors
 KILLED_SEARCH = """
 import json, sys
 import bbk
-result = bbk.policy_search(bbk.envs.make("cartpole"), episodes=40, seed=7, checkpoint=sys.argv[1])
+result = bbk.policy_search(bbk.envs.make("arm"), episodes=40, seed=7, checkpoint=sys.argv[1])
 print(json.dumps([[r.episode, r.episode_return, r.length] for r in result.records]))
 """
 
@@ -341,7 +342,7 @@ def test_policy_search_killed_twenty_times_resumes_to_the_uninterrupted_search(
             output = stdout
         assert kills < 200, "the search never finished"
     assert kills >= 20, f"only {kills} kills"
-    whole = bbk.policy_search(bbk.envs.make("cartpole"), episodes=40, seed=7)
+    whole = bbk.policy_search(bbk.envs.make("arm"), episodes=40, seed=7)
     expected = [[r.episode, r.episode_return, r.length] for r in whole.records]
     # No temporary file of a killed attempt is left beside the checkpoint.
     clean = sorted(p.name for p in tmp_path.iterdir()) == ["search.json"]

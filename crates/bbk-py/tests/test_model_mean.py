@@ -125,8 +125,11 @@ def test_policy_search_with_the_model_mean_is_the_clis_on_gymnasium_cartpole(tmp
     result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=7, seed=2, model_mean=True)
     assert list(result.returns) == returns
     assert np.array_equal(thetas_of(result), thetas)
-    plain = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=7, seed=2)
+    plain = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=7, seed=2, model_mean=False)
     assert not np.array_equal(thetas_of(plain)[3:], thetas[3:])
+    # The default (no model_mean given) is this search: the default preset adds the model.
+    default = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=7, seed=2)
+    assert list(default.returns) == returns
 
 
 def test_ask_and_tell_with_the_steps_is_the_clis_on_a_paper_domain(tmp_path: Path) -> None:
@@ -160,7 +163,14 @@ def test_a_cli_checkpoint_with_the_model_mean_resumes_in_policy_search(tmp_path:
     assert np.array_equal(thetas_of(resumed), thetas)
     # The same file without the model mean is another search, refused naming the setting.
     with pytest.raises(ValueError, match="model_mean"):
-        bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=9, seed=2, checkpoint=path)
+        bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=9, seed=2, checkpoint=path,
+                          model_mean=False)
+    # policy_search's default has the model (the default preset), so it resumes the CLI's default.
+    cli_run(tmp_path / "default-four", "CartPole-v1", 4, 2)
+    shutil.copy(tmp_path / "default-four" / "checkpoint.json", tmp_path / "default.json")
+    by_default = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=7, seed=2,
+                                   checkpoint=tmp_path / "default.json")
+    assert by_default.resumed_episodes == 4 and np.array_equal(thetas_of(by_default), thetas)
 
 
 def test_save_and_load_with_the_model_mean_continue_bit_for_bit(tmp_path: Path) -> None:
@@ -222,6 +232,24 @@ def test_a_model_mean_that_cannot_work_is_refused_naming_it() -> None:
     with pytest.raises(ValueError, match="policy"):
         bbk.BayesOpt(bounds=[(-1.0, 1.0)] * 3, kernel="se", model_mean=bbk.FeatureMap(2, ["bias"]))
     assert bbk.BayesOpt(policy, box, model_mean=False).model_mean is None
+    # The default preset adds the model (stage F): an ask/tell optimiser without a map is told how to
+    # give one or leave the model out, and the same search without it is the model-free preset.
+    assert bbk.BayesOpt(policy, box).model_mean is None, "BayesOpt starts from preset='model-free'"
+    with pytest.raises(ValueError, match=r'preset="default".*model_mean=bbk.FeatureMap.*model-free'):
+        bbk.BayesOpt(policy, box, preset="default")
+    with_map = bbk.BayesOpt(policy, box, preset="default", model_mean=domain.feature_map())
+    assert with_map.model_mean == domain.feature_map()
+    assert bbk.BayesOpt(policy, box, preset="default", model_mean=False).model_mean is None
+    # policy_search starts from the default, so an arbitrary features callable is refused, naming the
+    # way out, and model_mean=False runs.
+    callable_features = lambda o: np.append(np.asarray(o, dtype=np.float64), 1.0)  # noqa: E731
+    with pytest.raises(ValueError, match="preset='default'.*model_mean=False"):
+        bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=3, features=callable_features)
+    assert len(bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=3, features=callable_features,
+                                 model_mean=False).returns) == 3
+    # The SE kernel is not the preset's to give a model: policy_search(kernel="se") has none.
+    assert bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=3, kernel="se",
+                             features=callable_features).returns.size == 3
     with pytest.raises(ValueError, match="features as data"):
         bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=3, model_mean=True,
                           features=lambda o: np.append(np.asarray(o, dtype=np.float64), 1.0))

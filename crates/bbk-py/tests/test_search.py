@@ -70,7 +70,7 @@ def test_results_are_plain_data_that_pickle_and_cross_processes() -> None:
         assert np.array_equal(r.best_theta, l.best_theta)
     # A feature map that cannot be pickled (a lambda) is left behind, with a clear error on use.
     chain = bbk.policy_search(PythonChain(), bbk.Policy.logistic(2), episodes=3, seed=0,
-                              features=lambda obs: np.array([obs[0], 1.0]))
+                              features=lambda obs: np.array([obs[0], 1.0]), model_mean=False)
     unpickled = pickle.loads(pickle.dumps(chain))
     assert unpickled.features is None and list(unpickled.returns) == list(chain.returns)
     with pytest.raises(ValueError, match="feature map"):
@@ -157,7 +157,7 @@ def features(obs: np.ndarray) -> np.ndarray:
 def test_exceptions_from_the_environment_and_the_callback_propagate_unchanged(tmp_path: Path) -> None:
     with pytest.raises(RobotFault, match="gripper") as raised:
         bbk.policy_search(PythonChain(fail_at_step=3), bbk.Policy.logistic(2), episodes=4,
-                          features=features)
+                          features=features, model_mean=False)
     assert type(raised.value) is RobotFault
 
     class Enough(Exception):
@@ -170,7 +170,7 @@ def test_exceptions_from_the_environment_and_the_callback_propagate_unchanged(tm
     path = tmp_path / "run.json"
     with pytest.raises(Enough):
         bbk.policy_search(PythonChain(), bbk.Policy.logistic(2), episodes=5, features=features,
-                          callback=callback, checkpoint=path)
+                          callback=callback, checkpoint=path, model_mean=False)
     # The evaluations finished before the exception are saved.
     assert len(bbk.BayesOpt.load(path)) == 2
 
@@ -178,7 +178,7 @@ def test_exceptions_from_the_environment_and_the_callback_propagate_unchanged(tm
         raise KeyError("no such sensor")
 
     with pytest.raises(KeyError, match="sensor"):
-        bbk.policy_search(PythonChain(), bbk.Policy.logistic(2), episodes=2, features=bad_features)
+        bbk.policy_search(PythonChain(), bbk.Policy.logistic(2), episodes=2, features=bad_features, model_mean=False)
 
 
 def test_bad_environments_are_type_errors_naming_the_call() -> None:
@@ -187,7 +187,7 @@ def test_bad_environments_are_type_errors_naming_the_call() -> None:
             return np.zeros(1)
 
     with pytest.raises(TypeError, match="reset"):
-        bbk.policy_search(NoTuple(), bbk.Policy.logistic(2), episodes=1, features=features)
+        bbk.policy_search(NoTuple(), bbk.Policy.logistic(2), episodes=1, features=features, model_mean=False)
 
     class TextReward(PythonChain):
         def step(self, action: int):  # type: ignore[override]
@@ -195,7 +195,7 @@ def test_bad_environments_are_type_errors_naming_the_call() -> None:
             return observation, "one", terminated, truncated, info
 
     with pytest.raises(TypeError, match="reward"):
-        bbk.policy_search(TextReward(), bbk.Policy.logistic(2), episodes=1, features=features)
+        bbk.policy_search(TextReward(), bbk.Policy.logistic(2), episodes=1, features=features, model_mean=False)
 
 
 def test_a_checkpoint_with_a_drawn_seed_resumes_with_seed_none(tmp_path: Path) -> None:

@@ -185,15 +185,17 @@ fn resolve(args: &RunArgs) -> anyhow::Result<DomainSearch> {
         length_scales: scales(args.length_scale, args.fit_length_scale),
     });
     let mut search = DomainSearch::new(&args.env, kernel).map_err(usage)?;
-    if args.model_mean {
-        search = search.with_model_mean().map_err(usage)?;
-    }
     search.budget.episodes = args.episodes;
     search.budget.episodes_per_theta = args.episodes_per_theta;
     search.spec.seed = args.seed;
     search.spec.refit = args.refit;
     search.spec.acquisition = args.acquisition;
-    args.preset.apply(&mut search.spec);
+    search.apply_preset(args.preset).map_err(usage)?;
+    if args.model_mean {
+        search = search.with_model_mean().map_err(usage)?;
+    } else if args.no_model_mean {
+        search.spec.model_mean = None;
+    }
     if args.trust_region {
         search.spec.trust_region = Some(TrustRegion::default());
     } else if args.no_trust_region {

@@ -39,7 +39,7 @@ pub const MAX_DUPLICATE_TOLERANCE: f64 = 1e-2;
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
 pub enum HyperPolicy {
-    /// Keep the hyper-parameters of the [`GpConfig`] the optimiser was built with.
+    /// Keep the hyper-parameters of the [`GpConfig`](crate::gp::GpConfig) the optimiser was built with.
     Fixed,
     /// Refit by ML-II before a model-based `ask` once at least two observations are held and at least
     /// `every` observations were added since the last refit (the first model-based `ask` with two or

@@ -111,7 +111,7 @@ impl Estimator {
     }
 }
 
-/// One evaluated policy handed to [`Dataset::push`] of [`BehaviorData`]: its parameters and the
+/// One evaluated policy handed to [`Dataset::push`](crate::kernel::Dataset::push) of [`BehaviorData`]: its parameters and the
 /// trajectories it produced. `A` is the family's action element ([`TrajectoryPolicy::Action`]): `usize`
 /// for discrete actions.
 #[derive(Debug, Clone, Copy)]
@@ -167,7 +167,7 @@ pub struct EvaluatedPolicy<'a, A = usize> {
 ///   (log-probability −∞, only possible beyond ±f64::MAX logits) makes a log ratio +∞. No cap is applied:
 ///   a cap would invent a finite similarity between policies whose behaviour the data say is unrelated.
 /// * Every stored trajectory must have a finite log-probability under the policy that produced it
-///   ([`Dataset::push`] checks this), so that log ratios are `finite − (finite or −∞)`, never `∞ − ∞`.
+///   ([`Dataset::push`](crate::kernel::Dataset::push) checks this), so that log ratios are `finite − (finite or −∞)`, never `∞ − ∞`.
 ///
 /// # Positive semi-definiteness
 /// A Gram matrix assembled from estimates need not be positive semi-definite. A clipped estimate makes

@@ -63,7 +63,7 @@ impl StepQuantity {
 }
 
 /// The narrow interface between a policy family and the behaviour kernel; see the
-/// [module documentation](self).
+/// module documentation (`bbk_core::policy::trajectory`).
 ///
 /// Contract (the behaviour kernel's bit-for-bit guarantees rest on it):
 /// * every sum is a pure function of θ and the trajectory's steps (not of where the trajectory sits in

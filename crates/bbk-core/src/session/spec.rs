@@ -298,10 +298,11 @@ impl Default for KernelSettings {
 /// The trust region of [`Preset::Default`]'s behaviour-kernel searches (docs/method_selection.md).
 pub const DEFAULT_TRUST_REGION: Option<TrustRegion> = Some(TrustRegion::TURBO);
 
-/// A named configuration of a behaviour-kernel search: bbk's default, or the paper's. A front end
-/// starts from a preset and lets its explicit settings override it (`bbk-cli run --preset paper`, the
-/// wheel's `preset="paper"`). The vector kernels (`se`, `matern`) keep their own defaults under either
-/// preset: the presets were chosen for, and differ only in, the behaviour kernel's search.
+/// A named configuration of a behaviour-kernel search: bbk's default, the same without its model, or
+/// the paper's. A front end starts from a preset and lets its explicit settings override it
+/// (`bbk-cli run --preset paper`, the wheel's `preset="paper"`). The vector kernels (`se`, `matern`)
+/// keep their own defaults under every preset: the presets were chosen for, and differ only in, the
+/// behaviour kernel's search.
 ///
 /// ```
 /// use bbk_core::kernel::Estimator;
@@ -309,15 +310,22 @@ pub const DEFAULT_TRUST_REGION: Option<TrustRegion> = Some(TrustRegion::TURBO);
 /// let paper = Preset::from_name("paper").unwrap().kernel_settings();
 /// assert_eq!((paper.alpha, paper.estimator), (Scale::Fixed(1.0), Estimator::Paper));
 /// assert_eq!(KernelKind::Behavior.spec(&Preset::Default.kernel_settings()), KernelKind::Behavior.default_spec());
+/// assert!(Preset::Default.model_mean() && !Preset::from_name("model-free").unwrap().model_mean());
 /// assert!(Preset::from_name("fast").is_err());
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Preset {
-    /// bbk's default, chosen by docs/method_selection.md: the exact-KL estimator with α = 1 / median
-    /// divergence, the trust region [`DEFAULT_TRUST_REGION`], and DIRECT stopped by its evaluation
-    /// budget alone ([`Preset::direct_volume_tolerance`]); everything else at [`SearchSpec::new`]'s
-    /// defaults.
+    /// bbk's default, chosen by stage F of docs/method_selection.md: [`Preset::ModelFree`]'s search
+    /// with the model-based prior mean of the paper's journal version ([`ModelMeanSpec`]; the GP
+    /// models the residual of the returns a model of the evaluated steps predicts). The model needs
+    /// the policy's features as a [`FeatureMap`](crate::model::FeatureMap) ([`Preset::apply`]).
     Default,
+    /// The default before stage F (stage E's winner), which learns no model: the exact-KL estimator
+    /// with α = 1 / median divergence, the trust region [`TrustRegion::TURBO`], and DIRECT stopped
+    /// by its evaluation budget alone ([`Preset::direct_volume_tolerance`]); everything else at
+    /// [`SearchSpec::new`]'s defaults. The experiments run it as
+    /// `behavior-exact-kl-median-alpha-trust-region-vol-tol-0`.
+    ModelFree,
     /// The paper's behaviour kernel (Wilson, Fern & Tadepalli 2011): α = 1 fixed, the Monte Carlo /
     /// importance-sampling estimator, with the rest of bbk's defaults (the 3-point Latin hypercube of
     /// the evidence protocol; the paper's one uniform point is `InitialDesign::Uniform { points: 1 }`).
@@ -327,17 +335,18 @@ pub enum Preset {
 
 impl Preset {
     /// Every preset, in the order front ends list them.
-    pub const ALL: [Self; 2] = [Self::Default, Self::Paper];
+    pub const ALL: [Self; 3] = [Self::Default, Self::ModelFree, Self::Paper];
 
-    /// The name: `default` or `paper`.
+    /// The name: `default`, `model-free` or `paper`.
     pub fn name(self) -> &'static str {
         match self {
             Self::Default => "default",
+            Self::ModelFree => "model-free",
             Self::Paper => "paper",
         }
     }
 
-    /// The preset called `name`.
+    /// The preset called `name` (case and surrounding spaces ignored).
     ///
     /// # Errors
     /// [`Error::UnknownName`] listing the presets.
@@ -355,15 +364,15 @@ impl Preset {
     /// The trust region of the preset's behaviour-kernel searches.
     pub fn trust_region(self) -> Option<TrustRegion> {
         match self {
-            Self::Default => DEFAULT_TRUST_REGION,
+            Self::Default | Self::ModelFree => DEFAULT_TRUST_REGION,
             Self::Paper => None,
         }
     }
 
     /// DIRECT's volume tolerance in the preset's behaviour-kernel searches
-    /// ([`InnerOptimizer::volume_tolerance`]): 0 under the default, so that DIRECT spends its whole
-    /// evaluation budget on the acquisition (stage E of docs/method_selection.md), scipy's
-    /// [`DEFAULT_DIRECT_VOLUME_TOLERANCE`] under the paper's.
+    /// ([`InnerOptimizer::volume_tolerance`]): 0 under the default and the model-free preset, so that
+    /// DIRECT spends its whole evaluation budget on the acquisition (stage E of
+    /// docs/method_selection.md), scipy's [`DEFAULT_DIRECT_VOLUME_TOLERANCE`] under the paper's.
     ///
     /// ```
     /// use bbk_core::session::{DEFAULT_DIRECT_VOLUME_TOLERANCE, Preset};
@@ -372,26 +381,67 @@ impl Preset {
     /// ```
     pub fn direct_volume_tolerance(self) -> f64 {
         match self {
-            Self::Default => 0.0,
+            Self::Default | Self::ModelFree => 0.0,
             Self::Paper => DEFAULT_DIRECT_VOLUME_TOLERANCE,
         }
     }
 
-    /// Writes the preset's settings besides the kernel (the trust region and DIRECT's volume
-    /// tolerance) into `spec` when its kernel is one of the behaviour kernels (the kernel comes from
-    /// [`Preset::kernel_settings`]); other specs are unchanged. A front end applies the preset first
-    /// and its explicit settings after, so that they override it.
-    pub fn apply(self, spec: &mut SearchSpec) {
-        if spec.kernel.kind().uses_behavior() {
-            spec.trust_region = self.trust_region();
-            spec.inner.volume_tolerance = self.direct_volume_tolerance();
-        }
+    /// True when the preset's behaviour-kernel searches model the residual of the model-based prior
+    /// mean ([`ModelMeanSpec`]): under [`Preset::Default`] only.
+    pub fn model_mean(self) -> bool {
+        matches!(self, Self::Default)
     }
 
-    /// The kernel settings of the preset (ρ and the length-scales fixed at 1 in both).
+    /// Writes the preset's settings besides the kernel (the trust region, DIRECT's volume tolerance
+    /// and the model-based prior mean, with `features` as its feature map) into `spec` when its kernel
+    /// is one of the behaviour kernels (the kernel comes from [`Preset::kernel_settings`]); other specs
+    /// are unchanged. A front end applies the preset first and its explicit settings after, so that
+    /// they override it.
+    ///
+    /// ```
+    /// use bbk_core::model::{FeatureMap, FeatureSource};
+    /// use bbk_core::session::{KernelKind, Preset, SearchSpec};
+    /// let mut spec = SearchSpec::new(vec![(-1.0, 1.0); 2], KernelKind::Behavior.default_spec());
+    /// assert!(Preset::Default.apply(&mut spec, None).is_err(), "the model needs a feature map");
+    /// let features = FeatureMap::new(1, vec![FeatureSource::Bias])?;
+    /// Preset::Default.apply(&mut spec, Some(&features))?;
+    /// assert!(spec.model_mean.is_some());
+    /// Preset::ModelFree.apply(&mut spec, None)?;
+    /// assert!(spec.model_mean.is_none() && spec.trust_region.is_some());
+    /// # Ok::<(), bbk_core::Error>(())
+    /// ```
+    ///
+    /// # Errors
+    /// [`Error::PresetNeedsFeatures`] when the preset adds the model (a behaviour kernel under
+    /// [`Preset::Default`]) and `features` is `None`; `spec` is then unchanged.
+    pub fn apply(
+        self,
+        spec: &mut SearchSpec,
+        features: Option<&crate::model::FeatureMap>,
+    ) -> Result<()> {
+        if !spec.kernel.kind().uses_behavior() {
+            return Ok(());
+        }
+        let model_mean = if self.model_mean() {
+            let features = features.ok_or(Error::PresetNeedsFeatures {
+                preset: self.name(),
+            })?;
+            Some(ModelMeanSpec {
+                features: features.clone(),
+            })
+        } else {
+            None
+        };
+        spec.trust_region = self.trust_region();
+        spec.inner.volume_tolerance = self.direct_volume_tolerance();
+        spec.model_mean = model_mean;
+        Ok(())
+    }
+
+    /// The kernel settings of the preset (ρ and the length-scales fixed at 1 in every one).
     pub fn kernel_settings(self) -> KernelSettings {
         let (alpha, estimator) = match self {
-            Self::Default => (DEFAULT_ALPHA_SCALE, DEFAULT_ESTIMATOR),
+            Self::Default | Self::ModelFree => (DEFAULT_ALPHA_SCALE, DEFAULT_ESTIMATOR),
             Self::Paper => (Scale::Fixed(DEFAULT_ALPHA), Estimator::Paper),
         };
         KernelSettings {

@@ -672,22 +672,61 @@ fn actions_are_rows_of_either_kind_and_the_wrong_kind_is_an_error_not_a_panic() 
 #[test]
 fn presets_configure_the_behaviour_kernels_search_and_leave_the_vector_kernels_alone() {
     let bounds = vec![(-1.0, 1.0); 2];
+    let features = crate::model::FeatureMap::new(1, vec![crate::model::FeatureSource::Bias])
+        .expect("a valid map");
     for kind in KernelKind::ALL {
         for preset in Preset::ALL {
             let mut spec = SearchSpec::new(bounds.clone(), kind.spec(&preset.kernel_settings()));
-            preset.apply(&mut spec);
+            preset
+                .apply(&mut spec, Some(&features))
+                .expect("features given");
             let expected = if kind.uses_behavior() {
-                (preset.trust_region(), preset.direct_volume_tolerance())
+                (
+                    preset.trust_region(),
+                    preset.direct_volume_tolerance(),
+                    preset.model_mean().then(|| features.clone()),
+                )
             } else {
-                (None, DEFAULT_DIRECT_VOLUME_TOLERANCE)
+                (None, DEFAULT_DIRECT_VOLUME_TOLERANCE, None)
             };
             assert_eq!(
-                (spec.trust_region, spec.inner.volume_tolerance),
+                (
+                    spec.trust_region,
+                    spec.inner.volume_tolerance,
+                    spec.model_mean.map(|m| m.features)
+                ),
                 expected,
                 "{kind:?} {preset:?}"
             );
+            // Without a feature map only a preset that adds the model is refused, and only for the
+            // behaviour kernels; the refused spec is left as it was.
+            let mut spec = SearchSpec::new(bounds.clone(), kind.spec(&preset.kernel_settings()));
+            let before = spec.clone();
+            match preset.apply(&mut spec, None) {
+                Err(Error::PresetNeedsFeatures { preset: name }) => {
+                    assert!(
+                        kind.uses_behavior() && preset.model_mean(),
+                        "{kind:?} {preset:?}"
+                    );
+                    assert_eq!(name, preset.name());
+                    assert_eq!(spec, before);
+                }
+                Err(e) => panic!("{kind:?} {preset:?}: {e}"),
+                Ok(()) => assert!(!(kind.uses_behavior() && preset.model_mean())),
+            }
         }
     }
+    // Stage F: the default is the model-free preset's search with the model-based prior mean.
+    assert!(Preset::Default.model_mean());
+    assert!(!Preset::ModelFree.model_mean() && !Preset::Paper.model_mean());
+    assert_eq!(
+        Preset::Default.kernel_settings(),
+        Preset::ModelFree.kernel_settings()
+    );
+    assert_eq!(
+        Preset::Default.trust_region(),
+        Preset::ModelFree.trust_region()
+    );
     assert_eq!(Preset::Default.trust_region(), Some(TrustRegion::default()));
     assert_eq!(Preset::Paper.trust_region(), None);
     // Stage E of docs/method_selection.md: DIRECT spends its whole budget under the default; the
@@ -712,7 +751,7 @@ fn presets_configure_the_behaviour_kernels_search_and_leave_the_vector_kernels_a
         },
         "the paper's SE baseline"
     );
-    for name in ["default", "paper", " Paper "] {
+    for name in ["default", "model-free", "paper", " Paper "] {
         assert!(Preset::from_name(name).is_ok(), "{name}");
     }
     assert!(matches!(

@@ -26,7 +26,7 @@ pub mod tiles;
 pub use registry::{method, method_names};
 
 use bbk_core::acquisition::Acquisition;
-use bbk_core::session::{Episode, EpisodeRecord, Flow, KernelSpec, SearchSpec, TrustRegion};
+use bbk_core::session::{Episode, EpisodeRecord, Flow, KernelSpec, TrustRegion};
 
 use crate::search::{DomainSearch, SearchError, episode_seed};
 
@@ -107,29 +107,26 @@ impl BayesianOptimisation {
 
     fn search(&self, domain: &str, episodes: usize) -> Result<DomainSearch, SearchError> {
         let mut search = DomainSearch::new(domain, self.kernel.clone())?;
-        if self.changes.model_mean {
-            search = search.with_model_mean()?;
-        }
         search.budget.episodes = episodes;
-        self.changes.apply(&mut search.spec);
+        self.changes.apply(&mut search)?;
         Ok(search)
     }
 }
 
 /// The settings of a BO method that differ from the session's defaults (`None`: the default), as the
-/// candidates of docs/method_selection.md need them; each is a [`SearchSpec`] field that `bbk-cli run`
+/// candidates of docs/method_selection.md need them; each is a [`SearchSpec`](bbk_core::session::SearchSpec) field that `bbk-cli run`
 /// and the wheel set too.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SearchChanges {
-    /// A preset's settings besides the kernel ([`Preset::apply`](bbk_core::session::Preset::apply)),
-    /// written first, as `bbk-cli run --preset` and the wheel's `preset=` write them; the fields below
-    /// override it.
+    /// A preset's settings besides the kernel ([`DomainSearch::apply_preset`]: with the domain's
+    /// feature map for the default's model mean), written first, as `bbk-cli run --preset` and the
+    /// wheel's `preset=` write them; the fields below override it.
     pub preset: Option<bbk_core::session::Preset>,
-    /// [`SearchSpec::initial_design`]'s number of points (the design's kind is kept).
+    /// [`SearchSpec::initial_design`](bbk_core::session::SearchSpec::initial_design)'s number of points (the design's kind is kept).
     pub initial_points: Option<usize>,
-    /// [`SearchSpec::acquisition`].
+    /// [`SearchSpec::acquisition`](bbk_core::session::SearchSpec::acquisition).
     pub acquisition: Option<Acquisition>,
-    /// [`SearchSpec::trust_region`].
+    /// [`SearchSpec::trust_region`](bbk_core::session::SearchSpec::trust_region).
     pub trust_region: Option<TrustRegion>,
     /// DIRECT's volume tolerance ([`InnerOptimizer::volume_tolerance`](bbk_core::session::InnerOptimizer::volume_tolerance)).
     pub direct_volume_tolerance: Option<f64>,
@@ -138,11 +135,18 @@ pub struct SearchChanges {
 }
 
 impl SearchChanges {
-    /// Writes the changes into `spec`.
-    pub fn apply(&self, spec: &mut SearchSpec) {
+    /// Writes the changes into `search`'s specification.
+    ///
+    /// # Errors
+    /// [`SearchError::UnknownDomain`] for a search on an environment that is not registered.
+    pub fn apply(&self, search: &mut DomainSearch) -> Result<(), SearchError> {
         if let Some(preset) = self.preset {
-            preset.apply(spec);
+            search.apply_preset(preset)?;
         }
+        if self.model_mean {
+            *search = search.clone().with_model_mean()?;
+        }
+        let spec = &mut search.spec;
         if let Some(points) = self.initial_points {
             spec.initial_design = spec.initial_design.with_points(points);
         }
@@ -155,6 +159,7 @@ impl SearchChanges {
         if let Some(tolerance) = self.direct_volume_tolerance {
             spec.inner.volume_tolerance = tolerance;
         }
+        Ok(())
     }
 }
 

@@ -2,10 +2,12 @@
 //!
 //! Every method is built with its defaults, the same as `bbk-cli run --kernel <name>` without further
 //! flags: `behavior` is bbk's default ([`Preset::Default`]: the exact-KL estimator with α = 1 / median
-//! divergence, the trust region and DIRECT stopped by its budget alone; the same search as stage E's
-//! `behavior-exact-kl-median-alpha-trust-region-vol-tol-0`, while
-//! `behavior-exact-kl-median-alpha-trust-region` is the default before stage E), the squared exponential and Matérn 5/2 kernels have a fixed precision / length-scale of
-//! 1 in every dimension; the baselines their per-domain defaults. `behavior-paper` is the paper's
+//! divergence, the trust region, DIRECT stopped by its budget alone, and the model-based prior mean
+//! with the domain's feature map; the same search as stage F's `behavior-model-mean`), while
+//! `behavior-exact-kl-median-alpha-trust-region-vol-tol-0` is the default before stage F
+//! ([`Preset::ModelFree`], stage E's winner) and `behavior-exact-kl-median-alpha-trust-region` the
+//! default before stage E; the squared exponential and Matérn 5/2 kernels have a fixed precision /
+//! length-scale of 1 in every dimension; the baselines their per-domain defaults. `behavior-paper` is the paper's
 //! behaviour kernel ([`Preset::Paper`]: α = 1 fixed, the Monte Carlo estimator), the reproduction of
 //! docs/results.md. The variants of the paper's kernel that its sensitivity study and the estimator
 //! comparison need have names of their own: `behavior-alpha-0.1`, `-alpha-3`, `-alpha-10` (the paper's
@@ -21,7 +23,7 @@
 //! `-median-alpha` (α = 1 / median divergence, [`Scale::InverseMedianDivergence`]), and
 //! `behavior-exact-kl-median-alpha` is the exact-KL estimator with that α. The stage-C candidates
 //! `behavior-exact-kl-median-alpha-design-6`, `-ucb` and `-trust-region` make the same three changes to
-//! it. Stage F's `behavior-model-mean` is the default with the model-based prior mean
+//! it. Stage F's `behavior-model-mean` is stage E's search with the model-based prior mean
 //! ([`DomainSearch::with_model_mean`](crate::search::DomainSearch::with_model_mean)). `se-ard` is the
 //! squared exponential at its strongest, as a user would run it: one precision per dimension, all of them
 //! and both variances fitted by marginal likelihood before every ask (`bbk-cli run --kernel se
@@ -133,9 +135,9 @@ pub fn method(name: &str) -> Option<Box<dyn EpisodeMethod>> {
         ),
         "behavior-model-mean" => changed(
             name,
-            KernelKind::Behavior.spec(&Preset::Default.kernel_settings()),
+            KernelKind::Behavior.spec(&Preset::ModelFree.kernel_settings()),
             SearchChanges {
-                preset: Some(Preset::Default),
+                preset: Some(Preset::ModelFree),
                 model_mean: true,
                 ..SearchChanges::default()
             },
@@ -433,23 +435,39 @@ mod tests {
         let expected = changed_search_returns("arm", exact_kl_median.clone(), whole_budget, 8, 4);
         assert_eq!(method_returns(name, "arm", 8, 4), expected, "{name}");
         assert_ne!(expected, default, "{name} changes the search");
-        // Stage E's candidate won and is bbk's default since: `behavior` runs its search, and
-        // stage C's name keeps the default before stage E.
-        assert_eq!(
-            method_returns("behavior", "arm", 8, 4),
-            expected,
-            "behavior"
-        );
+        // Stage E's candidate was bbk's default until stage F: the model-free preset runs its search,
+        // and stage C's name keeps the default before stage E.
+        let mut model_free = DomainSearch::new(
+            "arm",
+            KernelKind::Behavior.spec(&Preset::ModelFree.kernel_settings()),
+        )
+        .expect("known");
+        model_free
+            .apply_preset(Preset::ModelFree)
+            .expect("registered");
+        assert_eq!(model_free.spec.model_mean, None);
+        model_free.budget.episodes = 8;
+        model_free.spec.seed = 4;
+        let mut model_free_returns = Vec::new();
+        model_free
+            .run(&mut |r: &EpisodeRecord| {
+                model_free_returns.push(r.episode_return.to_bits());
+                Flow::Continue
+            })
+            .expect("runs");
+        assert_eq!(model_free_returns, expected, "--preset model-free");
         assert_eq!(
             method_returns("behavior-exact-kl-median-alpha-trust-region", "arm", 8, 4),
             default
         );
-        // Stage F: the new default with the model-based prior mean, which changes the search.
+        // Stage F: stage E's search with the model-based prior mean, which changes the search. It
+        // won, and `behavior` (bbk's default) runs it since.
         let name = "behavior-model-mean";
         let mut search = DomainSearch::new("arm", exact_kl_median)
             .and_then(DomainSearch::with_model_mean)
             .expect("known");
-        Preset::Default.apply(&mut search.spec);
+        search.spec.trust_region = Some(TrustRegion::default());
+        search.spec.inner.volume_tolerance = 0.0;
         search.budget.episodes = 8;
         search.spec.seed = 4;
         let mut model_based = Vec::new();
@@ -461,6 +479,11 @@ mod tests {
             .expect("runs");
         assert_eq!(method_returns(name, "arm", 8, 4), model_based, "{name}");
         assert_ne!(model_based, expected, "{name} changes the search");
+        assert_eq!(
+            method_returns("behavior", "arm", 8, 4),
+            model_based,
+            "behavior is stage F's winner"
+        );
     }
 
     #[test]

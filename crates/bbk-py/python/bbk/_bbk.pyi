@@ -25,6 +25,7 @@ __all__ = [
     "ThetaRun",
     "__version__",
     "_policy_search",
+    "_preset_model_mean",
     "_run_episodes",
     "direct_minimize",
     "episode_seed",
@@ -231,7 +232,7 @@ class BayesOpt:
         refit: str | None = None,
         acquisition: str = "log-ei",
         trust_region: bool | None = None,
-        preset: str = "default",
+        preset: str = "model-free",
         model_mean: FeatureMap | bool | None = None,
     ) -> BayesOpt: ...
     def ask(self) -> _FloatArray: ...
@@ -295,6 +296,7 @@ def _policy_search(
     checkpoint: str | os.PathLike[str] | None = None,
     any_seed: bool = False,
 ) -> dict[str, Any]: ...
+def _preset_model_mean(kernel: str, preset: str) -> bool: ...
 def _run_episodes(
     env: Any,
     policy: Policy,

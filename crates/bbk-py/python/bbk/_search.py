@@ -251,23 +251,34 @@ def _bbk_domain(env: Any) -> Any:
     return None
 
 
-def _model_feature_map(model_mean: Any, featurize: Any) -> FeatureMap | None:
-    """The feature map of ``policy_search(model_mean=...)``: None when off; the given map, or the map
-    of ``featurize`` when it has one (``FeatureMap``, ``ObservationFeatures``, ``DomainFeatures``)."""
+def _model_feature_map(model_mean: Any, featurize: Any, kernel: str, preset: Any) -> FeatureMap | bool:
+    """``model_mean=`` of the ``BayesOpt`` that ``policy_search(model_mean=...)`` builds: ``False`` when
+    off; the given map, or the map of ``featurize`` when it has one (``FeatureMap``,
+    ``ObservationFeatures``, ``DomainFeatures``). ``None`` is what the preset says: on under the
+    default preset for the behaviour kernels."""
+    by_preset = model_mean is None
+    if by_preset:
+        if not isinstance(preset, str):
+            raise TypeError(f"preset: expected a name, got {type(preset).__name__}")
+        model_mean = _bbk._preset_model_mean(kernel, preset)
     if isinstance(model_mean, FeatureMap):
         return model_mean
-    if model_mean is False or model_mean is None:
-        return None
+    if model_mean is False:
+        return False
     if model_mean is not True:
-        raise TypeError(f"model_mean: expected True, False or a bbk.FeatureMap, got {type(model_mean).__name__}")
+        raise TypeError(
+            f"model_mean: expected True, False, None or a bbk.FeatureMap, got {type(model_mean).__name__}"
+        )
     if isinstance(featurize, FeatureMap):
         return featurize
     if isinstance(featurize, (ObservationFeatures, DomainFeatures)):
         return featurize.feature_map()
+    asked = f"preset={preset!r} (bbk's default search) adds it" if by_preset else "model_mean=True"
     raise ValueError(
-        "model_mean=True: the model simulates observations and needs the policy's features as data, "
-        "but features= is an arbitrary callable; pass features=bbk.FeatureMap(...) (or "
-        "model_mean=that FeatureMap), or leave features to its default"
+        f"model_mean: {asked}, and the model-based prior mean simulates observations, so it needs the "
+        "policy's features as data, but features= is an arbitrary callable; pass "
+        "features=bbk.FeatureMap(...) (or model_mean=that FeatureMap), leave features to its default, "
+        "or leave the model out with model_mean=False (preset=\"model-free\" is the same search)"
     )
 
 
@@ -284,7 +295,7 @@ def policy_search(
     checkpoint: str | os.PathLike[str] | None = None,
     episodes_per_theta: int = 1,
     max_episode_steps: int | None = None,
-    model_mean: bool | FeatureMap = False,
+    model_mean: bool | FeatureMap | None = None,
     **options: Any,
 ) -> SearchResult:
     """Searches policy parameters θ by Bayesian optimisation, ``episodes_per_theta`` episodes per θ.
@@ -306,7 +317,9 @@ def policy_search(
             ``BayesOpt`` settings (``alpha``, ``estimator``, ``rho``, ``length_scale``,
             ``initial_points``, ``initial_design``, ``direct``, ``direct_budget``, ``direct_vol_tol``,
             ``max_jitter``, ``refit``,
-            ``acquisition``, ``trust_region``) go in ``options``.
+            ``acquisition``, ``trust_region``, ``preset``) go in ``options``. ``preset`` is
+            ``"default"`` here (bbk's default search, with the model-based prior mean; see
+            ``model_mean``), where ``BayesOpt`` alone starts from ``"model-free"``.
         seed: all randomness flows from it (the optimiser and the episode resets); ``None`` draws one,
             recorded in ``result.seed``.
         features: observation -> 1-D policy features; default the domain's, else
@@ -324,13 +337,18 @@ def policy_search(
             environment with neither needs it: without a limit an episode might never end. A
             ``Discrete(n, start=k)`` action space is honoured: the policy's action ``a`` is sent as
             ``k + a``.
-        model_mean: ``True`` adds the model-based prior mean (docs/method.md §4; ``bbk-cli run
-            --model-mean``): the GP models the residual of the returns that a k-nearest-neighbour model
-            of the evaluated steps predicts. The model simulates observations, so it needs the
-            features as data: ``features`` a ``bbk.FeatureMap``, or left to its default (a bbk domain's
-            map, or ``ObservationFeatures``), or ``model_mean`` the ``FeatureMap`` itself (it must
-            give the same values as ``features``: checked at every visited observation, a
-            ``ValueError`` naming the step otherwise). Observations must be 1-D vectors of reals.
+        model_mean: the model-based prior mean (docs/method.md §4; ``bbk-cli run --model-mean``):
+            the GP models the residual of the returns that a k-nearest-neighbour model of the
+            evaluated steps predicts. ``None`` (the default) is what the preset says: on for the
+            behaviour kernels under ``preset="default"`` (bbk's default search, chosen in
+            docs/method_selection.md), off under ``"model-free"`` and ``"paper"``; ``True`` and
+            ``False`` turn it on or off. The model simulates observations, so it needs the features
+            as data: ``features`` a ``bbk.FeatureMap``, or left to its default (a bbk domain's map, or
+            ``ObservationFeatures``), or ``model_mean`` the ``FeatureMap`` itself (it must give the
+            same values as ``features``: checked at every visited observation, a ``ValueError``
+            naming the step otherwise). With an arbitrary callable as ``features`` the default
+            preset is therefore a ``ValueError`` that says so; pass ``model_mean=False``.
+            Observations must be 1-D vectors of reals.
 
     Returns:
         a ``SearchResult``: plain data with the best θ and return, every episode, the seed, and
@@ -373,12 +391,14 @@ def policy_search(
             bounds = domain.parameter_box
         else:
             bounds = [(-DEFAULT_PARAMETER_BOUND, DEFAULT_PARAMETER_BOUND)] * policy.num_parameters
+    preset = options.pop("preset", "default")
     template = BayesOpt(
         policy,
         bounds,
         kernel=kernel,
         seed=seed,
-        model_mean=_model_feature_map(model_mean, featurize),
+        preset=preset,
+        model_mean=_model_feature_map(model_mean, featurize, kernel, preset),
         **options,
     )
     limit = _episode_limit(env, max_episode_steps)
