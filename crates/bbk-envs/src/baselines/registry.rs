@@ -437,25 +437,17 @@ mod tests {
         assert_ne!(expected, default, "{name} changes the search");
         // Stage E's candidate was bbk's default until stage F: the model-free preset runs its search,
         // and stage C's name keeps the default before stage E.
-        let mut model_free = DomainSearch::new(
+        let model_free = changed_search_returns(
             "arm",
             KernelKind::Behavior.spec(&Preset::ModelFree.kernel_settings()),
-        )
-        .expect("known");
-        model_free
-            .apply_preset(Preset::ModelFree)
-            .expect("registered");
-        assert_eq!(model_free.spec.model_mean, None);
-        model_free.budget.episodes = 8;
-        model_free.spec.seed = 4;
-        let mut model_free_returns = Vec::new();
-        model_free
-            .run(&mut |r: &EpisodeRecord| {
-                model_free_returns.push(r.episode_return.to_bits());
-                Flow::Continue
-            })
-            .expect("runs");
-        assert_eq!(model_free_returns, expected, "--preset model-free");
+            |s| {
+                Preset::ModelFree.apply(s, None).expect("no map needed");
+                assert_eq!(s.model_mean, None);
+            },
+            8,
+            4,
+        );
+        assert_eq!(model_free, expected, "--preset model-free");
         assert_eq!(
             method_returns("behavior-exact-kl-median-alpha-trust-region", "arm", 8, 4),
             default
@@ -463,20 +455,16 @@ mod tests {
         // Stage F: stage E's search with the model-based prior mean, which changes the search. It
         // won, and `behavior` (bbk's default) runs it since.
         let name = "behavior-model-mean";
-        let mut search = DomainSearch::new("arm", exact_kl_median)
-            .and_then(DomainSearch::with_model_mean)
-            .expect("known");
-        search.spec.trust_region = Some(TrustRegion::default());
-        search.spec.inner.volume_tolerance = 0.0;
-        search.budget.episodes = 8;
-        search.spec.seed = 4;
-        let mut model_based = Vec::new();
-        search
-            .run(&mut |r: &EpisodeRecord| {
-                model_based.push(r.episode_return.to_bits());
-                Flow::Continue
-            })
-            .expect("runs");
+        let features = crate::search::search_domain("arm")
+            .expect("known")
+            .feature_map();
+        let with_model = |s: &mut bbk_core::session::SearchSpec| {
+            whole_budget(s);
+            s.model_mean = Some(bbk_core::session::ModelMeanSpec {
+                features: features.clone(),
+            });
+        };
+        let model_based = changed_search_returns("arm", exact_kl_median, with_model, 8, 4);
         assert_eq!(method_returns(name, "arm", 8, 4), model_based, "{name}");
         assert_ne!(model_based, expected, "{name} changes the search");
         assert_eq!(
