@@ -120,7 +120,7 @@ def test_the_direct_volume_tolerance_overrides_the_preset_as_the_clis_does(tmp_p
 
 def test_short_gymnasium_cartpole_example_reaches_500() -> None:
     # The short version of examples/gymnasium_cartpole.py: seed 0 reaches the maximum return at
-    # episode 9 with bbk's default (docs/python.md); 20 episodes leave room.
+    # episode 11 with bbk's default (docs/python.md); 20 episodes leave room.
     result = bbk.policy_search(gymnasium.make("CartPole-v1"), episodes=20, seed=0)
     assert result.best_return == 500.0
     assert result.best_episode <= 20
