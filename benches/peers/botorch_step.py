@@ -17,8 +17,11 @@ then ask for the next one.
   evaluations, under each refit policy given by --refit (the default's text first). The n points are
   told as unasked evaluations, then one step is taken untimed (the first refit of a search runs every
   start whatever the policy), then --steps steps are timed.
-- bbk's behaviour kernel (`bbk.BayesOpt(Policy.logistic(5), [(-2, 2)] * 5)`, its defaults: the paper's
-  estimator, α = 1, the variances refitted before every ask), with `--behavior-steps` T (default 500,
+- bbk's behaviour kernel (`bbk.BayesOpt(Policy.logistic(5), [(-2, 2)] * 5)`, its defaults, which have
+  changed with bbk's default: on 2026-12-22 the paper's estimator and α = 1, since 2026-12-24
+  `preset="model-free"`, the exact-KL estimator with α = 1 / median divergence, the trust region and
+  DIRECT spending its budget; the variances refitted before every ask; no model, as an ask/tell
+  optimiser is given no feature map), with `--behavior-steps` T (default 500,
   the time limit of mountain car and acrobot) stored steps per evaluated θ, the problem of
   `benches/bo_iteration.rs`: features a bias and four uniform in [−1, 1], actions drawn from π_θ, the
   value the sum of sines at (θ + 2) / 4. The kernel's cost grows with n·T stored steps, which BoTorch's
