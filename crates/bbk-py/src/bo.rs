@@ -189,8 +189,9 @@ fn rows<'py>(
 /// observations: ``preset="default"`` without a ``FeatureMap`` is a ``ValueError``, and
 /// ``model_mean=bbk.FeatureMap(...)`` alone gives bbk's default search) or ``"paper"`` (the paper's
 /// ``alpha=1`` and Monte Carlo estimator ``estimator="paper"``); explicit arguments override it.
-/// ``bbk.policy_search``, which sees the observations, starts from ``"default"``. Kernel hyper-parameters (``alpha`` of the behaviour kernel, ``rho`` --
-/// precisions -- of the squared exponential, ``length_scale`` of the Matern 5/2) are fixed at the given
+/// ``bbk.policy_search``, which sees the observations, starts from ``"default"``. Kernel
+/// hyper-parameters (``alpha`` of the behaviour kernel, ``rho`` -- precisions -- of the squared
+/// exponential, ``length_scale`` of the Matern 5/2) are fixed at the given
 /// value (a number; for ``rho`` and ``length_scale`` also one per parameter; ``rho`` and
 /// ``length_scale`` are 1 by default as in the paper and in ``bbk-cli run``); ``"fit"`` fits them by
 /// maximum marginal likelihood from 1. An argument of another kernel is a
@@ -202,8 +203,8 @@ fn rows<'py>(
 /// default), ``"ei"`` or ``"pi"`` (each with an optional margin, ``"log-ei=0.01"``) or ``"ucb=BETA"``;
 /// ``trust_region=True`` maximises it in a trust region around the best θ, in the manner of TuRBO
 /// (docs/method.md), ``False`` over the whole box, ``None`` as the preset says (on for the behaviour
-/// kernels under ``"default"`` and ``"model-free"``). DIRECT stops after ``direct_budget`` acquisition evaluations,
-/// or once the best point's rectangle holds at most ``direct_vol_tol`` of the searched box's volume
+/// kernels under ``"default"`` and ``"model-free"``). DIRECT stops after ``direct_budget``
+/// acquisition evaluations, or once the best point's rectangle holds at most ``direct_vol_tol`` of the searched box's volume
 /// (scipy's ``vol_tol``; ``None``: as the preset says, 0 -- the budget alone -- for the behaviour
 /// kernels under ``"default"`` and ``"model-free"``, scipy's 1e-16 otherwise). All
 /// randomness flows from ``seed``; ``seed=None`` draws one (``secrets.randbits(64)``), recorded in

@@ -40,7 +40,7 @@ pub(crate) struct Arguments<'a, 'py> {
     pub(crate) acquisition: &'a str,
     pub(crate) trust_region: Option<bool>,
     pub(crate) preset: &'a str,
-    pub(crate) model_mean: crate::model::ModelMeanArgument,
+    pub(crate) model_mean: ModelMeanArgument,
 }
 
 /// A seed from the operating system's entropy (Python's `secrets.randbits(64)`), for `seed=None`.
