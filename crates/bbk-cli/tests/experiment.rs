@@ -403,6 +403,78 @@ fn a_rerun_computes_only_the_missing_runs_and_aggregates_the_files() {
     );
 }
 
+#[test]
+fn a_directory_whose_methods_are_other_searches_today_is_refused_naming_them() {
+    // experiment.json says what every method is on every env (its resolved settings), so that runs of
+    // a method whose meaning changed under the same name (bbk's `behavior` when its default changed)
+    // are not resumed beside new ones. Arm, 2 runs of 4 episodes (the last past the 3-point design).
+    let dir = fresh_dir("definitions");
+    let args = [
+        "--env",
+        "arm",
+        "--methods",
+        "behavior,random",
+        "--runs",
+        "2",
+        "--episodes",
+        "4",
+    ];
+    experiment(&dir, &args);
+    let config_path = dir.join("experiment.json");
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&config_path).expect("written"))
+            .expect("JSON");
+    let definitions = &config["method_definitions"];
+    let behavior = &definitions["behavior"]["arm"]["bayesian-optimisation"];
+    assert_eq!(
+        behavior["model-mean"]["features"]["observation-dim"], 5,
+        "the default's model, with the arm's map: {behavior}"
+    );
+    assert_eq!(behavior["kernel"]["estimator"], "exact-kl");
+    assert!(behavior.get("seed").is_none(), "the seed is each run's");
+    assert!(definitions["random"]["arm"]["box"].is_array());
+    let before = tree(&dir);
+
+    // The same directory with another `behavior` (made without the model): refused with exit code 2,
+    // naming the method and the env, and nothing changes.
+    let mut other = config.clone();
+    other["method_definitions"]["behavior"]["arm"]["bayesian-optimisation"]
+        .as_object_mut()
+        .expect("an object")
+        .remove("model-mean");
+    std::fs::write(
+        &config_path,
+        serde_json::to_string_pretty(&other).expect("JSON"),
+    )
+    .expect("write");
+    let changed = tree(&dir);
+    let output = experiment_unchecked(&dir, &args);
+    assert_eq!(output.status.code(), Some(2));
+    let message = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        message.contains("`behavior` on arm is another search") && !message.contains("`random`"),
+        "{message}"
+    );
+    assert_eq!(tree(&dir), changed, "a refused directory is left as it was");
+
+    // An experiment.json from before the definitions (none at all) is resumed as it is: nothing is
+    // computed, a warning says so, and the file gains today's definitions.
+    let mut legacy = config.clone();
+    legacy
+        .as_object_mut()
+        .expect("an object")
+        .remove("method_definitions");
+    std::fs::write(
+        &config_path,
+        serde_json::to_string_pretty(&legacy).expect("JSON"),
+    )
+    .expect("write");
+    let output = experiment(&dir, &args);
+    assert!(String::from_utf8_lossy(&output.stdout).contains("0 computed, 4 already done"));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("predates method_definitions"));
+    assert_eq!(tree(&dir), before, "the same files as the first time");
+}
+
 /// A run file of `episodes` episodes with the given returns, as another program would write it.
 fn external_run(returns: &[f64]) -> String {
     let mut text = String::from("episode,return,length,terminated,best_return,theta_0\n");

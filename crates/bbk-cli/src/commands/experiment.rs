@@ -103,6 +103,10 @@ fn ranges(runs: &[usize]) -> String {
     parts.join(", ")
 }
 
+/// The key of `experiment.json` that holds what every method is, per env; the experiments made
+/// before it was written have none and are resumed (and given it) as they are.
+const DEFINITIONS: &str = "method_definitions";
+
 /// The resolved configuration: what `experiment.json` holds.
 #[derive(Debug, Clone)]
 struct Plan {
@@ -114,6 +118,9 @@ struct Plan {
     runs: usize,
     episodes: usize,
     seed: u64,
+    /// What each of bbk's methods is on each env ([`EpisodeMethod::definition`]), so that a
+    /// directory whose runs another search of the same name made is refused, not resumed.
+    definitions: serde_json::Map<String, Value>,
 }
 
 impl Plan {
@@ -142,6 +149,7 @@ impl Plan {
                 "written by another program (benches/peers/experiment.py for botorch, pycma, optuna) in the run files' format, with run r's seed and episode seeds; aggregated, paired and plotted after the methods, in this order"
             );
         }
+        config[DEFINITIONS] = Value::Object(self.definitions.clone());
         config
     }
 }
@@ -324,14 +332,22 @@ fn resolve(args: &ExperimentArgs) -> anyhow::Result<Plan> {
     let runs = count("--runs", args.runs, runs, limits::MAX_RUNS)?;
     let episodes = count("--episodes", args.episodes, episodes, limits::MAX_EPISODES)?;
     count("--jobs", args.jobs, 1, limits::MAX_JOBS)?;
-    // Every method checks its own settings now, before anything is written.
-    for env in &envs {
-        for name in &methods {
-            let method = method(name).expect("listed by method_names");
-            method
-                .validate(env, episodes)
-                .map_err(|e| UsageError(format!("--methods {name} --env {env}: {e}")))?;
+    // Every method checks its own settings now, before anything is written, and says what it is.
+    let mut definitions = serde_json::Map::new();
+    for name in &methods {
+        let method = method(name).expect("listed by method_names");
+        let mut per_env = serde_json::Map::new();
+        for env in &envs {
+            let refused = |e: bbk_envs::search::SearchError| {
+                UsageError(format!("--methods {name} --env {env}: {e}"))
+            };
+            method.validate(env, episodes).map_err(refused)?;
+            per_env.insert(
+                env.clone(),
+                method.definition(env, episodes).map_err(refused)?,
+            );
         }
+        definitions.insert(name.clone(), Value::Object(per_env));
     }
     Ok(Plan {
         envs,
@@ -340,6 +356,7 @@ fn resolve(args: &ExperimentArgs) -> anyhow::Result<Plan> {
         runs,
         episodes,
         seed: args.seed,
+        definitions,
     })
 }
 
@@ -435,7 +452,23 @@ fn prepare_locked(dir: &Path, plan: &Plan, force: bool) -> anyhow::Result<()> {
         if old.as_ref() == Some(&config) && !force {
             return Ok(());
         }
-        if !force {
+        let legacy = old.as_ref().is_some_and(|old| {
+            old.get(DEFINITIONS).is_none() && {
+                let mut without = config.clone();
+                if let Some(fields) = without.as_object_mut() {
+                    fields.remove(DEFINITIONS);
+                }
+                *old == without
+            }
+        });
+        if legacy && !force {
+            // Made before experiment.json said what each method is: resumed as it is, trusting that
+            // bbk's methods are the searches its runs were made with, and from now on checked.
+            eprintln!(
+                "--out {shown}: experiment.json does not say what its methods are (it predates {DEFINITIONS}); \
+                 resuming it as it is, with today's definitions written into it"
+            );
+        } else if !force {
             let differs = match old.as_ref().and_then(Value::as_object) {
                 Some(old) => {
                     let keys: BTreeSet<&String> = old
@@ -451,8 +484,17 @@ fn prepare_locked(dir: &Path, plan: &Plan, force: bool) -> anyhow::Result<()> {
                 }
                 None => "is not readable JSON".to_string(),
             };
+            let redefined = redefined_methods(old.as_ref(), &config);
+            let redefined = if redefined.is_empty() {
+                String::new()
+            } else {
+                format!(
+                    "; bbk's {} another search than the one its runs were made with",
+                    redefined.join(", ")
+                )
+            };
             bail!(UsageError(format!(
-                "--out {shown}: its experiment.json {differs} (use --force to start over)"
+                "--out {shown}: its experiment.json {differs}{redefined} (use --force to start over)"
             )));
         }
     } else {
@@ -472,6 +514,32 @@ fn prepare_locked(dir: &Path, plan: &Plan, force: bool) -> anyhow::Result<()> {
     write_atomically(dir, "experiment.json", text.as_bytes())
         .map_err(|e| usage("cannot write", e))?;
     Ok(())
+}
+
+/// The `method on env` pairs whose definition in `old` (an `experiment.json`) is not the one in
+/// `config`, for the methods and envs both list.
+fn redefined_methods(old: Option<&Value>, config: &Value) -> Vec<String> {
+    let (Some(old), Some(new)) = (
+        old.and_then(|o| o.get(DEFINITIONS))
+            .and_then(Value::as_object),
+        config.get(DEFINITIONS).and_then(Value::as_object),
+    ) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for (method, envs) in new {
+        let (Some(envs), Some(old_envs)) =
+            (envs.as_object(), old.get(method).and_then(Value::as_object))
+        else {
+            continue;
+        };
+        for (env, definition) in envs {
+            if old_envs.get(env).is_some_and(|was| was != definition) {
+                out.push(format!("`{method}` on {env} is"));
+            }
+        }
+    }
+    out
 }
 
 /// Deletes what an experiment writes in `dir` (apart from `experiment.json`, which is replaced).

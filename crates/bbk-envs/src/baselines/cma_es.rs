@@ -443,6 +443,13 @@ impl EpisodeMethod for CmaEsMethod {
         }
         Ok(())
     }
+
+    /// The settings (the defaults unless given), as their debug text, and the domain's box.
+    fn definition(&self, domain: &str, _episodes: usize) -> Result<serde_json::Value, SearchError> {
+        let settings = self.settings.clone().unwrap_or_default();
+        let bounds = crate::search::search_domain(domain)?.parameter_box();
+        Ok(serde_json::json!({ "cma-es": format!("{settings:?}"), "box": bounds }))
+    }
 }
 
 #[cfg(test)]

@@ -784,6 +784,15 @@ impl EpisodeMethod for Lspi {
         }
         Ok(())
     }
+
+    /// The settings on `domain` (the domain's defaults unless given), as their debug text.
+    fn definition(&self, domain: &str, _episodes: usize) -> Result<serde_json::Value, SearchError> {
+        let settings = match &self.settings {
+            Some(settings) => settings.clone(),
+            None => LspiSettings::for_domain(domain)?,
+        };
+        Ok(serde_json::json!({ "lspi": format!("{settings:?}") }))
+    }
 }
 
 fn copy_observation(observation: &[f32], out: &mut [f64]) {

@@ -72,6 +72,15 @@ pub trait EpisodeMethod: Send + Sync {
     /// environment's or the optimiser's errors.
     fn run(&self, domain: &str, episodes: usize, seed: u64, sink: Sink<'_>) -> MethodResult;
 
+    /// What the method is on `domain`, resolved: the settings its runs there are a function of (with
+    /// the run seed), as data. `bbk-cli experiment` records it in `experiment.json` for every method
+    /// and domain, so that a directory whose runs a method of the same name but other settings made
+    /// (bbk's default changed, say) is refused instead of resumed with runs of two searches.
+    ///
+    /// # Errors
+    /// [`SearchError::UnknownDomain`], or the settings' own errors.
+    fn definition(&self, domain: &str, episodes: usize) -> Result<serde_json::Value, SearchError>;
+
     /// Checks, without running anything, that [`run`](Self::run) accepts `domain` and `episodes`: the
     /// experiment runner calls it for every domain and method before it writes a file. The default
     /// checks the domain and that `episodes` is within [`MAX_EPISODES`](bbk_core::limits::MAX_EPISODES).
@@ -176,6 +185,23 @@ impl EpisodeMethod for BayesianOptimisation {
             Flow::Continue
         })?;
         Ok(())
+    }
+
+    /// The search's specification (its seed aside, which is the run's) and episodes per θ.
+    fn definition(&self, domain: &str, episodes: usize) -> Result<serde_json::Value, SearchError> {
+        let search = self.search(domain, episodes)?;
+        let mut spec =
+            serde_json::to_value(&search.spec).map_err(|e| SearchError::InvalidConfig {
+                setting: "definition",
+                reason: e.to_string(),
+            })?;
+        if let Some(fields) = spec.as_object_mut() {
+            fields.remove("seed");
+        }
+        Ok(serde_json::json!({
+            "bayesian-optimisation": spec,
+            "episodes-per-theta": search.budget.episodes_per_theta,
+        }))
     }
 
     /// The search's own validation: also at most

@@ -339,6 +339,15 @@ impl EpisodeMethod for QLearning {
         let mut env = make(domain).map_err(|_| unknown(domain))?;
         run_q_learning(env.as_mut(), settings, episodes, seed, sink)
     }
+
+    /// The settings on `domain` (the domain's defaults unless given), as their debug text.
+    fn definition(&self, domain: &str, _episodes: usize) -> Result<serde_json::Value, SearchError> {
+        let settings = match &self.settings {
+            Some(settings) => settings.clone(),
+            None => QLearningSettings::for_domain(domain)?,
+        };
+        Ok(serde_json::json!({ "q-learning": format!("{settings:?}") }))
+    }
 }
 
 /// Runs Q-learning on `env` for `episodes` episodes (≥ 1) from zero weights, resetting episode i with

@@ -35,6 +35,16 @@ impl EpisodeMethod for RandomSearch {
         }
         Ok(())
     }
+
+    /// Uniform draws in the domain's box.
+    fn definition(
+        &self,
+        domain: &str,
+        _episodes: usize,
+    ) -> Result<serde_json::Value, crate::search::SearchError> {
+        let bounds = crate::search::search_domain(domain)?.parameter_box();
+        Ok(serde_json::json!({ "random": "uniform θ in the box", "box": bounds }))
+    }
 }
 
 #[cfg(test)]

@@ -254,6 +254,14 @@ impl<M: EpisodeMethod> EpisodeMethod for Named<M> {
     fn validate(&self, domain: &str, episodes: usize) -> MethodResult {
         self.inner.validate(domain, episodes)
     }
+
+    fn definition(
+        &self,
+        domain: &str,
+        episodes: usize,
+    ) -> Result<serde_json::Value, crate::search::SearchError> {
+        self.inner.definition(domain, episodes)
+    }
 }
 
 #[cfg(test)]
