@@ -545,7 +545,48 @@ fn resume_refuses_other_settings_and_damaged_checkpoints() {
     };
     let other = resume("1");
     assert_eq!(other.status.code(), Some(2), "{other:?}");
-    assert!(String::from_utf8_lossy(&other.stderr).contains("other settings"));
+    let message = String::from_utf8_lossy(&other.stderr);
+    assert!(
+        message.contains("other settings") && message.contains("--seed"),
+        "the message names the flag that differs: {message}"
+    );
+    // A search of the model-free preset, resumed under the default (which adds the model), is
+    // refused naming the model's flags and the preset.
+    let model_free = fresh_dir("resume-model-free");
+    let arm = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "run",
+            "--env",
+            "arm",
+            "--episodes",
+            "4",
+            "--direct-budget",
+            "100",
+            "--quiet",
+            "--out",
+            out.to_str().expect("utf-8"),
+        ];
+        args.extend_from_slice(extra);
+        bbk(&args)
+    };
+    assert!(
+        arm(&model_free, &["--preset", "model-free"])
+            .status
+            .success()
+    );
+    let refused = arm(&model_free, &["--resume"]);
+    assert_eq!(refused.status.code(), Some(2), "{refused:?}");
+    let message = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        message.contains("--model-mean or --no-model-mean (or --preset)")
+            && !message.contains("--seed"),
+        "{message}"
+    );
+    assert!(
+        arm(&model_free, &["--resume", "--no-model-mean"])
+            .status
+            .success()
+    );
     let checkpoint = br#"{"format": "bbk.session", "version": 7}"#;
     std::fs::write(dir.join("checkpoint.json"), checkpoint).expect("write");
     let damaged = resume("0");

@@ -296,45 +296,28 @@ fn record_tuple<'py>(py: Python<'py>, r: &EpisodeRecord) -> PyResult<Bound<'py, 
         .into_pyobject(py)
 }
 
-/// The settings in which two specifications differ, by `bbk.BayesOpt`'s argument names.
+/// The settings in which two specifications differ ([`SearchSpec::differences`]), by
+/// `bbk.BayesOpt`'s argument names.
 fn differences(a: &SearchSpec, b: &SearchSpec) -> Vec<&'static str> {
-    let mut out = Vec::new();
-    if a.bounds != b.bounds {
-        out.push("bounds");
-    }
-    if a.policy != b.policy {
-        out.push("policy");
-    }
-    if a.kernel.kind() != b.kernel.kind() {
-        out.push("kernel");
-    } else if a.kernel != b.kernel {
-        out.push("the kernel's alpha, estimator, rho or length_scale");
-    }
-    if a.acquisition != b.acquisition {
-        out.push("acquisition");
-    }
-    if a.trust_region != b.trust_region {
-        out.push("trust_region");
-    }
-    if a.inner != b.inner {
-        out.push("direct, direct_budget or direct_vol_tol");
-    }
-    if a.initial_design != b.initial_design {
-        out.push("initial_design or initial_points");
-    }
-    if a.refit != b.refit {
-        out.push("refit");
-    }
-    if a.max_jitter.to_bits() != b.max_jitter.to_bits() {
-        out.push("max_jitter");
-    }
-    if a.seed != b.seed {
-        out.push("seed");
-    }
-    if a.model_mean != b.model_mean {
-        out.push("model_mean");
-    }
-    out
+    use bbk_core::session::SpecField;
+    a.differences(b)
+        .into_iter()
+        .map(|field| match field {
+            SpecField::Bounds => "bounds",
+            SpecField::Policy => "policy",
+            SpecField::Kernel => "kernel",
+            SpecField::KernelSettings => "the kernel's alpha, estimator, rho or length_scale",
+            SpecField::Acquisition => "acquisition",
+            SpecField::TrustRegion => "trust_region",
+            SpecField::Inner => "direct, direct_budget or direct_vol_tol",
+            SpecField::InitialDesign => "initial_design or initial_points",
+            SpecField::Refit => "refit",
+            SpecField::MaxJitter => "max_jitter",
+            SpecField::Seed => "seed",
+            SpecField::ModelMean => "model_mean",
+            _ => "a setting",
+        })
+        .collect()
 }
 
 /// The session of a search with `spec`: restored from `checkpoint` when that file exists (it must hold

@@ -39,8 +39,10 @@ pub fn run_search_command(args: &RunArgs) -> anyhow::Result<ExitCode> {
                 })?;
                 if session.spec() != &search.spec {
                     bail!(UsageError(format!(
-                        "--resume: {} holds a search with other settings than these arguments",
-                        checkpoint.display()
+                        "--resume: {} holds a search with other settings than these arguments: {} \
+                         (resume with the arguments it was started with)",
+                        checkpoint.display(),
+                        flags_of(&session.spec().differences(&search.spec)).join("; ")
                     )));
                 }
                 session
@@ -107,6 +109,32 @@ pub fn run_search_command(args: &RunArgs) -> anyhow::Result<ExitCode> {
         written?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The flags that set each of `fields`, for the message of a refused `--resume`.
+fn flags_of(fields: &[bbk_core::session::SpecField]) -> Vec<&'static str> {
+    use bbk_core::session::SpecField;
+    fields
+        .iter()
+        .map(|field| match field {
+            SpecField::Bounds | SpecField::Policy => "--env",
+            SpecField::Kernel => "--kernel",
+            SpecField::KernelSettings => {
+                "--alpha, --fit-alpha, --median-alpha, --estimator, --rho, --fit-rho, --length-scale or --fit-length-scale (or --preset)"
+            }
+            SpecField::Acquisition => "--acquisition",
+            SpecField::TrustRegion => "--trust-region or --no-trust-region (or --preset)",
+            SpecField::Inner => {
+                "--direct-variant, --direct-budget or --direct-vol-tol (or --preset)"
+            }
+            SpecField::InitialDesign => "--initial-design or --initial-points",
+            SpecField::Refit => "--refit",
+            SpecField::MaxJitter => "--max-jitter",
+            SpecField::Seed => "--seed",
+            SpecField::ModelMean => "--model-mean or --no-model-mean (or --preset)",
+            _ => "a setting",
+        })
+        .collect()
 }
 
 /// The summary on stdout: JSON with `--json`, else the text report.

@@ -997,7 +997,76 @@ pub struct ModelMeanSpec {
     pub features: crate::model::FeatureMap,
 }
 
+/// A setting of a [`SearchSpec`], as [`SearchSpec::differences`] names it; each front end says it
+/// in its own words (flags, keyword arguments).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum SpecField {
+    /// [`SearchSpec::bounds`].
+    Bounds,
+    /// [`SearchSpec::policy`].
+    Policy,
+    /// The kind of [`SearchSpec::kernel`].
+    Kernel,
+    /// The kernel's hyper-parameters and estimator (the same kind).
+    KernelSettings,
+    /// [`SearchSpec::acquisition`].
+    Acquisition,
+    /// [`SearchSpec::trust_region`].
+    TrustRegion,
+    /// [`SearchSpec::inner`] (DIRECT's variant, budget and tolerances).
+    Inner,
+    /// [`SearchSpec::initial_design`].
+    InitialDesign,
+    /// [`SearchSpec::refit`].
+    Refit,
+    /// [`SearchSpec::max_jitter`].
+    MaxJitter,
+    /// [`SearchSpec::seed`].
+    Seed,
+    /// [`SearchSpec::model_mean`].
+    ModelMean,
+}
+
 impl SearchSpec {
+    /// The settings in which `self` and `other` differ, in the order of the fields; empty when they
+    /// are equal. A front end names them when a checkpoint holds a search other than the one asked
+    /// for.
+    ///
+    /// ```
+    /// use bbk_core::session::{KernelKind, SearchSpec, SpecField};
+    /// let a = SearchSpec::new(vec![(-1.0, 1.0)], KernelKind::Se.default_spec());
+    /// let mut b = a.clone();
+    /// assert!(a.differences(&b).is_empty());
+    /// b.seed = 7;
+    /// b.max_jitter = 1e-6;
+    /// assert_eq!(a.differences(&b), [SpecField::MaxJitter, SpecField::Seed]);
+    /// ```
+    pub fn differences(&self, other: &Self) -> Vec<SpecField> {
+        let kernel = if self.kernel.kind() != other.kernel.kind() {
+            Some(SpecField::Kernel)
+        } else {
+            (self.kernel != other.kernel).then_some(SpecField::KernelSettings)
+        };
+        [
+            (self.bounds != other.bounds).then_some(SpecField::Bounds),
+            (self.policy != other.policy).then_some(SpecField::Policy),
+            kernel,
+            (self.acquisition != other.acquisition).then_some(SpecField::Acquisition),
+            (self.trust_region != other.trust_region).then_some(SpecField::TrustRegion),
+            (self.inner != other.inner).then_some(SpecField::Inner),
+            (self.initial_design != other.initial_design).then_some(SpecField::InitialDesign),
+            (self.refit != other.refit).then_some(SpecField::Refit),
+            (self.max_jitter.to_bits() != other.max_jitter.to_bits())
+                .then_some(SpecField::MaxJitter),
+            (self.seed != other.seed).then_some(SpecField::Seed),
+            (self.model_mean != other.model_mean).then_some(SpecField::ModelMean),
+        ]
+        .into_iter()
+        .flatten()
+        .collect()
+    }
+
     /// The defaults on `bounds` with `kernel`: log-EI, DIRECT-L with [`DEFAULT_DIRECT_BUDGET`]
     /// evaluations, the initial design [`DEFAULT_INITIAL_DESIGN`], refit before every model-based ask,
     /// seed 0.
