@@ -208,7 +208,8 @@ pub struct ExperimentArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
-    /// Formats of the figures, comma-separated: svg, png, pdf (DIR/<env>.svg, .png, .pdf).
+    /// Formats of the figures, comma-separated: svg, png, pdf (DIR/ENV.svg, .png, .pdf: one file
+    /// per environment).
     #[arg(long, default_value = "svg", value_name = "FORMATS")]
     pub figure_format: String,
     /// Size of the figures in pixels (PDF: points), WIDTHxHEIGHT, each side 320 to 8000; text and
