@@ -8,7 +8,7 @@
 
 use crate::error::{EnvError, Result};
 use crate::seeding::Pcg64;
-use crate::spaces::{Action, ActionSpace, BoxSpace, Discrete};
+use crate::spaces::{Action, ActionSpace, BoxSpace};
 
 /// What one step produced, besides the observation (read it with [`Env::observation`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,12 +75,72 @@ pub struct Transition {
     pub terminated: bool,
 }
 
-/// An environment's physics and task, as pure functions, with discrete actions `0..num_actions()`.
+/// How a [`Dynamics`] takes its actions: an index `usize` for a discrete space, a real vector
+/// `&[f64]` for a box. [`Episode`] checks every action of the [`Env`] interface against the space and
+/// converts it with [`StepAction::accept`] before the physics sees it, so a [`Dynamics::step`] never
+/// meets an action outside its kind, its range or its dimension.
+pub trait StepAction<'a>: Copy {
+    /// `action` as this kind of action, checked against `space` (the environment's own).
+    ///
+    /// # Errors
+    /// [`EnvError::WrongActionKind`] for an action of the other kind; for a discrete space
+    /// [`EnvError::InvalidAction`] for an index outside it; for a box
+    /// [`EnvError::DimensionMismatch`] for a vector of another length and [`EnvError::NonFinite`] for a
+    /// NaN or infinite component (a finite value outside the box is the environment's to clip, as
+    /// Gymnasium's continuous environments do).
+    fn accept(action: Action<'a>, space: &ActionSpace, env: &'static str) -> Result<Self>;
+}
+
+impl<'a> StepAction<'a> for usize {
+    fn accept(action: Action<'a>, space: &ActionSpace, env: &'static str) -> Result<Self> {
+        let (Action::Discrete(action), ActionSpace::Discrete(space)) = (action, space) else {
+            return Err(wrong_kind(action, env));
+        };
+        if !space.contains(action) {
+            return Err(EnvError::InvalidAction {
+                env,
+                action,
+                actions: space.n,
+            });
+        }
+        Ok(action)
+    }
+}
+
+impl<'a> StepAction<'a> for &'a [f64] {
+    fn accept(action: Action<'a>, space: &ActionSpace, env: &'static str) -> Result<Self> {
+        let (Action::Continuous(action), ActionSpace::Box(space)) = (action, space) else {
+            return Err(wrong_kind(action, env));
+        };
+        if action.len() != space.dim() {
+            return Err(EnvError::DimensionMismatch {
+                what: "continuous action",
+                expected: space.dim(),
+                got: action.len(),
+            });
+        }
+        crate::error::ensure_finite("continuous action", action)?;
+        Ok(action)
+    }
+}
+
+fn wrong_kind(action: Action<'_>, env: &'static str) -> EnvError {
+    let (expected, got) = match action {
+        Action::Discrete(_) => ("continuous", "discrete"),
+        Action::Continuous(_) => ("discrete", "continuous"),
+    };
+    EnvError::WrongActionKind { env, expected, got }
+}
+
+/// An environment's physics and task, as pure functions of (state, action).
 ///
-/// [`Episode`] turns it into an [`Env`] (whose `step` takes an [`Action`] of either kind and refuses a
-/// continuous one here). Physics with continuous actions would implement [`Env`] through a dynamics
-/// trait of their own kind; nothing in [`Env`] or the session assumes discrete actions.
+/// [`Episode`] turns it into an [`Env`]. The action kind is the associated [`Dynamics::Action`]:
+/// `usize` for a discrete space (`0..n`), `&[f64]` for a box (already checked for its length and
+/// finiteness; clipping to the box is the physics' own, as in Gymnasium).
 pub trait Dynamics: Clone + Send + Sync + std::fmt::Debug + 'static {
+    /// What one action is: `usize` or `&'a [f64]`.
+    type Action<'a>: StepAction<'a>;
+
     /// The registered name.
     fn id(&self) -> &'static str;
 
@@ -99,8 +159,9 @@ pub trait Dynamics: Clone + Send + Sync + std::fmt::Debug + 'static {
     /// Fills the derived values of `state` (length `state_dim() + cache_dim()`) from its variables.
     fn fill_cache(&self, _state: &mut [f64]) {}
 
-    /// Number of discrete actions.
-    fn num_actions(&self) -> usize;
+    /// The action space: `Discrete(n)` when [`Dynamics::Action`] is `usize`, a `Box` when it is
+    /// `&[f64]` (its bounds are the ones the physics clips to).
+    fn action_space(&self) -> ActionSpace;
 
     /// The observation space (its dimension is the observation length).
     fn observation_space(&self) -> BoxSpace;
@@ -113,7 +174,7 @@ pub trait Dynamics: Clone + Send + Sync + std::fmt::Debug + 'static {
 
     /// Computes the successor of `state` under `action` (a valid action) into `next`, derived values
     /// included (those of `state` are valid on entry).
-    fn step(&self, state: &[f64], action: usize, next: &mut [f64]) -> Transition;
+    fn step(&self, state: &[f64], action: Self::Action<'_>, next: &mut [f64]) -> Transition;
 
     /// Writes the observation of `state` into `observation`.
     fn observe(&self, state: &[f64], observation: &mut [f32]);
@@ -125,7 +186,7 @@ pub trait Dynamics: Clone + Send + Sync + std::fmt::Debug + 'static {
     fn step_and_observe(
         &self,
         state: &[f64],
-        action: usize,
+        action: Self::Action<'_>,
         next: &mut [f64],
         observation: &mut [f32],
     ) -> Transition {
@@ -145,6 +206,8 @@ pub trait Dynamics: Clone + Send + Sync + std::fmt::Debug + 'static {
 #[derive(Debug, Clone)]
 pub struct Episode<D: Dynamics> {
     dynamics: D,
+    /// `dynamics.action_space()`, kept so that checking an action allocates nothing.
+    action_space: ActionSpace,
     rng: Option<Pcg64>,
     state: Vec<f64>,
     next: Vec<f64>,
@@ -166,6 +229,7 @@ impl<D: Dynamics> Episode<D> {
         let n = dynamics.state_dim() + dynamics.cache_dim();
         let m = dynamics.observation_space().dim();
         Self {
+            action_space: dynamics.action_space(),
             dynamics,
             rng: None,
             state: vec![0.0; n],
@@ -208,9 +272,7 @@ impl<D: Dynamics> Env for Episode<D> {
     }
 
     fn action_space(&self) -> ActionSpace {
-        ActionSpace::Discrete(Discrete {
-            n: self.dynamics.num_actions(),
-        })
+        self.action_space.clone()
     }
 
     fn observation_space(&self) -> BoxSpace {
@@ -245,21 +307,7 @@ impl<D: Dynamics> Env for Episode<D> {
             Phase::Over => return Err(EnvError::EpisodeOver { env }),
             Phase::Running => {}
         }
-        let Action::Discrete(action) = action else {
-            return Err(EnvError::WrongActionKind {
-                env,
-                expected: "discrete",
-                got: "continuous",
-            });
-        };
-        let actions = self.dynamics.num_actions();
-        if action >= actions {
-            return Err(EnvError::InvalidAction {
-                env,
-                action,
-                actions,
-            });
-        }
+        let action = D::Action::accept(action, &self.action_space, env)?;
         let transition = self.dynamics.step_and_observe(
             &self.state,
             action,

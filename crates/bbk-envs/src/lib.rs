@@ -2,8 +2,9 @@
 //!
 //! Pure-Rust environments with Gymnasium's semantics ([`Env`]: `reset(seed)`, `step(action)` →
 //! reward, `terminated`, `truncated`): the classic-control tasks reproduced bit for bit
-//! ([`classic`]: `CartPole-v1`, `MountainCar-v0`, `Acrobot-v1`, float64 states identical to
-//! Gymnasium 1.4.0's after every step, start states identical for every seed), and the four domains
+//! ([`classic`]: `CartPole-v1`, `MountainCar-v0`, `Acrobot-v1`, and with a box of actions
+//! `Pendulum-v1`, `MountainCarContinuous-v0`; float64 states identical to Gymnasium 1.4.0's after every
+//! step, start states identical for every seed), and the four domains
 //! of Wilson, Fern & Tadepalli (2011) ([`domains`]: `cartpole`, `mountain-car`, `acrobot`, `arm`),
 //! looked up by name with [`make`] and [`make_domain`]; [`registry`] holds one [`EnvSpec`] per id
 //! (threshold, goal flag, time limit, constructors), from which every list of names is derived. [`seeding`] is a numpy-exact generator

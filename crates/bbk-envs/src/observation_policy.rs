@@ -7,7 +7,7 @@ use bbk_core::policy::Policy;
 use crate::domains::PolicyDomain;
 use crate::env::{Dynamics, Transition};
 use crate::seeding::Pcg64;
-use crate::spaces::BoxSpace;
+use crate::spaces::{ActionSpace, BoxSpace};
 
 /// Observation bounds at or beyond this magnitude count as unbounded (Gymnasium writes `inf` or
 /// `float32` max) and leave the coordinate unscaled.
@@ -74,6 +74,8 @@ pub(crate) fn observation_features<D: Dynamics + Default>(
 }
 
 impl<D: Dynamics> Dynamics for ObservationPolicy<D> {
+    type Action<'a> = D::Action<'a>;
+
     fn id(&self) -> &'static str {
         self.dynamics.id()
     }
@@ -86,8 +88,8 @@ impl<D: Dynamics> Dynamics for ObservationPolicy<D> {
     fn fill_cache(&self, state: &mut [f64]) {
         self.dynamics.fill_cache(state);
     }
-    fn num_actions(&self) -> usize {
-        self.dynamics.num_actions()
+    fn action_space(&self) -> ActionSpace {
+        self.dynamics.action_space()
     }
     fn observation_space(&self) -> BoxSpace {
         self.dynamics.observation_space()
@@ -98,7 +100,7 @@ impl<D: Dynamics> Dynamics for ObservationPolicy<D> {
     fn initial_state(&self, rng: &mut Pcg64, state: &mut [f64]) {
         self.dynamics.initial_state(rng, state);
     }
-    fn step(&self, state: &[f64], action: usize, next: &mut [f64]) -> Transition {
+    fn step(&self, state: &[f64], action: D::Action<'_>, next: &mut [f64]) -> Transition {
         self.dynamics.step(state, action, next)
     }
     fn observe(&self, state: &[f64], observation: &mut [f32]) {
@@ -107,7 +109,7 @@ impl<D: Dynamics> Dynamics for ObservationPolicy<D> {
     fn step_and_observe(
         &self,
         state: &[f64],
-        action: usize,
+        action: D::Action<'_>,
         next: &mut [f64],
         observation: &mut [f32],
     ) -> Transition {
@@ -119,7 +121,11 @@ impl<D: Dynamics> Dynamics for ObservationPolicy<D> {
     }
 }
 
-impl<D: Dynamics> PolicyDomain for ObservationPolicy<D> {
+/// The discrete families only: a Gymnasium environment with a box of actions needs a Gaussian policy.
+impl<D> PolicyDomain for ObservationPolicy<D>
+where
+    D: for<'a> Dynamics<Action<'a> = usize>,
+{
     fn feature_dim(&self) -> usize {
         self.scale.len() + 1
     }
@@ -135,11 +141,12 @@ impl<D: Dynamics> PolicyDomain for ObservationPolicy<D> {
     }
     fn policy(&self) -> Policy {
         let k = self.feature_dim();
-        match self.dynamics.num_actions() {
+        // A discrete action type has a `Discrete(n)` space (`Dynamics::action_space`).
+        match self.dynamics.action_space().num_discrete().unwrap_or(0) {
             2 => Policy::logistic(k),
             a => Policy::softmax(a, k),
         }
-        .expect("a Gymnasium environment has at least two actions and some features")
+        .expect("a discrete Gymnasium environment has at least two actions and some features")
     }
     fn solved_threshold(&self) -> f64 {
         self.solved

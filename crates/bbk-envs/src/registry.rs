@@ -95,7 +95,10 @@ fn paper_features<D: PolicyDomain + Default>(observation: &[f32], features: &mut
     D::default().features(observation, features);
 }
 
-fn observed<D: Dynamics + Default>(spec: &EnvSpec) -> Box<dyn DomainEnv> {
+fn observed<D>(spec: &EnvSpec) -> Box<dyn DomainEnv>
+where
+    D: for<'a> Dynamics<Action<'a> = usize> + Default,
+{
     Box::new(Episode::new(ObservationPolicy::new(
         D::default(),
         spec.solved_threshold,

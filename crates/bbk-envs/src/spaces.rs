@@ -62,6 +62,11 @@ pub enum ActionSpace {
 }
 
 impl ActionSpace {
+    /// `Discrete(n)`.
+    pub const fn discrete(n: usize) -> Self {
+        Self::Discrete(Discrete { n })
+    }
+
     /// The number of actions of a discrete space, `None` for a box.
     pub fn num_discrete(&self) -> Option<usize> {
         match self {

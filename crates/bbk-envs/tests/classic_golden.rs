@@ -33,7 +33,7 @@ fn environment<'a>(data: &'a Value, id: &str) -> &'a Value {
         .expect("recorded")
 }
 
-fn f64s(v: &Value) -> Vec<f64> {
+pub(crate) fn f64s(v: &Value) -> Vec<f64> {
     v.as_array()
         .expect("array")
         .iter()
@@ -41,7 +41,7 @@ fn f64s(v: &Value) -> Vec<f64> {
         .collect()
 }
 
-fn f32s(v: &Value) -> Vec<f32> {
+pub(crate) fn f32s(v: &Value) -> Vec<f32> {
     v.as_array()
         .expect("array")
         .iter()
@@ -49,11 +49,11 @@ fn f32s(v: &Value) -> Vec<f32> {
         .collect()
 }
 
-fn bits64(v: &[f64]) -> Vec<u64> {
+pub(crate) fn bits64(v: &[f64]) -> Vec<u64> {
     v.iter().map(|x| x.to_bits()).collect()
 }
 
-fn bits32(v: &[f32]) -> Vec<u32> {
+pub(crate) fn bits32(v: &[f32]) -> Vec<u32> {
     v.iter().map(|x| x.to_bits()).collect()
 }
 
@@ -122,7 +122,7 @@ fn replay_exact<D: Dynamics>(dynamics: D) -> usize {
 }
 
 /// Steps from each recorded state and compares the next one with a relative tolerance.
-fn replay_one_step<D: Dynamics>(dynamics: D) -> usize {
+fn replay_one_step<D: for<'a> Dynamics<Action<'a> = usize>>(dynamics: D) -> usize {
     let data = golden();
     let recorded = environment(&data, dynamics.id());
     let (n, full) = (

@@ -3,6 +3,7 @@
 //! file's tests with `cargo test -p bbk-envs --test integration FILE::`.
 
 mod classic_golden;
+mod continuous_golden;
 mod domains;
 mod numpy_float32;
 mod q_learning;

@@ -10,7 +10,7 @@ use std::f64::consts::PI;
 
 use crate::env::{Dynamics, Transition};
 use crate::seeding::Pcg64;
-use crate::spaces::BoxSpace;
+use crate::spaces::{ActionSpace, BoxSpace};
 
 /// Integration step, s (`dt = 0.2`).
 pub const DT: f64 = 0.2;
@@ -251,6 +251,8 @@ pub fn acrobot_observation_space() -> BoxSpace {
 pub struct Acrobot;
 
 impl Dynamics for Acrobot {
+    type Action<'a> = usize;
+
     fn id(&self) -> &'static str {
         "Acrobot-v1"
     }
@@ -263,8 +265,8 @@ impl Dynamics for Acrobot {
     fn fill_cache(&self, state: &mut [f64]) {
         fill_trig_cache(state);
     }
-    fn num_actions(&self) -> usize {
-        3
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::discrete(3)
     }
     fn observation_space(&self) -> BoxSpace {
         acrobot_observation_space()

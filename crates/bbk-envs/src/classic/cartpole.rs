@@ -6,7 +6,7 @@
 
 use crate::env::{Dynamics, Transition};
 use crate::seeding::Pcg64;
-use crate::spaces::BoxSpace;
+use crate::spaces::{ActionSpace, BoxSpace};
 
 /// Gravitational acceleration, m/s² (`self.gravity = 9.8`).
 pub const GRAVITY: f64 = 9.8;
@@ -89,14 +89,16 @@ pub fn cartpole_observation_space() -> BoxSpace {
 pub struct CartPole;
 
 impl Dynamics for CartPole {
+    type Action<'a> = usize;
+
     fn id(&self) -> &'static str {
         "CartPole-v1"
     }
     fn state_dim(&self) -> usize {
         4
     }
-    fn num_actions(&self) -> usize {
-        2
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::discrete(2)
     }
     fn observation_space(&self) -> BoxSpace {
         cartpole_observation_space()

@@ -5,7 +5,7 @@
 
 use crate::env::{Dynamics, Transition};
 use crate::seeding::Pcg64;
-use crate::spaces::BoxSpace;
+use crate::spaces::{ActionSpace, BoxSpace};
 
 /// Left end of the track (`self.min_position = -1.2`).
 pub const MIN_POSITION: f64 = -1.2;
@@ -62,14 +62,16 @@ pub fn mountain_car_observation_space() -> BoxSpace {
 pub struct MountainCar;
 
 impl Dynamics for MountainCar {
+    type Action<'a> = usize;
+
     fn id(&self) -> &'static str {
         "MountainCar-v0"
     }
     fn state_dim(&self) -> usize {
         2
     }
-    fn num_actions(&self) -> usize {
-        3
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::discrete(3)
     }
     fn observation_space(&self) -> BoxSpace {
         mountain_car_observation_space()

@@ -8,7 +8,7 @@ use crate::classic::acrobot::{
 };
 use crate::env::{Dynamics, Transition};
 use crate::seeding::Pcg64;
-use crate::spaces::BoxSpace;
+use crate::spaces::{ActionSpace, BoxSpace};
 
 use bbk_core::model::{FeatureMap, FeatureSource};
 use bbk_core::policy::Policy;
@@ -54,6 +54,8 @@ fn step_given_trig(s: &[f64; 4], action: usize, sin2: f64, cos2: f64) -> [f64; 4
 pub struct PaperAcrobot;
 
 impl Dynamics for PaperAcrobot {
+    type Action<'a> = usize;
+
     fn id(&self) -> &'static str {
         "acrobot"
     }
@@ -66,8 +68,8 @@ impl Dynamics for PaperAcrobot {
     fn fill_cache(&self, state: &mut [f64]) {
         fill_trig_cache(state);
     }
-    fn num_actions(&self) -> usize {
-        2
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::discrete(2)
     }
     fn observation_space(&self) -> BoxSpace {
         acrobot_observation_space()

@@ -2,7 +2,7 @@
 
 use crate::env::{Dynamics, Transition};
 use crate::seeding::Pcg64;
-use crate::spaces::BoxSpace;
+use crate::spaces::{ActionSpace, BoxSpace};
 
 use bbk_core::model::FeatureMap;
 use bbk_core::policy::Policy;
@@ -49,14 +49,16 @@ pub fn tip(q: &[f64]) -> [f64; 2] {
 pub struct PaperArm;
 
 impl Dynamics for PaperArm {
+    type Action<'a> = usize;
+
     fn id(&self) -> &'static str {
         "arm"
     }
     fn state_dim(&self) -> usize {
         3
     }
-    fn num_actions(&self) -> usize {
-        8
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::discrete(8)
     }
     /// `[q1, q2, q3, goal_x − tip_x, goal_y − tip_y]`.
     fn observation_space(&self) -> BoxSpace {

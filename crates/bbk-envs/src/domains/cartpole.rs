@@ -5,7 +5,7 @@ use crate::classic::cartpole::{
 };
 use crate::env::{Dynamics, Transition};
 use crate::seeding::Pcg64;
-use crate::spaces::BoxSpace;
+use crate::spaces::{ActionSpace, BoxSpace};
 
 use bbk_core::model::FeatureMap;
 use bbk_core::policy::Policy;
@@ -43,14 +43,16 @@ pub fn shaped_reward(state: &[f64; 4]) -> f64 {
 pub struct PaperCartPole;
 
 impl Dynamics for PaperCartPole {
+    type Action<'a> = usize;
+
     fn id(&self) -> &'static str {
         "cartpole"
     }
     fn state_dim(&self) -> usize {
         5
     }
-    fn num_actions(&self) -> usize {
-        2
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::discrete(2)
     }
     fn observation_space(&self) -> BoxSpace {
         cartpole_observation_space()

@@ -5,7 +5,7 @@ use crate::classic::mountain_car::{
 };
 use crate::env::{Dynamics, Transition};
 use crate::seeding::Pcg64;
-use crate::spaces::BoxSpace;
+use crate::spaces::{ActionSpace, BoxSpace};
 
 use bbk_core::model::{FeatureMap, FeatureSource};
 use bbk_core::policy::Policy;
@@ -38,14 +38,16 @@ pub const RETURN_RANGE: (f64, f64) = (-(HORIZON as f64), GOAL_BONUS - 1.0);
 pub struct PaperMountainCar;
 
 impl Dynamics for PaperMountainCar {
+    type Action<'a> = usize;
+
     fn id(&self) -> &'static str {
         "mountain-car"
     }
     fn state_dim(&self) -> usize {
         2
     }
-    fn num_actions(&self) -> usize {
-        2
+    fn action_space(&self) -> ActionSpace {
+        ActionSpace::discrete(2)
     }
     fn observation_space(&self) -> BoxSpace {
         mountain_car_observation_space()
