@@ -87,9 +87,11 @@ pub use math::{log_sigmoid, log_sigmoid_fast, sigmoid};
 pub(crate) mod columns;
 
 mod actions;
+mod gaussian;
 mod trajectory;
 
 pub use actions::{ActionElement, ActionRows, ActionSpace, Actions};
+pub use gaussian::{GaussianNoise, GaussianPolicy, GaussianStepCache};
 pub use trajectory::{PolicyStepCache, StepQuantity, StoredSteps, TrajectoryPolicy};
 
 #[cfg(test)]

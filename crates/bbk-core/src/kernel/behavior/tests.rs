@@ -1562,6 +1562,71 @@ fn a_continuous_action_family_gets_the_documented_estimates_through_the_narrow_i
     }
 }
 
+/// The library's `GaussianPolicy` with a fixed σ gives the behaviour kernel the same divergences, for
+/// every estimator, as the naive one-component family above (direct formulas, one step at a time).
+#[test]
+fn the_gaussian_policy_family_matches_the_naive_reference_family() {
+    use crate::policy::{GaussianNoise, GaussianPolicy};
+    let naive = FixedGaussian {
+        k: 3,
+        sigma: 0.7,
+        exact: true,
+    };
+    let library =
+        GaussianPolicy::new(1, 3, GaussianNoise::fixed(vec![0.7]).expect("valid")).expect("valid");
+    let policies = gaussian_policies(&naive, 12, 5);
+    let candidates = Points::from_rows(&[[0.3, -0.2, 0.9], [-1.0, 0.5, 0.0]]).expect("valid");
+    for estimator in [
+        Estimator::Paper,
+        Estimator::ExactKl,
+        Estimator::RaoBlackwellKl,
+    ] {
+        let mut reference = BehaviorData::for_family(naive.clone(), estimator).expect("supported");
+        let mut data = BehaviorData::for_family(library.clone(), estimator).expect("supported");
+        for (theta, trajectories) in &policies {
+            let features: Vec<f64> = trajectories.iter().flat_map(|t| t.0.clone()).collect();
+            let actions: Vec<f64> = trajectories.iter().flat_map(|t| t.1.clone()).collect();
+            let lengths: Vec<usize> = trajectories.iter().map(|t| t.1.len()).collect();
+            let evaluated = EvaluatedPolicy {
+                theta,
+                features: &features,
+                actions: &actions,
+                lengths: &lengths,
+            };
+            reference.push(evaluated).expect("valid");
+            data.push(evaluated).expect("valid");
+        }
+        let close = |got: f64, want: f64| (got - want).abs() <= 1e-11 * want.abs().max(1.0);
+        for i in 0..policies.len() {
+            for j in 0..policies.len() {
+                let (got, want) = (data.divergence(i, j), reference.divergence(i, j));
+                assert!(
+                    close(got, want),
+                    "{estimator:?} D({i}, {j}) = {got}, want {want}"
+                );
+            }
+        }
+        let mut got = Mat::<f64>::zeros(2, policies.len());
+        let mut want = Mat::<f64>::zeros(2, policies.len());
+        BehaviorKernel::<GaussianPolicy>::for_family(0.4, estimator)
+            .expect("positive α")
+            .candidate_divergences(&candidates, &data, got.as_mut())
+            .expect("valid");
+        BehaviorKernel::<FixedGaussian>::for_family(0.4, estimator)
+            .expect("positive α")
+            .candidate_divergences(&candidates, &reference, want.as_mut())
+            .expect("valid");
+        for c in 0..2 {
+            for j in 0..policies.len() {
+                assert!(
+                    close(got[(c, j)], want[(c, j)]),
+                    "{estimator:?} candidate {c} vs {j}"
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn a_family_without_an_exact_divergence_refuses_the_exact_estimator_and_bad_action_rows() {
     let family = FixedGaussian {
