@@ -14,7 +14,8 @@ use crate::linalg::JitterLadder;
 use crate::model::ModelMean;
 
 use super::optimizer::{ObservationData, Optimizer};
-use super::spec::{KernelSpec, RefitPolicy, Scale, Scales, SearchSpec};
+use super::spec::{KernelSpec, PolicyFamily, RefitPolicy, Scale, Scales, SearchSpec};
+use crate::policy::TrajectoryPolicy;
 
 impl SearchSpec {
     /// Validates the specification and builds its optimiser.
@@ -39,20 +40,19 @@ impl SearchSpec {
         let jitter = JitterLadder::new(1e-12, 10.0, self.max_jitter)?;
         match &self.kernel {
             KernelSpec::Behavior { alpha, estimator } => {
-                let mut kernel = behavior_kernel(*alpha, *estimator)?;
-                fix_all(&mut kernel, !alpha.is_fitted())?;
                 // `validate` checked that the behaviour kernel has a policy.
-                let policy = self
+                let family = self
                     .policy
                     .ok_or(crate::Error::Empty { what: "policy" })?
-                    .policy()?;
-                optimizer(
-                    config,
-                    kernel,
-                    jitter,
-                    BehaviorData::new(policy, *estimator),
-                    self.learned_mean()?,
-                )
+                    .family()?;
+                match family {
+                    PolicyFamily::Discrete(policy) => {
+                        self.behavior(config, jitter, policy, *alpha, *estimator)
+                    }
+                    PolicyFamily::Gaussian(policy) => {
+                        self.behavior(config, jitter, policy, *alpha, *estimator)
+                    }
+                }
             }
             KernelSpec::Se { rho } => {
                 let mut kernel = SquaredExponential::new(&rho.values(dim)?)?;
@@ -89,6 +89,26 @@ impl SearchSpec {
                 rho,
             ),
         }
+    }
+
+    /// The behaviour kernel alone over the policy family `P`.
+    fn behavior<P: TrajectoryPolicy>(
+        &self,
+        config: BayesOptConfig,
+        jitter: JitterLadder,
+        policy: P,
+        alpha: Scale,
+        estimator: Estimator,
+    ) -> Result<Box<dyn Optimizer>> {
+        let mut kernel = behavior_kernel::<P>(alpha, estimator)?;
+        fix_all(&mut kernel, !alpha.is_fitted())?;
+        optimizer(
+            config,
+            kernel,
+            jitter,
+            BehaviorData::for_family(policy, estimator)?,
+            self.learned_mean()?,
+        )
     }
 
     /// A behaviour kernel combined with an SE on θ by `combine`, with the halves the specification
@@ -188,8 +208,11 @@ impl SearchSpec {
 }
 
 /// The behaviour kernel with α as `alpha` says: fixed, the start of a fit, or from the data.
-fn behavior_kernel(alpha: Scale, estimator: Estimator) -> Result<BehaviorKernel> {
-    let kernel = BehaviorKernel::new(alpha.initial(), estimator)?;
+fn behavior_kernel<P: TrajectoryPolicy>(
+    alpha: Scale,
+    estimator: Estimator,
+) -> Result<BehaviorKernel<P>> {
+    let kernel = BehaviorKernel::<P>::for_family(alpha.initial(), estimator)?;
     Ok(if alpha.is_median() {
         kernel.with_median_alpha()
     } else {

@@ -70,8 +70,8 @@ pub use spec::{
     DEFAULT_ALPHA, DEFAULT_ALPHA_SCALE, DEFAULT_DIRECT_BUDGET, DEFAULT_DIRECT_VOLUME_TOLERANCE,
     DEFAULT_ESTIMATOR, DEFAULT_INITIAL_DESIGN, DEFAULT_MAX_JITTER, DEFAULT_SCALE, ESTIMATOR_NAMES,
     InitialDesign, InnerOptimizer, KernelKind, KernelSettings, KernelSpec, ModelMeanSpec,
-    PolicySpec, Preset, RefitPolicy, Scale, Scales, SearchSpec, SpecField, TrustRegion,
-    estimator_from_name, estimator_name,
+    PolicyFamily, PolicySpec, Preset, RefitPolicy, Scale, Scales, SearchSpec, SpecField,
+    TrustRegion, estimator_from_name, estimator_name,
 };
 
 use crate::error::{Error, Result};

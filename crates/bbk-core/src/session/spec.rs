@@ -15,7 +15,7 @@ use crate::direct::DirectVariant;
 use crate::error::{Error, Result};
 use crate::gp::FitMethod;
 use crate::kernel::Estimator;
-use crate::policy::{Policy, PolicyKind};
+use crate::policy::{GaussianNoise, GaussianPolicy, Policy, PolicyKind};
 
 /// α of the paper's behaviour kernel, and the start of α's fit and the value it keeps before there are
 /// divergences to take it from.
@@ -623,7 +623,7 @@ pub fn estimator_name(estimator: Estimator) -> &'static str {
 }
 
 /// The policy family searched over, as data.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
 pub enum PolicySpec {
     /// [`PolicyKind::Logistic`] over `features` features.
@@ -645,6 +645,43 @@ pub enum PolicySpec {
         /// Number of features.
         features: usize,
     },
+    /// A linear-Gaussian policy over `actions` continuous components ([`GaussianPolicy`]).
+    Gaussian {
+        /// Number of action components d.
+        actions: usize,
+        /// Number of features.
+        features: usize,
+        /// The one standard deviation of every component when fixed; `None` (`null`) when log σ_j are
+        /// part of θ ([`GaussianNoise::Learned`]).
+        sigma: Option<f64>,
+    },
+}
+
+/// A [`PolicySpec`] built: a discrete family ([`Policy`]) or a Gaussian one.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PolicyFamily {
+    /// Logistic, softmax or factored logistic.
+    Discrete(Policy),
+    /// Linear-Gaussian over a box of actions.
+    Gaussian(GaussianPolicy),
+}
+
+impl PolicyFamily {
+    /// Number of parameters p.
+    pub fn num_parameters(&self) -> usize {
+        match self {
+            Self::Discrete(policy) => policy.num_parameters(),
+            Self::Gaussian(policy) => policy.num_parameters(),
+        }
+    }
+
+    /// Feature dimension k.
+    pub fn feature_dim(&self) -> usize {
+        match self {
+            Self::Discrete(policy) => policy.feature_dim(),
+            Self::Gaussian(policy) => policy.feature_dim(),
+        }
+    }
 }
 
 impl PolicySpec {
@@ -660,10 +697,57 @@ impl PolicySpec {
         }
     }
 
-    /// The policy.
+    /// The specification of a Gaussian `policy` whose noise is fixed at one σ for every component or
+    /// learned. Errors: [`Error::InvalidParameter`] for fixed σ's that differ between components (a
+    /// specification holds one).
+    pub fn of_gaussian(policy: &GaussianPolicy) -> Result<Self> {
+        let sigma = match policy.noise() {
+            GaussianNoise::Learned => None,
+            GaussianNoise::Fixed { sigma } => {
+                let first = sigma[0];
+                if let Some(&other) = sigma.iter().find(|s| s.to_bits() != first.to_bits()) {
+                    return Err(Error::InvalidParameter {
+                        name: "sigma",
+                        value: other,
+                        reason: "a search specification holds one fixed σ for every action component",
+                    });
+                }
+                Some(first)
+            }
+        };
+        Ok(Self::Gaussian {
+            actions: policy.action_dim(),
+            features: policy.feature_dim(),
+            sigma,
+        })
+    }
+
+    /// The family, built.
     ///
     /// # Errors
-    /// The errors of [`Policy::new`] for an impossible shape.
+    /// The errors of [`Policy::new`] and [`GaussianPolicy::new`] for an impossible shape or σ.
+    pub fn family(self) -> Result<PolicyFamily> {
+        Ok(match self {
+            Self::Gaussian {
+                actions,
+                features,
+                sigma,
+            } => {
+                let noise = match sigma {
+                    Some(sigma) => GaussianNoise::fixed(vec![sigma; actions])?,
+                    None => GaussianNoise::Learned,
+                };
+                PolicyFamily::Gaussian(GaussianPolicy::new(actions, features, noise)?)
+            }
+            discrete => PolicyFamily::Discrete(discrete.policy()?),
+        })
+    }
+
+    /// The discrete policy.
+    ///
+    /// # Errors
+    /// The errors of [`Policy::new`] for an impossible shape; [`Error::WrongActionKind`] for a Gaussian
+    /// family (what needs a discrete one: the model-based prior mean).
     pub fn policy(self) -> Result<Policy> {
         match self {
             Self::Logistic { features } => Policy::logistic(features),
@@ -671,6 +755,10 @@ impl PolicySpec {
             Self::FactoredLogistic { choices, features } => {
                 Policy::factored_logistic(choices, features)
             }
+            Self::Gaussian { .. } => Err(Error::WrongActionKind {
+                expected: "discrete",
+                got: "continuous",
+            }),
         }
     }
 }
@@ -1134,9 +1222,18 @@ impl SearchSpec {
                 };
                 crate::error::ensure_len(
                     "parameter box vs policy parameters",
-                    policy.policy()?.num_parameters(),
+                    policy.family()?.num_parameters(),
                     dim,
                 )?;
+                if matches!(policy, PolicySpec::Gaussian { .. })
+                    && !matches!(self.kernel, KernelSpec::Behavior { .. })
+                {
+                    return Err(Error::InvalidParameter {
+                        name: "kernel",
+                        value: f64::NAN,
+                        reason: "the behaviour kernel combined with an SE on θ is for discrete policy families; with a Gaussian policy use the behaviour kernel alone, or a kernel on θ",
+                    });
+                }
             }
             KernelSpec::Se { rho } => rho.validate("rho", dim)?,
             KernelSpec::Matern { length_scales } => {
@@ -1146,7 +1243,7 @@ impl SearchSpec {
         if let Some(policy) = self.policy {
             crate::error::ensure_len(
                 "parameter box vs policy parameters",
-                policy.policy()?.num_parameters(),
+                policy.family()?.num_parameters(),
                 dim,
             )?;
         }

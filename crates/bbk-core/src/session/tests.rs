@@ -835,3 +835,171 @@ fn the_model_mean_needs_the_steps_changes_the_search_and_round_trips() {
     let error = no_policy.validate().expect_err("no policy");
     assert!(error.to_string().contains("model_mean"), "{error}");
 }
+
+/// The chain with a continuous push: x moves by 0.1·clip(a, −1, 1) plus noise, a from a one-component
+/// Gaussian policy over [x, 1] executed at its mean; the return counts the steps right of 0.5.
+struct GaussianChain {
+    policy: crate::policy::GaussianPolicy,
+}
+
+impl EpisodeEvaluator for GaussianChain {
+    fn run_episode(
+        &mut self,
+        theta: &[f64],
+        reset_seed: u64,
+        mut steps: Option<&mut StepLog>,
+    ) -> std::result::Result<Episode, EvaluationError> {
+        let mut rng = Pcg64::from_seed(reset_seed);
+        let mut x = rng.next_f64() - 0.5;
+        let mut total = 0.0;
+        let length = 20;
+        let mut action = [0.0];
+        for _ in 0..length {
+            let features = [x, 1.0];
+            self.policy
+                .act_deterministic(theta, &features, &mut action)
+                .map_err(|e| EvaluationError::Fatal(Box::new(e)))?;
+            let noise = 0.05 * (rng.next_f64() - 0.5);
+            x = (x + 0.1 * action[0].clamp(-1.0, 1.0) + noise).clamp(-1.0, 1.0);
+            total += if x > 0.5 { 1.0 } else { 0.0 };
+            if let Some(log) = steps.as_deref_mut() {
+                log.push_continuous(&features, &action);
+            }
+        }
+        Ok(Episode {
+            episode_return: total,
+            length,
+            terminated: false,
+            truncated: true,
+        })
+    }
+}
+
+fn gaussian_spec(sigma: Option<f64>, alpha: Scale, estimator: Estimator) -> SearchSpec {
+    let spec_policy = PolicySpec::Gaussian {
+        actions: 1,
+        features: 2,
+        sigma,
+    };
+    let dim = spec_policy.family().expect("valid").num_parameters();
+    let mut spec = SearchSpec::new(
+        vec![(-3.0, 3.0); dim],
+        KernelSpec::Behavior { alpha, estimator },
+    );
+    spec.policy = Some(spec_policy);
+    spec.inner.budget = 200;
+    spec.initial_design = InitialDesign::Uniform { points: 2 };
+    spec.seed = 11;
+    spec
+}
+
+/// The session searches over Gaussian policies through the one builder: every estimator, fixed and
+/// learned σ, α fitted or from the median; a stopped and resumed search continues bit for bit.
+#[test]
+fn a_gaussian_policy_search_runs_and_resumes_bit_for_bit() {
+    let chain = |spec: &SearchSpec| GaussianChain {
+        policy: match spec.policy.expect("set").family().expect("valid") {
+            PolicyFamily::Gaussian(policy) => policy,
+            PolicyFamily::Discrete(_) => unreachable!("a Gaussian specification"),
+        },
+    };
+    let budget = Budget::episodes(7);
+    for spec in [
+        gaussian_spec(Some(0.5), Scale::Fitted { initial: 1.0 }, Estimator::Paper),
+        gaussian_spec(
+            Some(0.5),
+            Scale::InverseMedianDivergence,
+            Estimator::ExactKl,
+        ),
+        gaussian_spec(
+            None,
+            Scale::Fitted { initial: 1.0 },
+            Estimator::RaoBlackwellKl,
+        ),
+        gaussian_spec(None, Scale::Fixed(0.3), Estimator::PerStep),
+    ] {
+        let mut whole = Session::new(spec.clone()).expect("valid");
+        let summary = whole
+            .run(budget, &mut chain(&spec), &mut continue_all)
+            .expect("runs");
+        assert_eq!(whole.records().len(), 7);
+        let expected = outcome(&whole, &summary);
+        let mut first = Session::new(spec.clone()).expect("valid");
+        let mut seen = 0;
+        first
+            .run(budget, &mut chain(&spec), &mut |_: &EpisodeRecord| {
+                seen += 1;
+                if seen == 4 {
+                    Flow::Stop
+                } else {
+                    Flow::Continue
+                }
+            })
+            .expect("runs");
+        let json = first.checkpoint().and_then(|c| c.to_json()).expect("saves");
+        let text = String::from_utf8_lossy(&json);
+        assert!(
+            text.contains("\"gaussian\""),
+            "the family is in the checkpoint"
+        );
+        let mut resumed = Session::from_checkpoint(Checkpoint::from_json(&json).expect("reads"))
+            .expect("restores");
+        let summary = resumed
+            .run(budget, &mut chain(&spec), &mut continue_all)
+            .expect("runs");
+        assert_eq!(outcome(&resumed, &summary), expected, "{:?}", spec.policy);
+    }
+}
+
+#[test]
+fn a_gaussian_family_refuses_what_needs_a_discrete_one() {
+    let spec = gaussian_spec(
+        Some(0.5),
+        Scale::Fitted { initial: 1.0 },
+        Estimator::ExactKl,
+    );
+    let mut combined = spec.clone();
+    combined.kernel = KernelSpec::BehaviorTimesSe {
+        alpha: Scale::Fitted { initial: 1.0 },
+        estimator: Estimator::ExactKl,
+        rho: Scales::Fitted { initial: 1.0 },
+    };
+    assert!(matches!(
+        Session::new(combined).err(),
+        Some(crate::Error::InvalidParameter { name: "kernel", .. })
+    ));
+    let model = with_model_mean(spec.clone());
+    assert!(matches!(
+        Session::new(model).err(),
+        Some(crate::Error::WrongActionKind {
+            expected: "discrete",
+            ..
+        })
+    ));
+    let mut bad_sigma = spec.clone();
+    bad_sigma.policy = Some(PolicySpec::Gaussian {
+        actions: 1,
+        features: 2,
+        sigma: Some(-1.0),
+    });
+    assert!(matches!(
+        Session::new(bad_sigma).err(),
+        Some(crate::Error::InvalidParameter { name: "sigma", .. })
+    ));
+    // Discrete actions told to a Gaussian search are refused with the kinds named.
+    let mut session = Session::new(spec).expect("valid");
+    let theta = session.ask().expect("asks");
+    let err = session
+        .tell(&Observation {
+            theta: &theta,
+            value: 1.0,
+            trajectories: Some(Trajectories {
+                features: &[0.0, 1.0],
+                actions: ActionRows::Discrete(&[1]),
+                lengths: &[1],
+            }),
+            model_steps: None,
+        })
+        .expect_err("discrete actions");
+    assert!(matches!(err, crate::Error::WrongActionKind { .. }), "{err}");
+}
