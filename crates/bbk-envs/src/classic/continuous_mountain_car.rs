@@ -131,8 +131,9 @@ impl Number {
 /// reset). Returns the new state (float32 values, as Gymnasium stores them), whether the car is at the
 /// flag, and the reward.
 ///
-/// The precision of each operation follows the types of Gymnasium's `step` (the private `Number` type): the force is
-/// the action's numpy float64 when it lies in `[−1, 1]` and the Python float bound when it is clipped
+/// The precision of each operation follows the types of Gymnasium's `step` (the private `Number`
+/// type): the force is the action's numpy float64 when it lies in `[−1, 1]` and the Python float bound
+/// when it is clipped
 /// (`min(max(action[0], -1.0), 1.0)` returns one of its arguments), the state's numbers are float32
 /// after a step, and a bound assigned by a clamp is a Python float. So with a float32 state, a clipped
 /// force makes the velocity update a float32 sum, and a clamped velocity a float32 position update.
