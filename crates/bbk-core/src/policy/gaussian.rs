@@ -320,23 +320,39 @@ fn weighted_square(delta: f64, weight: f64) -> f64 {
     if q.is_nan() { f64::INFINITY } else { q }
 }
 
+/// The parts of one component's divergence that depend only on the two log σ's: the σ term and the
+/// weight of Δ², so that the divergence is `sigma_part + Δ²·weight`. Symmetric KL:
+/// `(2·sinh²(s − s′), ½·(e^(−2s) + e^(−2s′)))`; `directed`, `KL(N(μ′, σ′²) ‖ N(μ, σ²))` with
+/// r = s − s′: `(½·(expm1(−2r) + 2r), ½·e^(−2s))`.
+#[inline]
+fn sigma_terms(s: f64, s_other: f64, directed: bool) -> (f64, f64) {
+    if directed {
+        let r = s - s_other;
+        (
+            (0.5 * (libm::expm1(-2.0 * r) + 2.0 * r)).max(0.0),
+            0.5 * libm::exp(-2.0 * s),
+        )
+    } else {
+        let sinh = libm::sinh(s - s_other);
+        (
+            2.0 * sinh * sinh,
+            0.5 * (libm::exp(-2.0 * s) + libm::exp(-2.0 * s_other)),
+        )
+    }
+}
+
 /// The symmetric KL of one component: `2·sinh²(s − s′) + ½·Δ²·(e^(−2s) + e^(−2s′))`.
 #[inline]
 fn symmetric_component(delta: f64, s: f64, s_other: f64) -> f64 {
-    let sinh = libm::sinh(s - s_other);
-    2.0 * sinh * sinh
-        + weighted_square(
-            delta,
-            0.5 * (libm::exp(-2.0 * s) + libm::exp(-2.0 * s_other)),
-        )
+    let (sigma_part, weight) = sigma_terms(s, s_other, false);
+    sigma_part + weighted_square(delta, weight)
 }
 
 /// `KL(N(μ′, σ′²) ‖ N(μ, σ²))` of one component: `½·(expm1(−2r) + 2r) + ½·Δ²·e^(−2s)`, r = s − s′.
 #[inline]
 fn directed_component(delta: f64, s: f64, s_owner: f64) -> f64 {
-    let r = s - s_owner;
-    (0.5 * (libm::expm1(-2.0 * r) + 2.0 * r)).max(0.0)
-        + weighted_square(delta, 0.5 * libm::exp(-2.0 * s))
+    let (sigma_part, weight) = sigma_terms(s, s_owner, true);
+    sigma_part + weighted_square(delta, weight)
 }
 
 /// What [`GaussianPolicy`] keeps beside the stored steps: the steps column by column, and for the
@@ -602,19 +618,7 @@ fn block_divergence(
         {
             if s_owner.to_bits() != previous.to_bits() {
                 previous = s_owner;
-                (sigma_part, weight) = if directed {
-                    let r = s - s_owner;
-                    (
-                        (0.5 * (libm::expm1(-2.0 * r) + 2.0 * r)).max(0.0),
-                        0.5 * libm::exp(-2.0 * s),
-                    )
-                } else {
-                    let sinh = libm::sinh(s - s_owner);
-                    (
-                        2.0 * sinh * sinh,
-                        0.5 * (libm::exp(-2.0 * s) + libm::exp(-2.0 * s_owner)),
-                    )
-                };
+                (sigma_part, weight) = sigma_terms(s, s_owner, directed);
             }
             lanes[t % LANES] += sigma_part + weighted_square(m - owner_mean, weight);
         }
